@@ -1,0 +1,3 @@
+from geovo.cli import main
+
+main()

@@ -1,0 +1,61 @@
+"""The `geovo` command line: parses arguments, calls the library, maps errors to exit codes.
+
+Every known error (GeovoError, a pydantic ValidationError from a config, an
+OSError on a user's file) becomes one line on stderr and exit code 1.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from pydantic import ValidationError
+
+from geovo.errors import GeovoError
+
+app = typer.Typer(
+    name="geovo",
+    help="Stereo visual odometry testbed: run, synchronise with GPS, align, score, report.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """Stereo visual odometry testbed: run, synchronise with GPS, align, score, report."""
+
+
+def _register() -> None:
+    # Imported here so `geovo --help` stays the single place listing commands.
+    from geovo.commands import evaluate
+
+    app.command("evaluate", help=evaluate.__doc__)(evaluate.main)
+
+
+_register()
+
+
+def _one_line(err: BaseException) -> str:
+    if isinstance(err, ValidationError):
+        parts = []
+        for e in err.errors():
+            loc = ".".join(str(x) for x in e["loc"]) or "config"
+            parts.append(f"{loc}: {e['msg']}")
+        return "invalid configuration: " + "; ".join(parts)
+    if isinstance(err, OSError) and err.filename:
+        return f"{err.filename}: {err.strerror or err}"
+    return str(err)
+
+
+def main() -> None:
+    """Console entry point."""
+    try:
+        app()
+    except (GeovoError, ValidationError, OSError) as err:
+        print(f"geovo: error: {_one_line(err)}", file=sys.stderr)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        print("geovo: interrupted", file=sys.stderr)
+        sys.exit(130)

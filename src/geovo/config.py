@@ -1,0 +1,92 @@
+"""Typed configuration for every tunable of the evaluation, with units and defaults.
+
+`None` means "derive from the data". Unknown keys are rejected so typos fail
+loudly. The resolved configuration is saved next to every output.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class SyncConfig(_Strict):
+    """Time offset search between camera clock and GPS clock (METHOD §3)."""
+
+    offset_s: float | None = Field(
+        None, description="Known offset tau [s]: GPS time of camera frame 0. Skips the search."
+    )
+    offset_range_s: tuple[float, float] | None = Field(
+        None,
+        description="Search range [s]. None: every offset keeping at least "
+        "`min_overlap_fraction` of the VO time span inside the GPS span.",
+    )
+    coarse_step_s: float | None = Field(
+        None, gt=0, description="Coarse scan step [s]. None: half the median frame interval."
+    )
+    min_overlap_fraction: float = Field(
+        0.5, gt=0, le=1, description="Share of the VO time span that must overlap the GPS span."
+    )
+    min_intervals: int = Field(
+        5, ge=2, description="Fewest GPS intervals inside the VO span for J(tau) to count."
+    )
+    ambiguity_ratio: float = Field(
+        1.5,
+        gt=1,
+        description="Warn when a separate local minimum has cost below ratio x the best cost.",
+    )
+
+
+class AlignConfig(_Strict):
+    """Spatial alignment of the VO frame to the local GPS frame (METHOD §4)."""
+
+    method: Literal["first-n", "se3", "sim3", "yaw"] = "first-n"
+    n_intervals: int = Field(4, ge=1, description="Intervals used by first-n rotation estimate.")
+    start_interval: int = Field(
+        0, ge=0, description="First GPS interval of the first-n window (to skip a straight start)."
+    )
+    collinear_threshold_deg: float = Field(
+        3.0,
+        gt=0,
+        description="First-n window counts as degenerate when all increments lie within this "
+        "angle of one line.",
+    )
+
+
+class MetricsConfig(_Strict):
+    """Scores of METHOD §5."""
+
+    low_speed_threshold_m: float = Field(
+        1.0, ge=0, description="Intervals whose GPS Δs is below this [m] are flagged low-speed."
+    )
+    segment_lengths_m: tuple[float, ...] = Field(
+        (100, 200, 300, 400, 500, 600, 700, 800),
+        description="KITTI devkit segment lengths [m].",
+    )
+    segment_step_frames: int = Field(10, ge=1, description="Start a segment every n frames.")
+    rpe_delta_frames: int = Field(1, ge=1, description="RPE pose-pair distance in frames.")
+
+
+class EvaluateConfig(_Strict):
+    """Everything `geovo evaluate` needs besides the input files."""
+
+    geo: Literal["enu", "spherical"] = Field(
+        "enu", description="WGS84 -> local metres: ENU tangent plane or the reference sphere."
+    )
+    frame_step: int = Field(1, ge=1, description="Pose i belongs to frame i*frame_step.")
+    poses_format: Literal["kitti", "tum"] = "kitti"
+    sync: SyncConfig = SyncConfig()
+    align: AlignConfig = AlignConfig()
+    metrics: MetricsConfig = MetricsConfig()
+
+    @model_validator(mode="after")
+    def _check(self) -> EvaluateConfig:
+        r = self.sync.offset_range_s
+        if r is not None and not r[0] < r[1]:
+            raise ValueError(f"offset range must have A < B, got {r}")
+        return self
