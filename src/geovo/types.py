@@ -13,7 +13,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class StereoCamera:
-    """Rectified stereo intrinsics: both cameras share f, cx, cy; right = left shifted by baseline."""
+    """Rectified stereo intrinsics: both cameras share f, cx, cy; right = left + baseline."""
 
     f_px: float
     cx_px: float

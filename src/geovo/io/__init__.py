@@ -1,0 +1,1 @@
+"""Readers and writers: poses (KITTI/TUM), timestamps, GPS (GPX/NMEA/CSV), datasets."""
