@@ -29,9 +29,10 @@ def _root() -> None:
 
 def _register() -> None:
     # Imported here so `geovo --help` stays the single place listing commands.
-    from geovo.commands import evaluate
+    from geovo.commands import compare, evaluate
 
     app.command("evaluate", help=evaluate.__doc__)(evaluate.main)
+    app.command("compare", help=compare.__doc__)(compare.main)
 
 
 _register()

@@ -1,9 +1,157 @@
-"""Synchronise, align and score a VO trajectory against a 1 Hz GPS log."""
+"""Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
 
 from __future__ import annotations
 
-from geovo.errors import GeovoError
+from datetime import datetime
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from geovo.config import AlignConfig, EvaluateConfig, MetricsConfig, SyncConfig
 
 
-def main() -> None:
-    raise GeovoError("evaluate: under construction")
+class PosesFormat(StrEnum):
+    kitti = "kitti"
+    tum = "tum"
+
+
+class Geo(StrEnum):
+    enu = "enu"
+    spherical = "spherical"
+
+
+class AlignMethod(StrEnum):
+    first_n = "first-n"
+    se3 = "se3"
+    sim3 = "sim3"
+    yaw = "yaw"
+
+
+def default_out_dir(prefix: str = "") -> Path:
+    return Path("results") / (prefix + datetime.now().strftime("%Y%m%d-%H%M%S"))
+
+
+def build_config(
+    poses_format: PosesFormat | None,
+    frame_step: int,
+    offset: float | None,
+    offset_range: tuple[float, float] | None,
+    geo: Geo,
+    align_n: int,
+    align_start: int,
+    align: AlignMethod,
+    low_speed: float,
+    poses: Path,
+) -> EvaluateConfig:
+    fmt = poses_format.value if poses_format else _guess_format(poses)
+    return EvaluateConfig(
+        geo=geo.value,
+        frame_step=frame_step,
+        poses_format=fmt,
+        sync=SyncConfig(offset_s=offset, offset_range_s=offset_range),
+        align=AlignConfig(method=align.value, n_intervals=align_n, start_interval=align_start),
+        metrics=MetricsConfig(low_speed_threshold_m=low_speed),
+    )
+
+
+def _guess_format(poses: Path) -> str:
+    # TUM files name themselves; everything else is read as KITTI (the reader
+    # reports a wrong column count with the line number).
+    return "tum" if "tum" in poses.name.lower() else "kitti"
+
+
+FramesOpt = Annotated[
+    Path | None,
+    typer.Option("--frame-times", help="One camera timestamp [s] per frame (not needed for TUM)."),
+]
+GpsOpt = Annotated[
+    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log) or CSV t,lat,lon,h.")
+]
+FormatOpt = Annotated[
+    PosesFormat | None,
+    typer.Option(
+        "--poses-format", help="Pose file format (default: tum if the name says so, else kitti)."
+    ),
+]
+StepOpt = Annotated[int, typer.Option("--frame-step", min=1, help="Pose i belongs to frame i*K.")]
+OffsetOpt = Annotated[
+    float | None,
+    typer.Option("--offset", help="Known GPS time [s] of camera frame 0; skips the search."),
+]
+RangeOpt = Annotated[
+    tuple[float, float] | None,
+    typer.Option(
+        "--offset-range", help="Search range A B [s] (default: keep half the VO inside GPS)."
+    ),
+]
+GeoOpt = Annotated[
+    Geo, typer.Option("--geo", help="WGS84 -> metres: ENU tangent plane or reference sphere.")
+]
+AlignNOpt = Annotated[
+    int, typer.Option("--align-n", min=1, help="GPS intervals for first-n rotation.")
+]
+AlignStartOpt = Annotated[
+    int, typer.Option("--align-start", min=0, help="First interval of the first-n window.")
+]
+AlignOpt = Annotated[AlignMethod, typer.Option("--align", help="Spatial alignment method.")]
+LowSpeedOpt = Annotated[
+    float,
+    typer.Option("--low-speed", min=0.0, help="Δs_gps below this [m] flags a low-speed interval."),
+]
+OutOpt = Annotated[
+    Path | None, typer.Option("--out", help="Output folder (default results/<timestamp>/).")
+]
+
+
+def print_summary(metrics: dict, console: Console, title: str) -> None:
+    t = Table(title=title, show_header=True, header_style="bold")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    from geovo.report.evaluation_output import SUMMARY_KEYS
+
+    for k in SUMMARY_KEYS:
+        v = metrics.get(k)
+        t.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
+    console.print(t)
+    for w in metrics.get("warnings", []):
+        console.print(f"[yellow]warning:[/yellow] {w}")
+
+
+def main(
+    poses: Annotated[Path, typer.Option("--poses", help="VO poses (KITTI 3x4 rows or TUM).")],
+    gps: GpsOpt,
+    frame_times: FramesOpt = None,
+    poses_format: FormatOpt = None,
+    frame_step: StepOpt = 1,
+    offset: OffsetOpt = None,
+    offset_range: RangeOpt = None,
+    geo: GeoOpt = Geo.enu,
+    align_n: AlignNOpt = 4,
+    align_start: AlignStartOpt = 0,
+    align: AlignOpt = AlignMethod.first_n,
+    low_speed: LowSpeedOpt = 1.0,
+    out: OutOpt = None,
+) -> None:
+    """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
+    from geovo.evaluation import evaluate, load_inputs
+    from geovo.report.evaluation_output import write_evaluation
+
+    cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
+                       align_start, align, low_speed, poses)
+    console = Console()
+    err = Console(stderr=True)
+    with err.status("reading inputs"):
+        traj, track, read_warnings = load_inputs(poses, gps, frame_times, cfg)
+    with err.status("synchronising, aligning, scoring"):
+        res = evaluate(traj, track, cfg)
+    res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
+    out_dir = out or default_out_dir()
+    inputs = {"poses": str(poses), "gps": str(gps), "frame_times": str(frame_times or "")}
+    with err.status(f"writing {out_dir}"):
+        write_evaluation(res, out_dir, inputs, title=poses.name)
+    print_summary(res.metrics, console, f"geovo evaluate: {poses.name}")
+    console.print(f"results in {out_dir}/ (report.html, metrics.json, intervals.csv, figures/)")

@@ -1,0 +1,184 @@
+"""The evaluation pipeline of `geovo evaluate`: sync -> align -> metrics (METHOD §3-5).
+
+It ties the pure maths modules together on in-memory data and returns one
+`EvaluationResult`; reading input files is `load_inputs`, writing outputs is
+`geovo.report.evaluation_output`. Nothing here prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from geovo import align as align_mod
+from geovo import metrics as metrics_mod
+from geovo import sync as sync_mod
+from geovo.config import EvaluateConfig
+from geovo.errors import AlignmentError, DataError
+from geovo.geo import track_to_local_m
+from geovo.io.gps import read_gps
+from geovo.io.poses import read_poses
+from geovo.io.timestamps import read_frame_times
+from geovo.types import GpsTrack, Trajectory
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """Everything `geovo evaluate` computed, arrays included, for writers and figures."""
+
+    config: EvaluateConfig
+    sync: sync_mod.SyncResult
+    alignment: align_mod.Alignment
+    gps: GpsTrack
+    gps_local_m: np.ndarray  # (M, 3) every fix in the local frame
+    overlap: np.ndarray  # (M,) bool, fixes inside the shifted VO time span
+    vo_times_s: np.ndarray  # (N,) camera time of every pose
+    vo_aligned_m: np.ndarray  # (N, 3) every VO position in the GPS frame
+    vo_at_gps_aligned_m: np.ndarray  # (K, 3) aligned VO at the overlapping GPS times
+    intervals: metrics_mod.IntervalMetrics
+    position_errors_m: np.ndarray  # (K,) |aligned VO - GPS| at the overlapping fixes
+    metrics: dict
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def gps_times_overlap_s(self) -> np.ndarray:
+        return self.gps.t_s[self.overlap]
+
+
+def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source: str) -> np.ndarray:
+    """Camera time of pose i = frame_times[i * frame_step] (METHOD §2)."""
+    needed = (n_poses - 1) * frame_step + 1
+    if needed > len(frame_times_s):
+        raise DataError(
+            f"{source}: {n_poses} poses with frame step {frame_step} need at least {needed} "
+            f"frame timestamps, found {len(frame_times_s)}"
+        )
+    return frame_times_s[: needed : frame_step].copy()
+
+
+def load_inputs(
+    poses_path: str | Path,
+    gps_path: str | Path,
+    frame_times_path: str | Path | None,
+    cfg: EvaluateConfig,
+) -> tuple[Trajectory, GpsTrack, list[str]]:
+    """Read poses (timed by the frame-time file or their own TUM stamps) and the GPS log."""
+    warnings: list[str] = []
+    traj = read_poses(poses_path, cfg.poses_format)
+    if frame_times_path is not None:
+        frame_times = read_frame_times(frame_times_path)
+        t = pose_times(len(traj), frame_times, cfg.frame_step, str(poses_path))
+        covered = (len(frame_times) - 1) // cfg.frame_step + 1
+        if len(traj) < covered:
+            warnings.append(
+                f"{poses_path}: {len(traj)} poses cover only the first "
+                f"{(len(traj) - 1) * cfg.frame_step + 1} of {len(frame_times)} frames"
+            )
+        traj = traj.with_timestamps(t)
+    elif traj.timestamps_s is None:
+        raise DataError(
+            f"{poses_path}: KITTI poses carry no timestamps; give --frame-times "
+            "(one camera timestamp per frame)"
+        )
+    gps = read_gps(gps_path)
+    return traj, gps, warnings
+
+
+def _check_trajectory(traj: Trajectory) -> None:
+    if traj.timestamps_s is None:
+        raise DataError("trajectory has no timestamps")
+    if len(traj) < 2:
+        raise DataError(f"trajectory has {len(traj)} pose(s), expected at least 2")
+    bad = ~np.isfinite(traj.poses).all(axis=(1, 2))
+    if bad.any():
+        raise DataError(f"pose {int(np.argmax(bad))} contains NaN or inf")
+
+
+def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> EvaluationResult:
+    """Synchronise, align and score a timed VO trajectory against a GPS track."""
+    _check_trajectory(traj)
+    t_vo = traj.timestamps_s
+    p_vo = traj.positions_m
+    gps_p = track_to_local_m(gps, cfg.geo)
+
+    sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+    tau = sync.offset_s
+
+    t_cam_at_gps = gps.t_s - tau
+    overlap = (t_cam_at_gps >= t_vo[0]) & (t_cam_at_gps <= t_vo[-1])
+    k = int(overlap.sum())
+    n_needed = cfg.align.start_interval + cfg.align.n_intervals + 1
+    if cfg.align.method == "first-n" and k < n_needed:
+        raise AlignmentError(
+            f"only {k} GPS fixes fall inside the VO time span at offset {tau:.3f} s; "
+            f"first-n alignment needs at least {n_needed} (start {cfg.align.start_interval} + "
+            f"N={cfg.align.n_intervals} + 1)"
+        )
+    if k < 3:
+        raise AlignmentError(
+            f"only {k} GPS fixes fall inside the VO time span at offset {tau:.3f} s; need >= 3"
+        )
+    vo_at_gps, _ = sync_mod.interpolate_positions(t_cam_at_gps[overlap], t_vo, p_vo)
+    gps_ov = gps_p[overlap]
+
+    alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align)
+    vo_at_gps_aligned = alignment.apply(vo_at_gps)
+    vo_aligned = alignment.apply(p_vo)
+
+    intervals = metrics_mod.interval_metrics(
+        gps_ov, vo_at_gps_aligned, cfg.metrics.low_speed_threshold_m
+    )
+    errors = metrics_mod.absolute_position_errors_m(gps_ov, vo_at_gps_aligned)
+    drift = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
+
+    warnings = list(sync.warnings) + list(alignment.warnings)
+    summary = intervals.summary()
+    metrics = {
+        "offset_s": float(tau),
+        "sync_cost": float(sync.cost_m2),
+        "sync_range_s": [float(x) for x in sync.range_s],
+        "sync_step_s": float(sync.step_s),
+        **{key: _jsonable(v) for key, v in summary.items()},
+        "align_method": alignment.method,
+        "align_rotation_deg": float(alignment.rotation_deg),
+        "align_translation_m": [float(x) for x in alignment.translation_m],
+        "align_scale": float(alignment.scale),
+        "align_degenerate": bool(alignment.degenerate),
+        "geo": cfg.geo,
+        "n_gps_fixes": len(gps),
+        "n_gps_fixes_overlap": k,
+        "n_poses": len(traj),
+        "gps_gaps": [[float(a), float(b)] for a, b in sync.gaps],
+        "ape_rmse_m": float(np.sqrt(np.mean(errors**2))),
+        "ape_mean_m": float(np.mean(errors)),
+        "ape_max_m": float(np.max(errors)),
+        "final_drift_percent": float(drift),
+        "gps_distance_m": float(np.nansum(intervals.ds_gps_m)),
+        "vo_distance_m": float(np.nansum(intervals.ds_vo_m)),
+        "warnings": warnings,
+    }
+    return EvaluationResult(
+        config=cfg,
+        sync=sync,
+        alignment=alignment,
+        gps=gps,
+        gps_local_m=gps_p,
+        overlap=overlap,
+        vo_times_s=t_vo,
+        vo_aligned_m=vo_aligned,
+        vo_at_gps_aligned_m=vo_at_gps_aligned,
+        intervals=intervals,
+        position_errors_m=errors,
+        metrics=metrics,
+        warnings=warnings,
+    )
+
+
+def _jsonable(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v

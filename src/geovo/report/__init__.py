@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg) and self-contained HTML reports; the only layer that draws."""

@@ -1,0 +1,127 @@
+"""Writes the output folder of `geovo evaluate`: JSON/CSV tables, figures and report.html.
+
+Every file is written atomically, so an interrupted run never leaves a file
+that looks complete but is not.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from geovo.evaluation import EvaluationResult
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.report import figures, html
+
+SUMMARY_KEYS = (
+    "offset_s",
+    "sync_cost",
+    "n_intervals",
+    "mse_trans_m2",
+    "mae_trans_m",
+    "mse_rot_deg2",
+    "mae_rot_deg",
+    "scale_error_median",
+    "align_rotation_deg",
+    "ape_rmse_m",
+    "final_drift_percent",
+)
+
+REPORT_KEYS = (
+    "offset_s", "sync_cost", "n_intervals", "n_low_speed",
+    "mse_trans_m2", "mae_trans_m", "mse_rot_deg2", "mae_rot_deg",
+    "mse_trans_m2_highspeed", "mae_trans_m_highspeed",
+    "mse_rot_deg2_highspeed", "mae_rot_deg_highspeed",
+    "scale_error_median", "scale_error_iqr",
+    "align_method", "align_rotation_deg", "align_scale", "align_degenerate",
+    "ape_rmse_m", "ape_mean_m", "ape_max_m", "final_drift_percent",
+    "gps_distance_m", "vo_distance_m", "geo", "n_gps_fixes", "n_gps_fixes_overlap", "n_poses",
+)
+
+
+def _csv(header: list[str], rows) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([_cell(x) for x in r])
+    return buf.getvalue()
+
+
+def _cell(x):
+    if isinstance(x, (bool, np.bool_)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return "" if not np.isfinite(x) else repr(float(x))
+    return x
+
+
+def intervals_csv(res: EvaluationResult) -> str:
+    iv = res.intervals
+    t = res.gps_times_overlap_s[1:]
+    rows = zip(t, iv.ds_gps_m, iv.ds_vo_m, iv.dphi_gps_deg, iv.dphi_vo_deg, iv.scale,
+               iv.low_speed, strict=True)
+    return _csv(["t_s", "ds_gps_m", "ds_vo_m", "dphi_gps_deg", "dphi_vo_deg", "scale",
+                 "low_speed"], rows)
+
+
+def aligned_vo_csv(res: EvaluationResult) -> str:
+    t_cam = res.vo_times_s
+    t_gps = t_cam + res.sync.offset_s
+    p = res.vo_aligned_m
+    return _csv(["t_camera_s", "t_gps_s", "x_east_m", "y_north_m", "z_up_m"],
+                zip(t_cam, t_gps, p[:, 0], p[:, 1], p[:, 2], strict=True))
+
+
+def sync_curve_csv(res: EvaluationResult) -> str:
+    return _csv(["offset_s", "cost_m2"],
+                zip(res.sync.curve_offset_s, res.sync.curve_cost_m2, strict=True))
+
+
+def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str]) -> str:
+    m = res.metrics
+    body = [
+        "<h2>Inputs</h2>",
+        html.table(inputs.items(), ("input", "file")),
+        "<h2>Summary</h2>",
+        html.mapping_table(m, REPORT_KEYS),
+        "<h2>Warnings</h2>",
+        html.warnings_block(m.get("warnings", [])),
+    ]
+    captions = {
+        "trajectory": "Trajectory from above: GPS vs aligned VO",
+        "distance": "Travelled distance per GPS interval and scale error",
+        "rotation": "Incremental rotation angle Δφ",
+        "sync_curve": "Time synchronisation cost J(τ)",
+        "gps_hdop": "GPS track coloured by HDOP",
+    }
+    for name, png in pngs.items():
+        body.append(f"<h2>{captions.get(name, name)}</h2>{html.img_tag(png, name)}")
+    body.append("<h2>Configuration</h2><pre>"
+                + json.dumps(res.config.model_dump(mode="json"), indent=2) + "</pre>")
+    return html.page("geovo evaluation", "".join(body))
+
+
+def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str],
+                     title: str = "") -> None:
+    """Write metrics.json, intervals.csv, aligned_vo.csv, sync_curve.csv, figures, report."""
+    out_dir = Path(out_dir)
+    (out_dir / "figures").mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out_dir / "metrics.json", json.dumps(res.metrics, indent=2) + "\n")
+    atomic_write_text(out_dir / "intervals.csv", intervals_csv(res))
+    atomic_write_text(out_dir / "aligned_vo.csv", aligned_vo_csv(res))
+    atomic_write_text(out_dir / "sync_curve.csv", sync_curve_csv(res))
+    config = {"inputs": inputs, "evaluate": res.config.model_dump(mode="json")}
+    atomic_write_text(out_dir / "config.json", json.dumps(config, indent=2) + "\n")
+    pngs: dict[str, bytes] = {}
+    for name, make in figures.ALL_FIGURES.items():
+        fig = make(res, title) if name == "trajectory" else make(res)
+        pngs[name] = html.figure_to_png(fig)
+        plt.close(fig)
+        atomic_write_bytes(out_dir / "figures" / f"{name}.png", pngs[name])
+    atomic_write_text(out_dir / "report.html", report_html(res, pngs, inputs))
