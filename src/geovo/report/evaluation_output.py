@@ -125,3 +125,28 @@ def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str
         plt.close(fig)
         atomic_write_bytes(out_dir / "figures" / f"{name}.png", pngs[name])
     atomic_write_text(out_dir / "report.html", report_html(res, pngs, inputs))
+
+
+def evaluate_files(
+    poses_path: str | Path,
+    gps_path: str | Path,
+    frame_times_path: str | Path | None,
+    cfg,
+    out_dir: str | Path,
+) -> dict:
+    """Read inputs, evaluate and write the full output folder; returns metrics.json's dict.
+
+    The library-level equivalent of `geovo evaluate`, for experiment grids and the demo.
+    """
+    from geovo.evaluation import evaluate, load_inputs
+
+    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
+    res = evaluate(traj, track, cfg)
+    res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
+    inputs = {
+        "poses": str(poses_path),
+        "gps": str(gps_path),
+        "frame_times": str(frame_times_path or ""),
+    }
+    write_evaluation(res, Path(out_dir), inputs, title=Path(poses_path).name)
+    return res.metrics
