@@ -1,0 +1,129 @@
+"""Typed configuration of geovo's stereo VO: every constant of METHOD §6 is a field.
+
+Defaults follow libviso2's published defaults where METHOD gives a number
+(NMS n = 3 / threshold 50, bins and buckets of 50 px, 2 matches per bucket,
+stereo rows +-2 px, RANSAC 200 x 3 points, inlier threshold 2 px, floor 0.01 px).
+Unknown keys are rejected so a typo in a config file fails loudly.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class DetectorConfig(_Strict):
+    """Blob/corner filter responses, non-maximum suppression, Sobel descriptors (§6.1-2)."""
+
+    nms_n: int = Field(3, ge=1, le=15, description="NMS window half-size n [px].")
+    nms_threshold: int = Field(
+        50, ge=0, description="Minimum |filter response| of a maximum/minimum (5x5 filters)."
+    )
+    margin_px: int = Field(
+        8, ge=7, description="Border without features; keeps the descriptor pattern inside."
+    )
+    sobel_scale: float = Field(
+        0.0625, gt=0, description="Sobel 5x5 response scale before saturating to uint8 (+128)."
+    )
+
+
+class MatcherConfig(_Strict):
+    """Circular matching, sub-pixel refinement, outlier removal, bucketing (§6.3-4)."""
+
+    bin_size_px: int = Field(50, ge=4, description="Size of the candidate-lookup grid bins [px].")
+    match_radius_px: int = Field(
+        200, ge=1, description="Temporal search radius without a motion prediction [px]."
+    )
+    predicted_radius_px: int = Field(
+        20,
+        ge=1,
+        description="Temporal search radius around the position predicted from the previous "
+        "motion and the stereo depth [px] (replaces libviso2's sparse first pass).",
+    )
+    use_prediction: bool = Field(
+        True, description="Centre the temporal search on the constant-velocity prediction."
+    )
+    min_predicted_matches: int = Field(
+        30, ge=0, description="Fewer matches with prediction -> redo with match_radius_px."
+    )
+    stereo_row_tolerance_px: int = Field(
+        2, ge=0, description="Stereo matches lie on the same row +- this [px]."
+    )
+    max_disparity_px: int = Field(200, ge=1, description="Largest disparity searched [px].")
+    max_cost: int = Field(
+        10_000, ge=0, description="Largest descriptor SAD accepted for a match (32 bytes)."
+    )
+    subpixel: bool = Field(True, description="Parabola-fit sub-pixel refinement.")
+    outlier_flow_tolerance_px: float = Field(
+        5.0, ge=0, description="Delaunay neighbours must agree in flow within this [px]."
+    )
+    outlier_disp_tolerance_px: float = Field(
+        5.0, ge=0, description="Delaunay neighbours must agree in disparity within this [px]."
+    )
+    outlier_min_support: int = Field(
+        2, ge=0, description="Consistent Delaunay neighbours a match needs to be kept."
+    )
+    bucket_width_px: int = Field(50, ge=1, description="Bucketing cell width [px].")
+    bucket_height_px: int = Field(50, ge=1, description="Bucketing cell height [px].")
+    bucket_max_features: int = Field(2, ge=1, description="Matches kept per bucketing cell.")
+
+
+class KltConfig(_Strict):
+    """The OpenCV front end: Shi-Tomasi corners tracked with pyramidal Lucas-Kanade."""
+
+    max_corners: int = Field(2000, ge=10, description="Corners detected per left image.")
+    quality_level: float = Field(0.005, gt=0, lt=1, description="Shi-Tomasi quality level.")
+    min_distance_px: float = Field(8.0, ge=1, description="Minimum distance between corners.")
+    window_px: int = Field(21, ge=5, description="LK window size [px].")
+    pyramid_levels: int = Field(3, ge=0, description="LK pyramid levels above the image.")
+    forward_backward_px: float = Field(
+        1.0, gt=0, description="Largest forward-backward tracking error kept [px]."
+    )
+
+
+class EstimatorConfig(_Strict):
+    """Motion from matches: RANSAC over Gauss-Newton on stereo reprojection error (§6.5-6)."""
+
+    kind: Literal["gn", "pnp"] = Field("gn", description="gn: libviso2-style; pnp: OpenCV.")
+    disparity_floor_px: float = Field(
+        0.01, gt=0, description="Triangulation uses max(d, floor) [px] (libviso2 original: 1.0)."
+    )
+    floor_policy: Literal["clamp", "drop"] = Field(
+        "clamp", description="clamp: d = max(d, floor); drop: discard matches with d < floor."
+    )
+    ransac_iterations: int = Field(200, ge=1, description="RANSAC iterations.")
+    sample_size: int = Field(3, ge=3, description="Matches per minimal sample.")
+    inlier_threshold_px: float = Field(
+        2.0, gt=0, description="Inlier if the 4 stereo residuals have norm below this [px]."
+    )
+    min_matches: int = Field(6, ge=3, description="Fewer (usable) matches = failed frame.")
+    center_weighting: bool = Field(
+        True, description="Final refinement weights favour points near the centre column."
+    )
+    gn_max_iterations: int = Field(20, ge=1, description="Gauss-Newton iterations per solve.")
+    gn_step_tolerance: float = Field(
+        1e-8, gt=0, description="Stop Gauss-Newton when the update norm falls below this."
+    )
+    seed: int = Field(0, description="RANSAC seed used when the caller passes no generator.")
+
+
+class VOConfig(_Strict):
+    """Everything `geovo run` needs besides the dataset."""
+
+    frontend: Literal["viso", "klt"] = Field("viso", description="Feature front end.")
+    frame_step: int = Field(1, ge=1, description="Use frames 0, K, 2K, ... (key-frame step K).")
+    failure_motion: Literal["constant-velocity", "identity"] = Field(
+        "constant-velocity", description="Motion assumed for a frame whose estimate failed."
+    )
+    max_frames: int | None = Field(
+        None, ge=1, description="Process at most this many key-frames (None: all)."
+    )
+    detector: DetectorConfig = DetectorConfig()
+    matcher: MatcherConfig = MatcherConfig()
+    klt: KltConfig = KltConfig()
+    estimator: EstimatorConfig = EstimatorConfig()

@@ -1,0 +1,242 @@
+"""Stereo motion estimation from quad matches, behind one small interface.
+
+The simulator and the frame loop both call `make_estimator(cfg).estimate(matches,
+camera, rng)` with an (N, 8) array of rectified pixel positions
+[u_lp, v_lp, u_rp, v_rp, u_lc, v_lc, u_rc, v_rc] (l/r = left/right image,
+p/c = previous/current frame). Nothing here touches images.
+
+Two implementations: "gn" (libviso2-style RANSAC over Gauss-Newton on the
+4 stereo reprojection residuals, METHOD §6.5) and "pnp" (OpenCV
+solvePnPRansac on the current left image, refined with the same stereo
+Gauss-Newton). Both triangulate the previous frame with the zero-disparity
+floor of METHOD §6.6.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from geovo.errors import ConfigError, DataError
+from geovo.types import StereoCamera
+from geovo.vo import gn_kernels
+from geovo.vo.config import EstimatorConfig
+
+
+@dataclass(frozen=True)
+class MotionEstimate:
+    """Result of one motion estimate.
+
+    T_prev_cur is the pose of the current camera in previous-camera coordinates,
+    so pose_k = pose_{k-1} @ T_prev_cur and X_prev = T_prev_cur @ X_cur.
+    """
+
+    T_prev_cur: np.ndarray  # (4, 4)
+    success: bool
+    n_matches: int
+    n_inliers: int
+    inliers: np.ndarray  # bool (N,)
+    reason: str  # "" or why it failed
+
+
+class MotionEstimator(Protocol):
+    def estimate(
+        self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
+    ) -> MotionEstimate: ...
+
+
+def triangulate(
+    u_left_px: np.ndarray,
+    v_left_px: np.ndarray,
+    u_right_px: np.ndarray,
+    camera: StereoCamera,
+    disparity_floor_px: float,
+    floor_policy: str = "clamp",
+) -> tuple[np.ndarray, np.ndarray]:
+    """3-D points in left-camera coordinates and a mask of the points kept.
+
+    d = u_left - u_right; clamp: d <- max(d, floor) (so Z = f b / max(d, floor));
+    drop: points with d < floor are not kept (their rows are NaN).
+    """
+    if floor_policy not in ("clamp", "drop"):
+        raise ConfigError(f"floor_policy: expected 'clamp' or 'drop', found {floor_policy!r}")
+    d = np.asarray(u_left_px, dtype=np.float64) - np.asarray(u_right_px, dtype=np.float64)
+    if floor_policy == "drop":
+        keep = d >= disparity_floor_px
+        d_used = np.where(keep, d, np.nan)
+    else:
+        keep = np.isfinite(d)
+        d_used = np.maximum(d, disparity_floor_px)
+    scale = camera.baseline_m / d_used
+    X = np.empty((d.shape[0], 3))
+    X[:, 0] = (np.asarray(u_left_px) - camera.cx_px) * scale
+    X[:, 1] = (np.asarray(v_left_px) - camera.cy_px) * scale
+    X[:, 2] = camera.f_px * scale
+    return X, keep
+
+
+def _as_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def _invert(T_cur_prev: np.ndarray) -> np.ndarray:
+    R = T_cur_prev[:3, :3]
+    t = T_cur_prev[:3, 3]
+    return _as_T(R.T, -R.T @ t)
+
+
+def _failure(n: int, n_matches: int, reason: str) -> MotionEstimate:
+    return MotionEstimate(np.eye(4), False, n_matches, 0, np.zeros(n, dtype=bool), reason)
+
+
+def _check_matches(matches: np.ndarray) -> np.ndarray:
+    m = np.asarray(matches, dtype=np.float64)
+    if m.ndim != 2 or m.shape[1] != 8:
+        raise DataError(f"matches: expected an (N, 8) array, found shape {m.shape}")
+    return m
+
+
+class _StereoBase:
+    """Shared preparation (floor, triangulation) and final stereo refinement."""
+
+    def __init__(self, cfg: EstimatorConfig) -> None:
+        self.cfg = cfg
+
+    def _prepare(self, matches: np.ndarray, camera: StereoCamera):
+        m = _check_matches(matches)
+        finite = np.all(np.isfinite(m), axis=1)
+        X, keep = triangulate(
+            m[:, 0], m[:, 1], m[:, 2], camera, self.cfg.disparity_floor_px, self.cfg.floor_policy
+        )
+        keep &= finite
+        return m, X, np.flatnonzero(keep)
+
+    def _weights(self, obs: np.ndarray, camera: StereoCamera) -> np.ndarray:
+        if not self.cfg.center_weighting:
+            return np.ones(obs.shape[0])
+        # libviso2's reweighting: points near the centre column are better conditioned.
+        return 1.0 / (np.abs(obs[:, 0] - camera.cx_px) / abs(camera.cx_px) + 0.05)
+
+    def _refine(self, X, obs, R, t, camera: StereoCamera, idx0=None):
+        """Weighted GN on the inliers of (R, t) until the inlier set settles (<= 4 rounds).
+
+        idx0, if given, is the first round's point set (e.g. OpenCV's PnP inliers).
+        """
+        cfg = self.cfg
+        f, cu, cv, b = camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m
+        thr_sq = cfg.inlier_threshold_px**2
+        res = np.empty(X.shape[0])
+        w = self._weights(obs, camera)
+        ok = True
+        prev = None
+        for k in range(4):
+            if k == 0 and idx0 is not None:
+                idx = np.asarray(idx0, dtype=np.int64)
+            else:
+                gn_kernels.residual_sq(X, obs, R, t, f, cu, cv, b, res)
+                idx = np.flatnonzero(res < thr_sq)
+            if idx.size < cfg.min_matches or (prev is not None and np.array_equal(idx, prev)):
+                break
+            prev = idx
+            R2, t2, ok = gn_kernels.gauss_newton(
+                X, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations, cfg.gn_step_tolerance
+            )
+            if not ok:
+                break
+            R, t = R2, t2
+        gn_kernels.residual_sq(X, obs, R, t, f, cu, cv, b, res)
+        return R, t, res < thr_sq, ok
+
+    def _finish(self, m, keep_idx, X, obs, R, t, camera, idx0=None) -> MotionEstimate:
+        n = m.shape[0]
+        R, t, inl, ok = self._refine(X, obs, R, t, camera, idx0)
+        n_inl = int(inl.sum())
+        inliers = np.zeros(n, dtype=bool)
+        inliers[keep_idx[inl]] = True
+        T = _as_T(R, t)
+        if not ok or not np.all(np.isfinite(T)):
+            return _failure(n, n, "final refinement diverged")
+        if n_inl < self.cfg.min_matches:
+            return MotionEstimate(
+                np.eye(4), False, n, n_inl, inliers,
+                f"no consensus: {n_inl} inliers < {self.cfg.min_matches}",
+            )
+        return MotionEstimate(_invert(T), True, n, n_inl, inliers, "")
+
+
+class GaussNewtonEstimator(_StereoBase):
+    """RANSAC (3-point samples) over Gauss-Newton, final weighted refinement on the inliers."""
+
+    def estimate(
+        self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
+    ) -> MotionEstimate:
+        cfg = self.cfg
+        m, X_all, keep_idx = self._prepare(matches, camera)
+        n = m.shape[0]
+        if keep_idx.size < cfg.min_matches:
+            return _failure(n, n, f"too few matches: {keep_idx.size} usable < {cfg.min_matches}")
+        rng = rng if rng is not None else np.random.default_rng(cfg.seed)
+        X = np.ascontiguousarray(X_all[keep_idx])
+        obs = np.ascontiguousarray(m[keep_idx, 4:8])
+        samples = rng.integers(0, keep_idx.size, size=(cfg.ransac_iterations, cfg.sample_size))
+        R, t, n_best = gn_kernels.ransac(
+            X, obs, samples, camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m,
+            cfg.inlier_threshold_px**2, cfg.gn_max_iterations, cfg.gn_step_tolerance,
+        )
+        if n_best < cfg.min_matches:
+            return MotionEstimate(
+                np.eye(4), False, n, max(n_best, 0), np.zeros(n, dtype=bool),
+                f"no consensus: best sample has {max(n_best, 0)} inliers < {cfg.min_matches}",
+            )
+        return self._finish(m, keep_idx, X, obs, R, t, camera)
+
+
+class PnPEstimator(_StereoBase):
+    """OpenCV solvePnPRansac (current left image), then the stereo Gauss-Newton refinement."""
+
+    def estimate(
+        self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
+    ) -> MotionEstimate:
+        cfg = self.cfg
+        m, X_all, keep_idx = self._prepare(matches, camera)
+        n = m.shape[0]
+        if keep_idx.size < cfg.min_matches:
+            return _failure(n, n, f"too few matches: {keep_idx.size} usable < {cfg.min_matches}")
+        rng = rng if rng is not None else np.random.default_rng(cfg.seed)
+        cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+        X = np.ascontiguousarray(X_all[keep_idx])
+        obs = np.ascontiguousarray(m[keep_idx, 4:8])
+        K = np.array(
+            [[camera.f_px, 0, camera.cx_px], [0, camera.f_px, camera.cy_px], [0, 0, 1]], float
+        )
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            X, np.ascontiguousarray(obs[:, :2]), K, None,
+            iterationsCount=cfg.ransac_iterations,
+            reprojectionError=float(cfg.inlier_threshold_px),
+            confidence=0.999, flags=cv2.SOLVEPNP_EPNP,
+        )
+        if not ok or inl is None or len(inl) < cfg.min_matches:
+            n_inl = 0 if inl is None else len(inl)
+            return MotionEstimate(
+                np.eye(4), False, n, n_inl, np.zeros(n, dtype=bool),
+                f"no consensus: solvePnPRansac found {n_inl} inliers < {cfg.min_matches}",
+            )
+        R, _ = cv2.Rodrigues(rvec)
+        t = tvec.reshape(3).astype(float)
+        return self._finish(m, keep_idx, X, obs, R, t, camera, inl.reshape(-1))
+
+
+def make_estimator(cfg: EstimatorConfig | None = None) -> MotionEstimator:
+    """The estimator named by cfg.kind: "gn" (default) or "pnp"."""
+    cfg = cfg or EstimatorConfig()
+    if cfg.kind == "gn":
+        return GaussNewtonEstimator(cfg)
+    if cfg.kind == "pnp":
+        return PnPEstimator(cfg)
+    raise ConfigError(f"estimator.kind: expected 'gn' or 'pnp', found {cfg.kind!r}")

@@ -1,0 +1,234 @@
+"""Compiled Gauss-Newton / RANSAC kernels for stereo motion from triangulated matches.
+
+Model: points X_prev (previous left-camera coordinates) move into the current
+camera as X_cur = R X_prev + t and project into the current left and right
+images (rectified, right camera shifted by the baseline along +x). The
+unknown [R|t] is updated by a left perturbation (rotation vector w, shift dt):
+R <- Exp(w) R, t <- Exp(w) t + dt, so no Euler-angle singularities occur.
+Loops stay in numba because RANSAC solves hundreds of tiny 6x6 systems.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def so3_exp(w):
+    """Rotation matrix of rotation vector w (Rodrigues)."""
+    theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    R = np.eye(3)
+    if theta < 1e-12:
+        R[0, 1] = -w[2]
+        R[0, 2] = w[1]
+        R[1, 0] = w[2]
+        R[1, 2] = -w[0]
+        R[2, 0] = -w[1]
+        R[2, 1] = w[0]
+        return R
+    k0, k1, k2 = w[0] / theta, w[1] / theta, w[2] / theta
+    s = np.sin(theta)
+    c = 1.0 - np.cos(theta)
+    R[0, 0] = 1.0 - c * (k1 * k1 + k2 * k2)
+    R[1, 1] = 1.0 - c * (k0 * k0 + k2 * k2)
+    R[2, 2] = 1.0 - c * (k0 * k0 + k1 * k1)
+    R[0, 1] = -s * k2 + c * k0 * k1
+    R[1, 0] = s * k2 + c * k0 * k1
+    R[0, 2] = s * k1 + c * k0 * k2
+    R[2, 0] = -s * k1 + c * k0 * k2
+    R[1, 2] = -s * k0 + c * k1 * k2
+    R[2, 1] = s * k0 + c * k1 * k2
+    return R
+
+
+@njit(cache=True)
+def _solve6(A, b):
+    """Gaussian elimination with partial pivoting; returns (x, ok)."""
+    M = A.copy()
+    x = b.copy()
+    n = 6
+    for col in range(n):
+        piv = col
+        best = abs(M[col, col])
+        for r in range(col + 1, n):
+            if abs(M[r, col]) > best:
+                best = abs(M[r, col])
+                piv = r
+        if best < 1e-12:
+            return x, False
+        if piv != col:
+            for c in range(n):
+                tmp = M[col, c]
+                M[col, c] = M[piv, c]
+                M[piv, c] = tmp
+            tmp = x[col]
+            x[col] = x[piv]
+            x[piv] = tmp
+        for r in range(col + 1, n):
+            fct = M[r, col] / M[col, col]
+            if fct != 0.0:
+                for c in range(col, n):
+                    M[r, c] -= fct * M[col, c]
+                x[r] -= fct * x[col]
+    for col in range(n - 1, -1, -1):
+        s = x[col]
+        for c in range(col + 1, n):
+            s -= M[col, c] * x[c]
+        x[col] = s / M[col, col]
+    return x, True
+
+
+@njit(cache=True)
+def residual_sq(X, obs, R, t, f, cu, cv, b, out):
+    """Squared norm of the 4 stereo residuals per point (inf when behind the camera)."""
+    n = X.shape[0]
+    for i in range(n):
+        x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]
+        y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]
+        z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+        if z <= 1e-9:
+            out[i] = np.inf
+            continue
+        ul = f * x / z + cu
+        vv = f * y / z + cv
+        ur = f * (x - b) / z + cu
+        e0 = obs[i, 0] - ul
+        e1 = obs[i, 1] - vv
+        e2 = obs[i, 2] - ur
+        e3 = obs[i, 3] - vv
+        out[i] = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
+
+
+@njit(cache=True)
+def gauss_newton(X, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
+    """Minimise sum_i w_i^2 |obs_i - proj(R X_i + t)|^2 over the points idx.
+
+    obs columns: u_left, v_left, u_right, v_right in the current images.
+    Returns (R, t, ok); ok is False when the system is singular or diverges.
+    """
+    R = R0.copy()
+    t = t0.copy()
+    JtJ = np.zeros((6, 6))
+    Jtr = np.zeros(6)
+    J = np.zeros((4, 6))
+    r = np.zeros(4)
+    for _ in range(max_iter):
+        JtJ[:] = 0.0
+        Jtr[:] = 0.0
+        used = 0
+        for k in range(idx.shape[0]):
+            i = idx[k]
+            x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]
+            y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]
+            z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+            if z <= 1e-9:
+                continue
+            used += 1
+            iz = 1.0 / z
+            wi = w[i]
+            r[0] = (obs[i, 0] - (f * x * iz + cu)) * wi
+            r[1] = (obs[i, 1] - (f * y * iz + cv)) * wi
+            r[2] = (obs[i, 2] - (f * (x - b) * iz + cu)) * wi
+            r[3] = r[1]
+            # d(proj)/dX' rows (left u, v, right u, right v)
+            a_u = f * iz
+            pzl = -f * x * iz * iz
+            pzv = -f * y * iz * iz
+            pzr = -f * (x - b) * iz * iz
+            # dX'/d(w, dt) = [-[X']x | I]; -[X']x = [[0, z, -y], [-z, 0, x], [y, -x, 0]]
+            J[0, 0] = pzl * y
+            J[0, 1] = a_u * z - pzl * x
+            J[0, 2] = -a_u * y
+            J[0, 3] = a_u
+            J[0, 4] = 0.0
+            J[0, 5] = pzl
+            J[1, 0] = -a_u * z + pzv * y
+            J[1, 1] = -pzv * x
+            J[1, 2] = a_u * x
+            J[1, 3] = 0.0
+            J[1, 4] = a_u
+            J[1, 5] = pzv
+            J[2, 0] = pzr * y
+            J[2, 1] = a_u * z - pzr * x
+            J[2, 2] = -a_u * y
+            J[2, 3] = a_u
+            J[2, 4] = 0.0
+            J[2, 5] = pzr
+            for c in range(6):
+                J[3, c] = J[1, c]
+            for rr in range(4):
+                for c in range(6):
+                    J[rr, c] *= wi
+            for a in range(6):
+                s = 0.0
+                for rr in range(4):
+                    s += J[rr, a] * r[rr]
+                Jtr[a] += s
+                for c in range(a, 6):
+                    s2 = 0.0
+                    for rr in range(4):
+                        s2 += J[rr, a] * J[rr, c]
+                    JtJ[a, c] += s2
+        if used < 3:
+            return R, t, False
+        for a in range(6):
+            for c in range(a):
+                JtJ[a, c] = JtJ[c, a]
+        dx, ok = _solve6(JtJ, Jtr)
+        if not ok:
+            return R, t, False
+        dR = so3_exp(dx[:3])
+        R = dR @ R
+        t = dR @ t + dx[3:]
+        step = 0.0
+        for a in range(6):
+            step += dx[a] * dx[a]
+        if not np.isfinite(step) or step > 1e6:
+            return R, t, False
+        if step < tol * tol:
+            break
+    return R, t, True
+
+
+@njit(cache=True)
+def ransac(X, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
+    """Best [R|t] over minimal samples (rows of `samples`) by inlier count.
+
+    Samples with repeated indices are skipped. Returns (R, t, n_inliers).
+    """
+    n = X.shape[0]
+    ones = np.ones(n)
+    res = np.empty(n)
+    best_R = np.eye(3)
+    best_t = np.zeros(3)
+    best_n = -1
+    best_err = np.inf
+    R0 = np.eye(3)
+    t0 = np.zeros(3)
+    m = samples.shape[1]
+    for it in range(samples.shape[0]):
+        s = samples[it]
+        dup = False
+        for a in range(m):
+            for c in range(a + 1, m):
+                if s[a] == s[c]:
+                    dup = True
+        if dup:
+            continue
+        R, t, ok = gauss_newton(X, obs, ones, s, R0, t0, f, cu, cv, b, max_iter, tol)
+        if not ok:
+            continue
+        residual_sq(X, obs, R, t, f, cu, cv, b, res)
+        cnt = 0
+        err = 0.0
+        for i in range(n):
+            if res[i] < thr_sq:
+                cnt += 1
+                err += res[i]
+        if cnt > best_n or (cnt == best_n and err < best_err):
+            best_n = cnt
+            best_err = err
+            best_R = R
+            best_t = t
+    return best_R, best_t, best_n
