@@ -33,6 +33,9 @@ def _register() -> None:
 
     app.command("evaluate", help=evaluate.__doc__)(evaluate.main)
     app.command("compare", help=compare.__doc__)(compare.main)
+    from geovo.commands import experiment
+
+    app.command("experiment", help=experiment.__doc__)(experiment.main)
 
 
 _register()

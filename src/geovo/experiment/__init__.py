@@ -1,0 +1,1 @@
+"""Experiment grids: an experiment file expanded into runs, executed on Dask, resumable."""
