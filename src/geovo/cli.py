@@ -33,9 +33,10 @@ def _register() -> None:
 
     app.command("evaluate", help=evaluate.__doc__)(evaluate.main)
     app.command("compare", help=compare.__doc__)(compare.main)
-    from geovo.commands import experiment
+    from geovo.commands import experiment, report
 
     app.command("experiment", help=experiment.__doc__)(experiment.main)
+    app.command("report", help=report.__doc__)(report.main)
 
 
 _register()

@@ -1,0 +1,299 @@
+"""The comparison report over an experiment folder: report.html, summary.csv, map pages.
+
+For every dataset one table with rows = metrics and columns = configurations
+(the swept values), like the reference study's table, the best value of each
+row highlighted: lower is better unless the run's `better` entry says
+"higher", "none" (not a score) or a target number (closest wins). Below it an
+overlay of every configuration's trajectory against the reference (GPS or
+ground truth), then per-run figures. report.html embeds every figure as a
+base64 PNG and loads nothing from the network; the optional web map is a
+separate page per dataset (`map_<dataset>.html`) that also works offline.
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from geovo.errors import DataError  # noqa: E402
+from geovo.experiment.grid import format_value  # noqa: E402
+from geovo.experiment.tasks import ERROR, RESULT, RUN, read_track  # noqa: E402
+from geovo.io.atomic import atomic_write_text  # noqa: E402
+from geovo.report import html as h  # noqa: E402
+from geovo.report.map_view import COLORS, tracks_svg, write_map  # noqa: E402
+
+MAX_RUN_FIGURES = 6
+EXTRA_STYLE = """
+td.best{background:#c8f0c8;font-weight:bold}td.failed{background:#fbe0e0;color:#900}
+table.comparison th{vertical-align:bottom;text-align:center;font-weight:normal}
+table.comparison th b{display:block}details{margin:0.5em 0}
+.runfigs img{max-width:48%;margin:2px}
+"""
+
+
+@dataclass
+class RunRecord:
+    name: str
+    dataset: str
+    swept: dict[str, Any]
+    params: dict[str, Any]
+    status: str  # "ok" | "error" | "unfinished"
+    run_dir: Path
+    metrics: dict[str, Any] = field(default_factory=dict)
+    better: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, Any] = field(default_factory=dict)
+    message: str = ""
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={format_value(v)}" for k, v in self.swept.items()) or self.name
+
+
+def _load_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as err:
+        raise DataError(f"{path}: not valid JSON ({err})") from None
+
+
+def collect(exp_dir: str | Path) -> list[RunRecord]:
+    """Every run folder of the experiment, in grid order when experiment.json lists it."""
+    root = Path(exp_dir)
+    if not root.is_dir():
+        raise DataError(f"{root}: not a folder")
+    listed = root / "experiment.json"
+    if listed.exists():
+        names = _load_json(listed).get("runs", [])
+        dirs = [root / n for n in names if (root / n).is_dir()]
+    else:
+        dirs = sorted(p for p in root.iterdir() if p.is_dir() and (p / RUN).exists())
+    records = []
+    for d in dirs:
+        if (d / RESULT).exists():
+            r = _load_json(d / RESULT)
+            records.append(RunRecord(r["name"], r["dataset"], r.get("swept", {}),
+                                     r.get("params", {}), "ok", d, r.get("metrics", {}),
+                                     r.get("better", {}), r.get("outputs", {})))
+        elif (d / RUN).exists():
+            run = _load_json(d / RUN)
+            status, msg = "unfinished", "no result.json"
+            if (d / ERROR).exists():
+                e = _load_json(d / ERROR)
+                status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
+            records.append(RunRecord(run["name"], run["dataset"]["name"], run.get("swept", {}),
+                                     run.get("params", {}), status, d, message=msg))
+    if not records:
+        raise DataError(f"{root}: no run folders (with run.json/result.json) found")
+    return records
+
+
+def _numeric(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    return float(v) if math.isfinite(v) else None
+
+
+def metric_names(records: list[RunRecord]) -> list[str]:
+    """Scalar numeric metrics, in order of first appearance."""
+    names: list[str] = []
+    for r in records:
+        for k, v in r.metrics.items():
+            if _numeric(v) is not None and k not in names:
+                names.append(k)
+    return names
+
+
+def best_columns(values: list[float | None], better: Any) -> set[int]:
+    """Indices of the best finite values of one row (ties all win); none if not comparable."""
+    idx = [i for i, v in enumerate(values) if v is not None]
+    if len(idx) < 2 or better == "none":
+        return set()
+    vals = np.array([values[i] for i in idx])
+    if better == "higher":
+        score = -vals
+    elif isinstance(better, int | float) and not isinstance(better, bool):
+        score = np.abs(vals - float(better))
+    else:
+        score = vals
+    if np.ptp(score) == 0:
+        return set()  # every configuration equal: nothing to highlight
+    best = score.min()
+    return {i for i, s in zip(idx, score, strict=True) if s <= best + 1e-12 * max(1, abs(best))}
+
+
+def comparison_table(records: list[RunRecord]) -> str:
+    """Rows = metrics, columns = configurations; best value per row highlighted."""
+    names = metric_names(records)
+    head = ["<table class='comparison'><tr><th>metric</th>"]
+    for r in records:
+        cells = "".join(f"<b>{html.escape(k)}={html.escape(format_value(v))}</b>"
+                        for k, v in r.swept.items()) or f"<b>{html.escape(r.name)}</b>"
+        head.append(f"<th title='{html.escape(r.name)}'>{cells}</th>")
+    rows = ["".join(head) + "</tr>"]
+    status = ["<tr><td>status</td>"]
+    for r in records:
+        cls = "" if r.status == "ok" else " class='failed'"
+        status.append(f"<td{cls} title='{html.escape(r.message)}'>{html.escape(r.status)}</td>")
+    rows.append("".join(status) + "</tr>")
+    for m in names:
+        better = next((r.better[m] for r in records if m in r.better), "lower")
+        vals = [_numeric(r.metrics.get(m)) for r in records]
+        best = best_columns(vals, better)
+        hint = {"lower": "↓", "higher": "↑", "none": ""}.get(better, f"→{better}")
+        cells = [f"<tr><td>{html.escape(m)} {html.escape(str(hint))}</td>"]
+        for i, v in enumerate(vals):
+            cls = " class='best'" if i in best else ""
+            cells.append(f"<td{cls}>{'–' if v is None else f'{v:.4g}'}</td>")
+        rows.append("".join(cells) + "</tr>")
+    return "".join(rows) + "</table>"
+
+
+def _track(r: RunRecord, key: str) -> dict[str, np.ndarray] | None:
+    rel = r.outputs.get(key)
+    if not rel or not (r.run_dir / rel).exists():
+        return None
+    return read_track(r.run_dir / rel)
+
+
+def overlay_figure(records: list[RunRecord], dataset: str):
+    """Plan view of all configurations' estimates over the first available reference."""
+    fig, ax = plt.subplots(figsize=(7.5, 6))
+    ref_drawn = False
+    for i, r in enumerate(records):
+        est = _track(r, "track_estimate")
+        if est is None:
+            continue
+        if not ref_drawn:
+            ref = _track(r, "track_reference")
+            if ref is not None:
+                ax.plot(ref["x_m"], ref["y_m"], "k-", lw=2.5, label="reference")
+                ref_drawn = True
+        ax.plot(est["x_m"], est["y_m"], "-", color=COLORS[i % len(COLORS)], lw=1.2,
+                label=r.label)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{dataset}: all configurations (plan view)")
+    ax.grid(alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def run_figure(r: RunRecord):
+    """Plan view and position error along the run, when its tracks exist."""
+    est, ref = _track(r, "track_estimate"), _track(r, "track_reference")
+    if est is None:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    if ref is not None:
+        axes[0].plot(ref["x_m"], ref["y_m"], "k-", lw=2, label="reference")
+    axes[0].plot(est["x_m"], est["y_m"], "-", color=COLORS[0], label="estimate")
+    axes[0].set_aspect("equal", adjustable="datalim")
+    axes[0].set(xlabel="x [m]", ylabel="y [m]", title="plan view")
+    axes[0].legend(fontsize=8)
+    if ref is not None and len(ref["x_m"]) == len(est["x_m"]):
+        e = np.hypot(est["x_m"] - ref["x_m"], est["y_m"] - ref["y_m"])
+        axes[1].plot(e, color=COLORS[1])
+        axes[1].set(xlabel="sample", ylabel="horizontal error [m]", title="position error")
+    else:
+        axes[1].axis("off")
+    for a in axes:
+        a.grid(alpha=0.3)
+    fig.suptitle(r.name, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _png(fig) -> bytes:
+    png = h.figure_to_png(fig, dpi=90)
+    plt.close(fig)
+    return png
+
+
+def _run_pngs(r: RunRecord) -> list[Path]:
+    figs = r.outputs.get("figures")
+    paths = [r.run_dir / f for f in figs] if isinstance(figs, list) else sorted(
+        r.run_dir.rglob("*.png"))
+    return [p for p in paths if p.is_file()][:MAX_RUN_FIGURES]
+
+
+def summary_csv(records: list[RunRecord]) -> str:
+    """One row per run: name, dataset, status, every parameter, every metric, the error."""
+    params: list[str] = []
+    for r in records:
+        params += [k for k in r.params if k not in params]
+    metrics = metric_names(records)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["run", "dataset", "status", *params, *metrics, "message"])
+    for r in records:
+        w.writerow([r.name, r.dataset, r.status, *(r.params.get(k, "") for k in params),
+                    *("" if (v := _numeric(r.metrics.get(m))) is None else repr(v)
+                      for m in metrics), r.message])
+    return buf.getvalue()
+
+
+def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
+    """Write report.html, summary.csv (and map_<dataset>.html) into the experiment folder."""
+    root = Path(exp_dir)
+    records = collect(root)
+    by_ds: dict[str, list[RunRecord]] = {}
+    for r in records:
+        by_ds.setdefault(r.dataset, []).append(r)
+    n_ok = sum(r.status == "ok" for r in records)
+    body = [f"<style>{EXTRA_STYLE}</style>",
+            f"<p>{len(records)} runs, {n_ok} finished, {len(records) - n_ok} failed or "
+            f"unfinished; folder <code>{html.escape(str(root.resolve()))}</code>. "
+            "Best value per row in green (arrow: lower/higher is better, or target).</p>"]
+    for ds, recs in by_ds.items():
+        body.append(f"<h2 id='ds-{html.escape(ds)}'>Dataset {html.escape(ds)}</h2>")
+        body.append(comparison_table(recs))
+        for r in recs:
+            if r.status != "ok":
+                body.append(f"<div class='warn'>{html.escape(r.name)}: "
+                            f"{html.escape(r.message)}</div>")
+        if any(_track(r, "track_estimate") is not None for r in recs):
+            body.append("<h3>Trajectories of all configurations</h3>")
+            body.append(h.img_tag(_png(overlay_figure(recs, ds)), f"overlay {ds}"))
+        geo = {r.label: t for r in recs
+               if (t := _track(r, "track_estimate_wgs84")) is not None}
+        if geo:
+            ref = next((t for r in recs if (t := _track(r, "track_reference_wgs84"))
+                        is not None), None)
+            ref_ll = None if ref is None else np.column_stack([ref["lat_deg"], ref["lon_deg"]])
+            est_ll = {k: np.column_stack([t["lat_deg"], t["lon_deg"]]) for k, t in geo.items()}
+            body.append("<h3>Geo-referenced tracks (north up)</h3>")
+            body.append(tracks_svg(ref_ll, est_ll))
+            if with_map:
+                map_name = f"map_{ds}.html"
+                write_map(root / map_name, ref_ll, est_ll, title=f"{ds}: GPS and aligned VO")
+                body.append(f"<p>Web map (tiles from OpenStreetMap when online): "
+                            f"<a href='{html.escape(map_name)}'>{html.escape(map_name)}</a></p>")
+        body.append("<h3>Per-run figures</h3>")
+        for r in recs:
+            imgs = []
+            if r.status == "ok" and (fig := run_figure(r)) is not None:
+                imgs.append(h.img_tag(_png(fig), r.name))
+            imgs += [h.img_tag(p.read_bytes(), p.name) for p in _run_pngs(r)]
+            if imgs:
+                is_open = " open" if len(recs) <= 8 else ""
+                body.append(f"<details{is_open}><summary>{html.escape(r.name)}</summary>"
+                            f"<div class='runfigs'>{''.join(imgs)}</div></details>")
+    atomic_write_text(root / "summary.csv", summary_csv(records))
+    out = root / "report.html"
+    atomic_write_text(out, h.page(f"geovo experiment report: {root.name}", "".join(body)))
+    return out
