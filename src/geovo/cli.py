@@ -37,6 +37,11 @@ def _register() -> None:
 
     app.command("experiment", help=experiment.__doc__)(experiment.main)
     app.command("report", help=report.__doc__)(report.main)
+    from geovo.commands import calibrate, extract, rectify
+
+    app.command("extract", help=extract.__doc__)(extract.main)
+    app.command("calibrate", help=calibrate.__doc__)(calibrate.main)
+    app.command("rectify", help=rectify.__doc__)(rectify.main)
 
 
 _register()

@@ -1,0 +1,140 @@
+"""A stereo calibration and the rectification it implies (OpenCV calib3d).
+
+`StereoCalibration` holds both cameras' intrinsics/distortion, the extrinsics
+R, T (x_right = R x_left + T, in the unit of the board square), the
+`stereoRectify` output R1, R2, P1, P2, Q, and rectifies image pairs with
+`cv2.initUndistortRectifyMap` maps computed once and cached.
+The rectified camera the VO consumes is f = P1[0,0], cx = P1[0,2], cy = P1[1,2],
+baseline = -P2[0,3] / P2[0,0] (same unit as T).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import cv2
+import numpy as np
+
+from geovo.errors import CalibrationError, DataError
+from geovo.types import StereoCamera
+
+
+@dataclass(frozen=True)
+class StereoCalibration:
+    """Intrinsics, extrinsics and rectification of a stereo rig; images are (width, height)."""
+
+    K1: np.ndarray
+    D1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    image_size: tuple[int, int]  # (width_px, height_px) of the raw images
+    R1: np.ndarray
+    R2: np.ndarray
+    P1: np.ndarray
+    P2: np.ndarray
+    Q: np.ndarray
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        shapes = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "R1": (3, 3), "R2": (3, 3),
+                  "P1": (3, 4), "P2": (3, 4), "Q": (4, 4), "T": (3,)}
+        for name, shape in shapes.items():
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.size != int(np.prod(shape)):
+                raise DataError(f"calibration field {name}: expected shape {shape}, got {v.shape}")
+            object.__setattr__(self, name, v.reshape(shape))
+        for name in ("D1", "D2"):
+            v = np.asarray(getattr(self, name), dtype=np.float64).ravel()
+            if v.size not in (4, 5, 8, 12, 14):
+                raise DataError(
+                    f"calibration field {name}: expected 4, 5, 8, 12 or 14 distortion "
+                    f"coefficients, got {v.size}"
+                )
+            object.__setattr__(self, name, v)
+        w, h = (int(x) for x in self.image_size)
+        if w <= 0 or h <= 0:
+            raise DataError(f"calibration field image_size: expected positive, got {w}x{h}")
+        object.__setattr__(self, "image_size", (w, h))
+
+    @property
+    def rectified_baseline(self) -> float:
+        """Signed baseline -P2[0,3]/P2[0,0]; negative when the 'right' camera sits on the left."""
+        return float(-self.P2[0, 3] / self.P2[0, 0])
+
+    @property
+    def camera(self) -> StereoCamera:
+        """The rectified camera; both rectified images keep the raw image size."""
+        b = self.rectified_baseline
+        if abs(self.P2[1, 3]) > abs(self.P2[0, 3]):
+            raise CalibrationError(
+                "calibration rectifies vertically (P2[1,3] dominates): geovo needs a "
+                "horizontal stereo rig"
+            )
+        if b <= 0:
+            raise CalibrationError(
+                f"calibration gives baseline {b:.6g} <= 0: the 'right' camera is left of the "
+                "'left' one; swap the left and right images"
+            )
+        w, h = self.image_size
+        return StereoCamera(
+            f_px=float(self.P1[0, 0]),
+            cx_px=float(self.P1[0, 2]),
+            cy_px=float(self.P1[1, 2]),
+            baseline_m=b,
+            width_px=w,
+            height_px=h,
+        )
+
+    @cached_property
+    def _maps(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        size = self.image_size
+        m1 = cv2.initUndistortRectifyMap(self.K1, self.D1, self.R1, self.P1, size, cv2.CV_16SC2)
+        m2 = cv2.initUndistortRectifyMap(self.K2, self.D2, self.R2, self.P2, size, cv2.CV_16SC2)
+        return m1, m2
+
+    def rectify_pair(
+        self, left: np.ndarray, right: np.ndarray, interpolation: int = cv2.INTER_LINEAR
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Undistort and rectify a raw pair (images must have the calibrated size)."""
+        w, h = self.image_size
+        for side, img in (("left", left), ("right", right)):
+            if img.shape[1] != w or img.shape[0] != h:
+                raise DataError(
+                    f"{side} image is {img.shape[1]}x{img.shape[0]}, the calibration is for "
+                    f"{w}x{h}"
+                )
+        (l1, l2), (r1, r2) = self._maps
+        return (
+            cv2.remap(left, l1, l2, interpolation),
+            cv2.remap(right, r1, r2, interpolation),
+        )
+
+
+def stereo_rectify(
+    K1: np.ndarray,
+    D1: np.ndarray,
+    K2: np.ndarray,
+    D2: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+    image_size: tuple[int, int],
+    alpha: float = 0.0,
+    meta: dict | None = None,
+) -> StereoCalibration:
+    """Run `cv2.stereoRectify` (principal points made equal, CALIB_ZERO_DISPARITY).
+
+    alpha = 0 keeps only valid pixels (no black border, f grows), 1 keeps every
+    source pixel (f shrinks), -1 is OpenCV's default scaling.
+    """
+    K1, K2, R = (np.asarray(a, dtype=np.float64).reshape(3, 3) for a in (K1, K2, R))
+    D1, D2 = (np.asarray(a, dtype=np.float64).ravel() for a in (D1, D2))
+    T = np.asarray(T, dtype=np.float64).reshape(3)
+    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
+        K1, D1, K2, D2, tuple(int(x) for x in image_size), R, T.reshape(3, 1),
+        flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha),
+    )
+    return StereoCalibration(K1, D1, K2, D2, R, T, tuple(image_size), R1, R2, P1, P2, Q,
+                             dict(meta or {}))

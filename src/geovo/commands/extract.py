@@ -1,0 +1,62 @@
+"""Bumblebee2 raw frames -> left/*.png, right/*.png and frame_times.txt (optionally rectified)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import cv2
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import Progress
+
+from geovo.calib.calibfile import read_calibration, write_calibration
+from geovo.errors import DataError
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.io.datasets.bumblebee import read_bumblebee_raw, scan_raw_folder
+
+
+def write_png(path: Path, img: np.ndarray) -> None:
+    """Encode and write a PNG atomically."""
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise DataError(f"{path}: could not encode image")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+def main(
+    raw_dir: Annotated[Path, typer.Argument(help="Folder of Bumblebee2 raw *.pgm frames.")],
+    out: Annotated[Path, typer.Option(help="Output folder (left/, right/, frame_times.txt).")],
+    calib: Annotated[
+        Path | None, typer.Option(help="Calibration file: write rectified images.")
+    ] = None,
+) -> None:
+    calibration = read_calibration(calib) if calib is not None else None
+    if out.resolve() == raw_dir.resolve():
+        raise DataError(f"{out}: output folder must differ from the raw folder")
+    frames, times_s, late = scan_raw_folder(raw_dir)
+    for p in late:
+        print(
+            f"geovo: warning: {p}: stamp earlier than the frame before it in file order; "
+            "frame written in camera-time order",
+            file=sys.stderr,
+        )
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        for k in bar.track(range(len(frames)), description="extracting"):
+            left, right, _ = read_bumblebee_raw(frames[k])
+            if calibration is not None:
+                try:
+                    left, right = calibration.rectify_pair(left, right)
+                except DataError as err:
+                    raise DataError(f"{frames[k]}: {err}") from None
+            write_png(out / "left" / f"{k:06d}.png", left)
+            write_png(out / "right" / f"{k:06d}.png", right)
+    atomic_write_text(out / "frame_times.txt", "".join(f"{t:.9f}\n" for t in times_s))
+    atomic_write_text(out / "frame_sources.txt", "".join(f"{p.name}\n" for p in frames))
+    if calibration is not None:
+        write_calibration(out / "calib.yaml", calibration, images_rectified=True)
+    span = float(times_s[-1]) if len(times_s) else 0.0
+    print(f"wrote {len(frames)} frames ({span:.3f} s) to {out}"
+          + (" (rectified)" if calibration is not None else ""))

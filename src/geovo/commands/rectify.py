@@ -1,0 +1,45 @@
+"""Rectify a folder of left/right image pairs with a calibration file from `geovo calibrate`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import Progress
+
+from geovo.calib.calibfile import read_calibration, write_calibration
+from geovo.calib.calibrate import find_pairs
+from geovo.commands.extract import write_png
+from geovo.errors import DataError
+from geovo.io.atomic import atomic_write_bytes
+from geovo.io.datasets.base import read_gray_pair
+from geovo.io.datasets.plain import TIME_FILES
+
+
+def main(
+    images_dir: Annotated[
+        Path, typer.Argument(help="left/ + right/ folders, or leftNN/rightNN image pairs.")
+    ],
+    calib: Annotated[Path, typer.Option(help="Calibration file written by geovo calibrate.")],
+    out: Annotated[Path, typer.Option(help="Output folder for rectified left/ and right/.")],
+) -> None:
+    calibration = read_calibration(calib)
+    if out.resolve() == images_dir.resolve():
+        raise DataError(f"{out}: output folder must differ from the input folder")
+    pairs = find_pairs(images_dir)
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        for pair in bar.track(pairs, description="rectifying"):
+            left, right = read_gray_pair(pair.left, pair.right)
+            try:
+                rl, rr = calibration.rectify_pair(left, right)
+            except DataError as err:
+                raise DataError(f"{pair.left}: {err}") from None
+            write_png(out / "left" / f"{pair.left.stem}.png", rl)
+            write_png(out / "right" / f"{pair.right.stem}.png", rr)
+    for name in TIME_FILES:
+        if (images_dir / name).is_file():
+            atomic_write_bytes(out / name, (images_dir / name).read_bytes())
+    write_calibration(out / "calib.yaml", calibration, images_rectified=True)
+    print(f"wrote {len(pairs)} rectified pairs to {out}")
