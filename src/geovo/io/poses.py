@@ -144,7 +144,7 @@ def read_number_table(
     return values, line_no
 
 
-def _check_increasing(path: Path, t_s: np.ndarray, line_no: np.ndarray, what: str) -> None:
+def check_strictly_increasing(path: Path, t_s: np.ndarray, line_no: np.ndarray, what: str) -> None:
     bad = np.nonzero(np.diff(t_s) <= 0)[0]
     if bad.size:
         i = int(bad[0])
@@ -253,7 +253,7 @@ def read_tum_trajectory(path: str | os.PathLike) -> TumTrajectory:
     p = Path(path)
     values, line_no = read_number_table(p, TUM_COLUMNS, "TUM: t tx ty tz qx qy qz qw")
     t_s = values[:, 0].copy()
-    _check_increasing(p, t_s, line_no, "TUM timestamp")
+    check_strictly_increasing(p, t_s, line_no, "TUM timestamp")
     quat_xyzw = values[:, 4:8].copy()
     zero = np.einsum("ij,ij->i", quat_xyzw, quat_xyzw) < _EPS_QUAT
     if zero.any():
