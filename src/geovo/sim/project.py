@@ -70,9 +70,18 @@ def occluded(points_h: np.ndarray, origin_m: np.ndarray, facades: Facades) -> np
 
 
 def observe(
-    street: Street, pose_wc: np.ndarray, cam: StereoCamera, min_distance_m: float
+    street: Street,
+    pose_wc: np.ndarray,
+    cam: StereoCamera,
+    min_distance_m: float,
+    unoccluded: np.ndarray | None = None,
 ) -> Observation:
-    """Project every street point into the stereo pair at camera-to-world pose `pose_wc`."""
+    """Project every street point into the stereo pair at camera-to-world pose `pose_wc`.
+
+    `unoccluded` (N,) may carry a previous `occluded` result for this pose (it
+    does not depend on the baseline; the baseline study reuses it). Occlusion is
+    tested from the left camera centre: the baseline is far below facade distances.
+    """
     r_cw = pose_wc[:3, :3].T
     o = pose_wc[:3, 3]
     p = street.points_h
@@ -92,12 +101,36 @@ def observe(
         & (ur >= 0) & (ur <= cam.width_px - 1)
         & (v >= 0) & (v <= cam.height_px - 1)
     )
-    vis = inside.copy()
-    idx = np.flatnonzero(inside)
-    vis[idx] = ~occluded(p[idx], o, street.facades)
+    if unoccluded is not None:
+        vis = inside & unoccluded
+    else:
+        vis = inside.copy()
+        idx = np.flatnonzero(inside)
+        vis[idx] = ~occluded(p[idx], o, street.facades)
     uvl = np.column_stack([ul, v])
     uvr = np.column_stack([ur, v])
     return Observation(uvl, uvr, vis)
+
+
+def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
+    """(K, N) visibility by occlusion only, per pose, for points in front of the left camera.
+
+    Tested only for points inside a slightly widened left image so that any
+    baseline up to the image width still finds its right-image points tested.
+    """
+    out = np.zeros((poses_wc.shape[0], street.points_h.shape[0]), dtype=bool)
+    p = street.points_h
+    for k, pose in enumerate(poses_wc):
+        r_cw, o = pose[:3, :3].T, pose[:3, 3]
+        xc = (p[:, :3] - o[None, :] * p[:, 3:4]) @ r_cw.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ul = cam.f_px * xc[:, 0] / xc[:, 2] + cam.cx_px
+            v = cam.f_px * xc[:, 1] / xc[:, 2] + cam.cy_px
+        cand = (xc[:, 2] > 0) & (ul >= 0) & (ul <= cam.width_px - 1)
+        cand &= (v >= 0) & (v <= cam.height_px - 1)
+        idx = np.flatnonzero(cand)
+        out[k, idx] = ~occluded(p[idx], o, street.facades)
+    return out
 
 
 def bucket(uv_px: np.ndarray, cell_px: int, per_cell: int, rng: np.random.Generator) -> np.ndarray:
@@ -159,8 +192,11 @@ def iter_matches(
     rng_noise: np.random.Generator,
     rng_track: np.random.Generator,
     min_matches: int = 6,
+    unoccluded: np.ndarray | None = None,
 ) -> Iterator[np.ndarray]:
     """(N, 8) matches for every consecutive key-frame pair of `poses_wc`.
+
+    `unoccluded` (K, N): optional `unoccluded_masks` of these poses (a cache).
 
     Raises DataError naming the key-frame when the camera sees fewer than
     `min_matches` points there (nothing to estimate from).
@@ -169,7 +205,8 @@ def iter_matches(
     tracker = TrackerModel(n, cfg, rng_track)
     prev_obs: np.ndarray | None = None
     for k, pose in enumerate(poses_wc):
-        ob = observe(street, pose, cam, cfg.min_distance_m)
+        mask = None if unoccluded is None else unoccluded[k]
+        ob = observe(street, pose, cam, cfg.min_distance_m, mask)
         if ob.visible.sum() < min_matches:
             raise DataError(
                 f"simulation: key-frame {k}: the camera sees {int(ob.visible.sum())} street "
