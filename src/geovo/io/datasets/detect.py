@@ -20,15 +20,40 @@ def _kitti_odometry(p: Path) -> StereoSequence | None:
     return KittiOdometrySequence(p) if is_kitti_odometry(p) else None
 
 
-# (what is looked for, opener returning None when the layout does not match)
+def _kitti_raw(p: Path) -> StereoSequence | None:
+    from geovo.io.datasets.kitti_raw import KittiRawSequence, is_kitti_raw
+
+    return KittiRawSequence(p) if is_kitti_raw(p) else None
+
+
+def _euroc(p: Path) -> StereoSequence | None:
+    from geovo.io.datasets.euroc import EurocSequence, euroc_root
+
+    return EurocSequence(p) if euroc_root(p) is not None else None
+
+
+def _plain(p: Path) -> StereoSequence | None:
+    from geovo.io.datasets.plain import PlainSequence, is_plain
+
+    return PlainSequence(p) if is_plain(p) else None
+
+
+def _bumblebee(p: Path) -> StereoSequence | None:
+    from geovo.io.datasets.bumblebee import BumblebeeSequence, is_bumblebee_raw
+
+    first = next(iter(sorted(p.glob("*.pgm"))), None)
+    return BumblebeeSequence(p) if first is not None and is_bumblebee_raw(first) else None
+
+
+# (what is looked for, opener returning None when the layout does not match); the
+# first match wins, so more specific layouts come first.
 _LAYOUTS: list[tuple[str, Callable[[Path], StereoSequence | None]]] = [
     ("KITTI odometry (image_0/, image_1/, calib.txt)", _kitti_odometry),
+    ("KITTI raw drive (image_00/data/, image_01/data/)", _kitti_raw),
+    ("EuRoC MAV (mav0/cam0/data.csv, mav0/cam1/data.csv)", _euroc),
+    ("plain folder (left/, right/, frame_times.txt, calib.yaml)", _plain),
+    ("Bumblebee2 raw frames (16-bit *.pgm + calib.yaml)", _bumblebee),
 ]
-
-
-def register_layout(description: str, opener: Callable[[Path], StereoSequence | None]) -> None:
-    """Add a layout to the detection order (used by the readers of this package)."""
-    _LAYOUTS.append((description, opener))
 
 
 def open_sequence(path: str | os.PathLike) -> StereoSequence:
