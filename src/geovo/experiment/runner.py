@@ -173,7 +173,7 @@ def _run_dask(
                 )
                 futures[fut] = r
             for fut in as_completed(futures):
-                r = futures[fut]
+                r = futures.pop(fut)  # dropping the future frees its result on the worker
                 try:
                     status = fut.result()
                 except Exception as err:  # the worker died or the task could not run at all

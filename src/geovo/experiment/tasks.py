@@ -129,9 +129,14 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
     """Run one grid point into out_dir/<name>; never raises for a task failure."""
     run = Run.from_json(run_json)
     run_dir = Path(out_dir) / run.name
+    if _already_finished(run, run_dir):
+        # Dask may execute a task twice (its result was lost with a dying worker): keep it.
+        return {"name": run.name, "status": "ok", "message": ""}
     run_dir.mkdir(parents=True, exist_ok=True)
     for stale in (ERROR, RESULT):
         (run_dir / stale).unlink(missing_ok=True)
+    for tmp in run_dir.glob(".*.tmp"):  # left by a process killed mid-write
+        tmp.unlink(missing_ok=True)
     atomic_write_text(run_dir / RUN, dump_json(run.to_json()))
     started = datetime.now(UTC)
     t0 = time.perf_counter()
@@ -160,6 +165,16 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
     }
     atomic_write_text(run_dir / RESULT, dump_json(result))  # last: its presence = finished
     return {"name": run.name, "status": "ok", "message": ""}
+
+
+def _already_finished(run: Run, run_dir: Path) -> bool:
+    if not (run_dir / RESULT).exists() or not (run_dir / RUN).exists():
+        return False
+    try:
+        old = Run.from_json(json.loads((run_dir / RUN).read_text(encoding="utf-8")))
+    except (ValueError, KeyError):
+        return False
+    return old.identity() == run.identity()
 
 
 def record_error(run: Run, run_dir: Path, err: BaseException, tb: str, elapsed_s: float) -> None:
