@@ -131,14 +131,31 @@ def list_raw_frames(folder: Path) -> list[Path]:
 
 
 def read_stamps(frames: list[Path]) -> np.ndarray:
-    """Stamp words of all frames, reading only the first bytes of each file."""
+    """Stamp words of all frames, reading only the first bytes of each file.
+
+    Also checks every file's size and that all frames share one image size, so a
+    truncated or odd frame fails before anything is extracted.
+    """
     words = np.empty(len(frames), dtype=np.uint64)
+    size: tuple[int, int] | None = None
     for k, p in enumerate(frames):
         with open(p, "rb") as fh:
             head = fh.read(512)
-        _, _, maxval, start = parse_pgm_header(head, p)
+        w, h, maxval, start = parse_pgm_header(head, p)
         if maxval <= 255 or len(head) < start + 4:
             raise DataError(f"{p}: expected a 16-bit raw PGM frame with a cycle-time stamp")
+        n_bytes = p.stat().st_size - start
+        if n_bytes < w * h * 2:
+            raise DataError(
+                f"{p}: truncated raw frame, expected {w * h * 2} pixel bytes for {w}x{h}, "
+                f"found {n_bytes}"
+            )
+        if size is None:
+            size = (w, h)
+        elif (w, h) != size:
+            raise DataError(
+                f"{p}: raw frame is {w}x{h}, expected {size[0]}x{size[1]} like {frames[0].name}"
+            )
         b0, b1, b2, b3 = head[start : start + 4]
         words[k] = (b1 << 24) | (b0 << 16) | (b3 << 8) | b2
     return words
