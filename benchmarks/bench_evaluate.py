@@ -1,0 +1,86 @@
+"""Speed of the evaluation maths at scale: 1,000,000 VO poses (25/3 Hz) vs 100,000 GPS fixes.
+
+Times geovo.sync.estimate_offset, geovo.align.align and geovo.metrics.interval_metrics
+separately and together and prints seconds and the ratio to the 5 s target of
+`geovo evaluate` (which also reads files and draws figures). Not a test: it asserts nothing
+about time. Run: .venv/bin/python benchmarks/bench_evaluate.py
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from geovo.align import align
+from geovo.config import AlignConfig, SyncConfig
+from geovo.metrics import interval_metrics
+from geovo.sync import estimate_offset, interpolate_positions
+
+TARGET_S = 5.0
+N_VO = 1_000_000
+N_GPS = 100_000
+TRUE_OFFSET_S = 1234.567
+
+
+def _smooth_noise(rng: np.random.Generator, n: int, width: int) -> np.ndarray:
+    """Unit-variance Gaussian-smoothed white noise (correlation ~width samples)."""
+    x = gaussian_filter1d(rng.normal(size=n), width)
+    return x / np.std(x)
+
+
+def synthetic(seed: int = 0):
+    """Smooth drive with speed changes and turns; VO frame jitter; noisy 1 Hz GPS with dropouts."""
+    rng = np.random.default_rng(seed)
+    dt_vo = 3.0 / 25.0
+    vo_t = np.cumsum(np.full(N_VO, dt_vo) + rng.normal(0.0, 0.002, N_VO))
+    vo_t -= vo_t[0]
+    t_end = max(vo_t[-1] + TRUE_OFFSET_S, N_GPS) + 10.0
+    tf = np.arange(-10.0, t_end, 0.05)
+    # smoothed white noise: not periodic, so J(tau) has one clear minimum
+    speed = 12 + 6 * _smooth_noise(rng, tf.size, 100)
+    yaw = np.cumsum(0.2 * _smooth_noise(rng, tf.size, 200)) * 0.05
+    x = np.cumsum(speed * np.cos(yaw)) * 0.05
+    y = np.cumsum(speed * np.sin(yaw)) * 0.05
+    world = np.stack([x, y, np.zeros_like(x)], axis=1)
+
+    def at(t):
+        return interpolate_positions(t, tf, world)[0]
+
+    gps_t = np.delete(np.arange(N_GPS + 20, dtype=float), rng.choice(N_GPS, 20, replace=False))
+    gps_p = at(gps_t) + rng.normal(0.0, 0.5, (gps_t.size, 3))
+    # camera frame: x right, y down, z forward; world east/north/up, so use the inverse map
+    level = at(vo_t + TRUE_OFFSET_S)
+    vo_p = np.stack([level[:, 0], -level[:, 2], level[:, 1]], axis=1) - level[0]
+    return vo_t, vo_p, gps_t, gps_p
+
+
+def main() -> None:
+    t0 = time.perf_counter()
+    vo_t, vo_p, gps_t, gps_p = synthetic()
+    print(f"synthetic data: {vo_t.size} VO poses, {gps_t.size} GPS fixes "
+          f"({time.perf_counter() - t0:.2f} s to build, not counted)")
+
+    t1 = time.perf_counter()
+    res = estimate_offset(vo_t, vo_p, gps_t, gps_p, SyncConfig())
+    t2 = time.perf_counter()
+    vo_at_gps, inside = interpolate_positions(gps_t - res.offset_s, vo_t, vo_p)
+    al = align("first-n", vo_at_gps[inside], gps_p[inside], AlignConfig())
+    t3 = time.perf_counter()
+    im = interval_metrics(gps_p[inside], al.apply(vo_at_gps[inside]))
+    summary = im.summary()
+    t4 = time.perf_counter()
+
+    total = t4 - t1
+    print(f"offset: {res.offset_s:.4f} s (true {TRUE_OFFSET_S}), {res.curve_offset_s.size} grid "
+          f"offsets at {res.step_s * 1000:.1f} ms, {res.n_intervals} intervals")
+    print(f"MSE trans {summary['mse_trans_m2']:.3f} m^2, MAE rot {summary['mae_rot_deg']:.3f} deg")
+    for name, sec in (("estimate_offset", t2 - t1), ("interpolate+align", t3 - t2),
+                      ("interval_metrics", t4 - t3), ("total", total)):
+        print(f"{name:>18}: {sec:7.3f} s")
+    print(f"total / {TARGET_S:.0f} s target = {total / TARGET_S:.2f}")
+
+
+if __name__ == "__main__":
+    main()

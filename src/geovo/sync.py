@@ -1,0 +1,536 @@
+"""Time synchronisation of a VO trajectory with a GPS log (METHOD §3).
+
+The unknown is tau, the GPS time of camera frame 0: the VO position at GPS time
+t is ``p_vo(t - tau)``. Travelled distances over GPS intervals do not depend on
+how the two frames are rotated, so tau is found before any spatial alignment by
+minimising the mean squared difference of the per-interval distances,
+``J(tau) = mean_j (||p_vo(g_{j+1} - tau) - p_vo(g_j - tau)|| - ds_gps_j)^2`` over
+the GPS intervals that lie fully inside the shifted VO time span.
+
+How the coarse scan stays fast and exact
+----------------------------------------
+A million VO poses against 100,000 fixes gives a default range of ~10^5 s, i.e.
+~2 million grid offsets of half a frame; a per-offset loop would cost ~10^11
+interpolations. The scan therefore works on a uniform offset grid
+``tau_k = k h`` whose step h divides the median GPS interval (h is the requested
+step rounded down to ``median_gps_dt / integer``). Each GPS time is written as
+``g = n h + r`` (integer n, phase r in [0, h)). For a fixed phase r the VO is
+sampled once at ``m h + r`` for every integer m; the VO position at ``g_j - tau_k``
+is then exactly the sample ``m = n_j - k``, so no approximation is made - the
+samples *are* the linear interpolation sync_cost uses. Intervals with the same
+(start phase, end phase, length in steps) form a group; for a group, the four
+sums ``count``, ``sum d^2``, ``sum a d`` and ``sum a^2`` over overlapping intervals
+are cross-correlations of a GPS-side impulse train with VO-side sequences
+(``a(m)`` = distance between samples m and m + length, validity 0/1), done with
+real FFTs of length ~ (GPS span + VO span) / h and accumulated in the frequency
+domain, so the whole curve costs a few FFTs. GPS logged at whole seconds (the
+normal case) has one phase and one group per distinct gap length. Groups too
+small to pay for an FFT, and phases used by a single interval, are evaluated
+directly (vectorised, same interpolation). The result equals ``sync_cost`` at
+every grid point up to FFT round-off (~1e-12 relative, tested to 1e-9). Irregular
+GPS times (every fix its own phase) fall back to the direct scan, which is exact
+and fine for ordinary logs but slow for 10^5 jittered fixes over a huge range;
+narrow the range (``offset_range_s``) then.
+
+The coarse minimum is refined with a bounded scalar search within one grid step.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft
+from scipy.optimize import minimize_scalar
+
+from geovo.config import SyncConfig
+from geovo.errors import SyncError
+
+# Query times within this distance of the VO span still count as inside: the fast
+# scan and the direct formula compute the same time in two float orders.
+_TIME_TOL_S = 1e-9
+# Below this many (offset x interval) evaluations the plain direct scan is used.
+_DIRECT_MAX_EVALS = 200_000
+# Chunk size (query points) for vectorised direct evaluation, bounds memory.
+_CHUNK_POINTS = 4_000_000
+# Gaps longer than this multiple of the median GPS interval are reported.
+_GAP_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class SyncResult:
+    """Outcome of the offset search; the curve is what the J(tau) figure shows."""
+
+    offset_s: float
+    cost_m2: float
+    n_intervals: int
+    curve_offset_s: np.ndarray
+    curve_cost_m2: np.ndarray  # NaN where fewer than min_intervals overlap
+    range_s: tuple[float, float]
+    step_s: float
+    warnings: list[str] = field(default_factory=list)
+    gaps: list[tuple[float, float]] = field(default_factory=list)  # (t_start_s, duration_s)
+
+
+# --------------------------------------------------------------------------- basics
+
+
+def _interp(
+    t_query_s: np.ndarray, t_s: np.ndarray, positions_m: np.ndarray, tol_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation, NaN outside [t0 - tol, tN + tol].
+
+    np.interp per axis (a binary search per query, like searchsorted, so
+    O((N + Q) log N)) is ~4x faster than gathering rows with searchsorted indices.
+    """
+    tq = np.asarray(t_query_s, dtype=np.float64)
+    inside = (tq >= t_s[0] - tol_s) & (tq <= t_s[-1] + tol_s)
+    flat = tq.ravel()
+    out = np.empty(flat.shape + (3,))
+    for axis in range(3):
+        out[:, axis] = np.interp(flat, t_s, positions_m[:, axis])
+    out = out.reshape(tq.shape + (3,))
+    out[~inside] = np.nan
+    return out, inside
+
+
+def interpolate_positions(
+    t_query_s: np.ndarray, t_s: np.ndarray, positions_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (Q,3) linearly interpolated at t_query_s and an inside mask (Q,).
+
+    O((N + Q) log N) via searchsorted; NaN rows outside [t_s[0], t_s[-1]].
+    """
+    t_s = np.asarray(t_s, dtype=np.float64)
+    p = np.asarray(positions_m, dtype=np.float64)
+    if t_s.shape[0] < 2:
+        raise SyncError(f"need at least 2 timed positions to interpolate, got {t_s.shape[0]}")
+    return _interp(t_query_s, t_s, p, 0.0)
+
+
+def increments(p: np.ndarray) -> np.ndarray:
+    """Displacements between consecutive positions, (K-1, 3)."""
+    return np.diff(np.asarray(p, dtype=np.float64), axis=0)
+
+
+def step_lengths_m(p: np.ndarray) -> np.ndarray:
+    """Travelled distance per interval, ||Δp||, (K-1,)."""
+    return np.linalg.norm(increments(p), axis=1)
+
+
+def turn_angles_deg(p: np.ndarray) -> np.ndarray:
+    """Angle between Δp(t) and Δp(t+1) in degrees, (K-2,); NaN if a step has zero length."""
+    d = increments(p)
+    a, b = d[:-1], d[1:]
+    na = np.linalg.norm(a, axis=1)
+    nb = np.linalg.norm(b, axis=1)
+    denom = na * nb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.einsum("ij,ij->i", a, b) / denom
+    ang = np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    ang[denom == 0] = np.nan
+    return ang
+
+
+def _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m):
+    vo_t = np.asarray(vo_t_s, dtype=np.float64)
+    vo_p = np.asarray(vo_p_m, dtype=np.float64)
+    g_t = np.asarray(gps_t_s, dtype=np.float64)
+    g_p = np.asarray(gps_p_m, dtype=np.float64)
+    if vo_t.ndim != 1 or vo_p.shape != (vo_t.shape[0], 3):
+        raise SyncError(
+            f"VO times (N,) and positions (N,3) expected, got {vo_t.shape}, {vo_p.shape}"
+        )
+    if g_t.ndim != 1 or g_p.shape != (g_t.shape[0], 3):
+        raise SyncError(
+            f"GPS times (M,) and positions (M,3) expected, got {g_t.shape}, {g_p.shape}"
+        )
+    if vo_t.shape[0] < 2:
+        raise SyncError(f"VO has {vo_t.shape[0]} poses; at least 2 are needed to synchronise")
+    if g_t.shape[0] < 2:
+        raise SyncError(f"GPS has {g_t.shape[0]} fixes; at least 2 are needed to synchronise")
+    for name, t in (("VO", vo_t), ("GPS", g_t)):
+        if not np.all(np.isfinite(t)):
+            i = int(np.argmin(np.isfinite(t)))
+            raise SyncError(f"{name} times contain NaN/inf at index {i}")
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            i = int(bad[0])
+            raise SyncError(
+                f"{name} times must be strictly increasing; index {i + 1} has {t[i + 1]!r} "
+                f"after {t[i]!r}"
+            )
+    for name, p in (("VO", vo_p), ("GPS", g_p)):
+        if not np.all(np.isfinite(p)):
+            row = int(np.flatnonzero(~np.all(np.isfinite(p), axis=1))[0])
+            raise SyncError(f"{name} positions contain NaN/inf at index {row}")
+    return vo_t, vo_p, g_t, g_p
+
+
+# ------------------------------------------------------------------------ cost
+
+
+def _direct_costs(
+    offsets_s: np.ndarray,
+    vo_t: np.ndarray,
+    vo_p: np.ndarray,
+    g_start: np.ndarray,
+    g_end: np.ndarray,
+    d_gps: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of squared residuals and count per offset, by direct interpolation."""
+    offsets_s = np.asarray(offsets_s, dtype=np.float64)
+    sq = np.zeros(offsets_s.shape[0])
+    cnt = np.zeros(offsets_s.shape[0], dtype=np.int64)
+    n_int = g_start.shape[0]
+    if n_int == 0:
+        return sq, cnt
+    per = max(1, _CHUNK_POINTS // n_int)
+    for lo in range(0, offsets_s.shape[0], per):
+        tau = offsets_s[lo : lo + per, None]
+        ps, ins = _interp(g_start[None, :] - tau, vo_t, vo_p, _TIME_TOL_S)
+        pe, ine = _interp(g_end[None, :] - tau, vo_t, vo_p, _TIME_TOL_S)
+        ok = ins & ine
+        a = np.linalg.norm(pe - ps, axis=-1)
+        r2 = np.where(ok, (a - d_gps[None, :]) ** 2, 0.0)
+        sq[lo : lo + per] = r2.sum(axis=1)
+        cnt[lo : lo + per] = ok.sum(axis=1)
+    return sq, cnt
+
+
+def sync_cost(
+    offset_s: float,
+    vo_t_s: np.ndarray,
+    vo_p_m: np.ndarray,
+    gps_t_s: np.ndarray,
+    gps_p_m: np.ndarray,
+) -> tuple[float, int]:
+    """J(tau) [m^2] and the number of GPS intervals fully inside the shifted VO span.
+
+    Mean over those intervals of (Δs_vo' - Δs_gps)^2 with p_vo'(t) = p_vo(t - tau);
+    NaN when no interval overlaps.
+    """
+    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    d = step_lengths_m(g_p)
+    sq, cnt = _direct_costs(np.array([float(offset_s)]), vo_t, vo_p, g_t[:-1], g_t[1:], d)
+    n = int(cnt[0])
+    return (float(sq[0] / n) if n else float("nan")), n
+
+
+# ------------------------------------------------------------------ fast scan
+
+
+def _grid_step(h_target_s: float, gps_t: np.ndarray) -> float:
+    """Largest step <= h_target that divides the median GPS interval a whole number of times."""
+    med = float(np.median(np.diff(gps_t)))
+    return med / max(1, int(np.ceil(med / h_target_s - 1e-9)))
+
+
+def _fast_costs(
+    k_lo: int,
+    n_k: int,
+    h: float,
+    vo_t: np.ndarray,
+    vo_p: np.ndarray,
+    g_t: np.ndarray,
+    d_gps: np.ndarray,
+    force: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(sum of squared residuals, count) at tau_k = (k_lo + k) h, k = 0..n_k-1; exact.
+
+    ``force`` = "fft" puts every interval through the FFT path, "direct" none (tests).
+    """
+    offsets = (k_lo + np.arange(n_k)) * h
+    n_int = d_gps.shape[0]
+    if force == "direct" or (force is None and n_k * n_int <= _DIRECT_MAX_EVALS):
+        return _direct_costs(offsets, vo_t, vo_p, g_t[:-1], g_t[1:], d_gps)
+
+    # g = n h + r with phase r in about [0, h); keys group equal phases to 0.1 ns.
+    n_idx = np.floor(g_t / h + 1e-7).astype(np.int64)
+    r = g_t - n_idx * h
+    r_key = np.round(r * 1e10).astype(np.int64)
+    s_key, e_key = r_key[:-1], r_key[1:]
+    dn = n_idx[1:] - n_idx[:-1]
+
+    phase_keys, phase_counts = np.unique(np.concatenate([s_key, e_key]), return_counts=True)
+    gridded = phase_keys[phase_counts >= (2 if force is None else 1)]
+    on_grid = np.isin(s_key, gridded) & np.isin(e_key, gridded)
+
+    sq = np.zeros(n_k)
+    cnt = np.zeros(n_k, dtype=np.int64)
+
+    off_grid = np.flatnonzero(~on_grid)
+    if off_grid.size:
+        s2, c2 = _direct_costs(
+            offsets, vo_t, vo_p, g_t[:-1][off_grid], g_t[1:][off_grid], d_gps[off_grid]
+        )
+        sq += s2
+        cnt += c2
+    on = np.flatnonzero(on_grid)
+    if on.size == 0:
+        return sq, cnt
+
+    # VO samples m h + r for m in [m_lo, m_lo + n_m): covers the VO span for every phase.
+    m_lo = int(np.floor(vo_t[0] / h)) - 2
+    n_m = int(np.ceil(vo_t[-1] / h)) + 2 - m_lo + 1
+    m_times = (m_lo + np.arange(n_m)) * h
+    # One representative phase per key (members differ by < 0.1 ns).
+    all_keys = np.concatenate([s_key[on], e_key[on]])
+    all_r = np.concatenate([r[:-1][on], r[1:][on]])
+    uk, first = np.unique(all_keys, return_index=True)
+    samples = {
+        int(k): _interp(m_times + all_r[i], vo_t, vo_p, _TIME_TOL_S)
+        for k, i in zip(uk, first, strict=True)
+    }
+
+    # Polyphase layout: start indices of a group share n mod P (P steps per median
+    # GPS interval), so the GPS side is a train at the coarse index u = n // P and the
+    # VO side splits into P sub-sequences Y_sigma[w] = Y[P w + sigma]; each lag k maps to
+    # one (sigma, coarse lag). This shrinks the FFTs by P versus the fine grid.
+    p_steps = max(1, int(round(float(np.median(np.diff(g_t))) / h)))
+    n_w = -(-n_m // p_steps)
+    starts = n_idx[:-1]
+    resid = np.mod(starts, p_steps)
+    u_abs = (starts - resid) // p_steps
+    u0 = int(u_abs[on].min())
+    n_x = int(u_abs[on].max()) - u0 + 1
+    n_fft = scipy.fft.next_fast_len(n_x + n_w - 1, real=True)
+
+    quads = np.stack([s_key[on], e_key[on], dn[on], resid[on]], axis=1)
+    uniq, inverse = np.unique(quads, axis=0, return_inverse=True)
+    order = np.argsort(inverse.ravel(), kind="stable")
+    bounds = np.searchsorted(inverse.ravel()[order], np.arange(uniq.shape[0] + 1))
+    groups = {
+        tuple(int(v) for v in u): on[order[bounds[g] : bounds[g + 1]]]
+        for g, u in enumerate(uniq)
+    }
+
+    # Measured: one FFT group ~ 5 n_fft P log2(n_fft) element-ops, a direct member ~ n_k.
+    fft_cost = 1.0 * n_fft * p_steps * np.log2(n_fft)
+    ks = np.arange(n_k)
+    spec_cnt: dict[int, np.ndarray] = {}
+    spec_sq: dict[int, np.ndarray] = {}
+    workers = os.cpu_count() or 1
+    for (sk, ek, step, c), members in groups.items():
+        ps, ins = samples[sk]
+        pe, ine = samples[ek]
+        a = np.zeros(n_w * p_steps)
+        valid = np.zeros(n_w * p_steps)
+        if step < n_m:
+            ok = ins[: n_m - step] & ine[step:]
+            a_part = np.linalg.norm(pe[step:] - ps[: n_m - step], axis=1)
+            a[: n_m - step] = np.where(ok, a_part, 0.0)
+            valid[: n_m - step] = ok
+        use_fft = force == "fft" or (force is None and members.size * n_k > fft_cost)
+        if not use_fft:
+            for j in members:
+                # Y index n_j - (k_lo + k) - m_lo falls by one per k: a reversed slice.
+                base = int(n_idx[j]) - m_lo - k_lo
+                k_a, k_b = max(0, base - n_m + 1), min(n_k, base + 1)
+                if k_b <= k_a:
+                    continue
+                sl = slice(base - k_b + 1, base - k_a + 1)
+                v = valid[sl][::-1]
+                sq[k_a:k_b] += v * (a[sl][::-1] - d_gps[j]) ** 2
+                cnt[k_a:k_b] += v.astype(np.int64)
+            continue
+        xi = u_abs[members] - u0
+        x_imp = np.bincount(xi, minlength=n_x).astype(np.float64)
+        x_d = np.bincount(xi, weights=d_gps[members], minlength=n_x)
+        x_d2 = np.bincount(xi, weights=d_gps[members] ** 2, minlength=n_x)
+        fx = scipy.fft.rfft(np.stack([x_imp, x_d, x_d2]), n_fft, axis=1, workers=workers)
+        y = np.stack([valid, a, a * a]).reshape(3, n_w, p_steps)
+        fy = np.conj(scipy.fft.rfft(y, n_fft, axis=1, workers=workers))
+        f_cnt = fx[0][:, None] * fy[0]
+        f_sq = fx[2][:, None] * fy[0] - 2.0 * fx[1][:, None] * fy[1] + fx[0][:, None] * fy[2]
+        spec_cnt[c] = spec_cnt[c] + f_cnt if c in spec_cnt else f_cnt
+        spec_sq[c] = spec_sq[c] + f_sq if c in spec_sq else f_sq
+
+    for c in spec_cnt:
+        # Fine Y index of lag k: n - (k_lo + k) - m_lo with n = c + P u; split into
+        # P w + sigma to find the sub-sequence sigma and the coarse lag u - w.
+        dk = ks + k_lo + m_lo - c
+        sigma = np.mod(-dk, p_steps)
+        lag = (dk + sigma) // p_steps - u0
+        rows = np.mod(lag, n_fft)
+        out_c = scipy.fft.irfft(spec_cnt[c], n_fft, axis=0, workers=workers)[rows, sigma]
+        out_s = scipy.fft.irfft(spec_sq[c], n_fft, axis=0, workers=workers)[rows, sigma]
+        cc = np.rint(out_c).astype(np.int64)
+        sq += np.where(cc > 0, np.maximum(out_s, 0.0), 0.0)
+        cnt += cc
+    return sq, cnt
+
+
+# -------------------------------------------------------------------- search
+
+
+def _default_range(vo_t, g_t, fraction) -> tuple[tuple[float, float], list[str]]:
+    """Offsets keeping at least `fraction` of the shorter span overlapping (METHOD §3)."""
+    warnings = []
+    d_vo = vo_t[-1] - vo_t[0]
+    d_gps = g_t[-1] - g_t[0]
+    need = fraction * d_vo
+    if need > d_gps:
+        warnings.append(
+            f"sync: too little overlap possible: the GPS log spans {d_gps:.1f} s, less than "
+            f"{fraction:.0%} of the VO span {d_vo:.1f} s; searching offsets that overlap "
+            f"{fraction:.0%} of the GPS span instead"
+        )
+        need = fraction * d_gps
+    return (float(g_t[0] + need - vo_t[-1]), float(g_t[-1] - need - vo_t[0])), warnings
+
+
+def _gaps(g_t: np.ndarray) -> list[tuple[float, float]]:
+    dt = np.diff(g_t)
+    med = float(np.median(dt))
+    idx = np.flatnonzero(dt > _GAP_FACTOR * med)
+    return [(float(g_t[i]), float(dt[i])) for i in idx]
+
+
+def _other_minima(curve: np.ndarray, best: int, ratio: float, merge_n: int) -> list[int]:
+    """Indices of the lowest point of every region with J < ratio*best apart from best's.
+
+    Regions closer than merge_n grid steps are one basin (noise wiggles near the
+    threshold must not count as a separate minimum).
+    """
+    level = ratio * curve[best]
+    low = np.isfinite(curve) & (curve < level)
+    idx = np.flatnonzero(low)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > merge_n)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks + 1, [idx.size]])
+    out = []
+    for s, e in zip(starts, ends, strict=True):
+        region = idx[s:e]
+        if region[0] <= best <= region[-1]:
+            continue
+        out.append(int(region[np.argmin(curve[region])]))
+    return out
+
+
+def _overlap_fraction(offset_s, vo_t, g_t) -> float:
+    lo = max(vo_t[0] + offset_s, g_t[0])
+    hi = min(vo_t[-1] + offset_s, g_t[-1])
+    return max(0.0, hi - lo) / (vo_t[-1] - vo_t[0])
+
+
+def scan_curve(
+    range_s: tuple[float, float],
+    step_s: float,
+    vo_t_s: np.ndarray,
+    vo_p_m: np.ndarray,
+    gps_t_s: np.ndarray,
+    gps_p_m: np.ndarray,
+    min_intervals: int = 1,
+    force: str | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """J on the grid k*h covering range_s: (offsets_s, cost_m2, n_intervals, h).
+
+    h is step_s rounded down to divide the median GPS interval. Cost is NaN where
+    fewer than min_intervals intervals overlap.
+    """
+    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    h = _grid_step(step_s, g_t)
+    k_lo = int(np.floor(range_s[0] / h))
+    k_hi = int(np.ceil(range_s[1] / h))
+    n_k = k_hi - k_lo + 1
+    sq, cnt = _fast_costs(k_lo, n_k, h, vo_t, vo_p, g_t, step_lengths_m(g_p), force)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cost = np.where(cnt >= max(1, min_intervals), sq / np.maximum(cnt, 1), np.nan)
+    return (k_lo + np.arange(n_k)) * h, cost, cnt, h
+
+
+def estimate_offset(
+    vo_t_s: np.ndarray,
+    vo_p_m: np.ndarray,
+    gps_t_s: np.ndarray,
+    gps_p_m: np.ndarray,
+    cfg: SyncConfig | None = None,
+) -> SyncResult:
+    """Find tau (GPS time of VO time 0) minimising J; coarse exact scan + bounded refinement."""
+    cfg = cfg or SyncConfig()
+    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    warnings: list[str] = []
+    gaps = _gaps(g_t)
+    if gaps:
+        longest = max(gaps, key=lambda g: g[1])
+        warnings.append(
+            f"gps: {len(gaps)} gap(s) longer than {_GAP_FACTOR}x the median fix interval "
+            f"(longest {longest[1]:.1f} s at t={longest[0]:.1f} s); each gap is one interval"
+        )
+    step_target = cfg.coarse_step_s or 0.5 * float(np.median(np.diff(vo_t)))
+
+    if cfg.offset_s is not None:
+        tau = float(cfg.offset_s)
+        cost, n = sync_cost(tau, vo_t, vo_p, g_t, g_p)
+        if n < cfg.min_intervals:
+            raise SyncError(
+                f"offset {tau} s leaves {n} GPS intervals inside the VO span; "
+                f"at least {cfg.min_intervals} are needed"
+            )
+        rng = (tau - 5.0, tau + 5.0)
+        off, curve, _, h = scan_curve(rng, step_target, vo_t, vo_p, g_t, g_p, cfg.min_intervals)
+        frac = _overlap_fraction(tau, vo_t, g_t)
+        if frac < cfg.min_overlap_fraction:
+            warnings.append(
+                f"sync: too little overlap: at offset {tau:.3f} s only {frac:.0%} of the VO "
+                f"span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
+            )
+        return SyncResult(tau, cost, n, off, curve, rng, h, warnings, gaps)
+
+    if cfg.offset_range_s is not None:
+        rng = (float(cfg.offset_range_s[0]), float(cfg.offset_range_s[1]))
+    else:
+        rng, w = _default_range(vo_t, g_t, cfg.min_overlap_fraction)
+        warnings += w
+    off, curve, cnt, h = scan_curve(rng, step_target, vo_t, vo_p, g_t, g_p, cfg.min_intervals)
+    finite = np.flatnonzero(np.isfinite(curve))
+    if finite.size == 0:
+        raise SyncError(
+            f"no offset in [{rng[0]:.3f}, {rng[1]:.3f}] s puts at least {cfg.min_intervals} "
+            f"GPS intervals inside the VO time span (VO {vo_t[0]:.3f}..{vo_t[-1]:.3f} s, "
+            f"GPS {g_t[0]:.3f}..{g_t[-1]:.3f} s)"
+        )
+    best = int(finite[np.argmin(curve[finite])])
+
+    d_gps = step_lengths_m(g_p)
+
+    def objective(tau: float) -> float:
+        sq, n = _direct_costs(np.array([tau]), vo_t, vo_p, g_t[:-1], g_t[1:], d_gps)
+        return float(sq[0] / n[0]) if n[0] >= cfg.min_intervals else np.inf
+
+    lo = max(off[best] - h, rng[0])
+    hi = min(off[best] + h, rng[1])
+    tau, cost = float(off[best]), float(curve[best])
+    if hi > lo:
+        res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
+                              options={"xatol": min(1e-4, h * 1e-2)})
+        if np.isfinite(res.fun) and res.fun < cost:
+            tau, cost = float(res.x), float(res.fun)
+    _, n_best = sync_cost(tau, vo_t, vo_p, g_t, g_p)
+
+    if best in (int(finite[0]), int(finite[-1])):
+        warnings.append(
+            f"sync: the minimum of J at offset {tau:.3f} s is on the edge of the search range "
+            f"[{off[finite[0]]:.3f}, {off[finite[-1]]:.3f}] s; the true offset may lie "
+            "outside it: widen the offset range"
+        )
+    merge_n = int(np.ceil(float(np.median(np.diff(g_t))) / h))
+    others = _other_minima(curve, best, cfg.ambiguity_ratio, merge_n)
+    if others:
+        o = min(others, key=lambda i: curve[i])
+        warnings.append(
+            f"sync: ambiguous offset: another minimum at {off[o]:.3f} s has cost "
+            f"{curve[o]:.4g} m^2, less than {cfg.ambiguity_ratio}x the best {cost:.4g} m^2 at "
+            f"{tau:.3f} s; check the J(tau) curve or narrow the offset range"
+        )
+    frac = _overlap_fraction(tau, vo_t, g_t)
+    if frac < cfg.min_overlap_fraction:
+        warnings.append(
+            f"sync: too little overlap: at offset {tau:.3f} s only {frac:.0%} of the VO span "
+            f"is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
+        )
+    return SyncResult(tau, cost, n_best, off, curve, rng, h, warnings, gaps)
