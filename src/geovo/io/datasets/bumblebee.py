@@ -182,6 +182,7 @@ class BumblebeeSequence(StereoSequence):
         self, path: str | os.PathLike, calibration: StereoCalibration | None = None
     ) -> None:
         root = Path(path)
+        self.frames, times_s, self.out_of_order = scan_raw_folder(root)
         if calibration is None:
             calib_path = root / "calib.yaml"
             if not calib_path.is_file():
@@ -191,7 +192,6 @@ class BumblebeeSequence(StereoSequence):
                 )
             calibration = read_calibration(calib_path)
         self.calibration = calibration
-        self.frames, times_s, self.out_of_order = scan_raw_folder(root)
         super().__init__(f"bumblebee/{root.name}", calibration.camera, times_s)
 
     def _load_pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
