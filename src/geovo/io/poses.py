@@ -150,8 +150,9 @@ def check_strictly_increasing(path: Path, t_s: np.ndarray, line_no: np.ndarray, 
         i = int(bad[0])
         kind = "duplicated" if t_s[i + 1] == t_s[i] else "decreasing"
         raise DataError(
-            f"{path}: {kind} {what}: line {int(line_no[i + 1])} has t={t_s[i + 1]!r} s after "
-            f"line {int(line_no[i])} with t={t_s[i]!r} s; times must strictly increase"
+            f"{path}: {kind} {what}: line {int(line_no[i + 1])} has t={float(t_s[i + 1])!r} s "
+            f"after line {int(line_no[i])} with t={float(t_s[i])!r} s; times must strictly "
+            "increase"
         )
 
 
