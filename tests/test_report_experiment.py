@@ -1,0 +1,158 @@
+"""`geovo report`: comparison table, best value per row, summary.csv, map, headless Chromium."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+from html.parser import HTMLParser
+
+import pytest
+
+from geovo.experiment.runner import run_experiment
+from geovo.experiment.spec import load_experiment
+from geovo.report.experiment_report import best_columns, write_report
+
+GRID = """
+    name: rep
+    task: toy
+    datasets: [{name: loop, path: .}]
+    axes:
+      scale_error: [0.0, 0.1, -0.02]
+      fail: ["no", "raise"]
+    fixed: {n_poses: 30}
+"""
+
+
+@pytest.fixture(scope="module")
+def exp_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rep")
+    (tmp / "exp.yaml").write_text(textwrap.dedent(GRID), encoding="utf-8")
+    out = tmp / "out"
+    run_experiment(load_experiment(tmp / "exp.yaml"), out, workers=0)
+    return out
+
+
+class Tables(HTMLParser):
+    """Cells of every <table class='comparison'>: list of rows of (text, class)."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self._cell, self._in = [], None, False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table" and a.get("class") == "comparison":
+            self.tables.append([])
+            self._in = True
+        elif self._in and tag == "tr":
+            self.tables[-1].append([])
+        elif self._in and tag in ("td", "th"):
+            self._cell = [a.get("class") or "", ""]
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell[1] += data
+
+    def handle_endtag(self, tag):
+        if self._in and tag in ("td", "th") and self._cell is not None:
+            self.tables[-1][-1].append((self._cell[1].strip(), self._cell[0]))
+            self._cell = None
+        elif tag == "table":
+            self._in = False
+
+
+def test_best_value_rules():
+    assert best_columns([3.0, 1.0, 2.0], "lower") == {1}
+    assert best_columns([3.0, 1.0, 3.0], "higher") == {0, 2}  # ties all win
+    assert best_columns([0.9, 1.2, 1.05], 1.0) == {2}  # target: closest wins
+    assert best_columns([2.0, None, 1.0], "lower") == {2}  # missing values never win
+    assert best_columns([1.0, 1.0], "lower") == set()  # no difference, nothing to mark
+    assert best_columns([1.0, 2.0], "none") == set()
+
+
+def test_report_table_summary_and_map(exp_dir):
+    html_path = write_report(exp_dir)
+    text = html_path.read_text(encoding="utf-8")
+    # Self-contained: figures inline, nothing fetched from the network by report.html.
+    assert "data:image/png;base64," in text
+    assert not re.search(r"""(src|href)=["']?https?://""", text)
+    p = Tables()
+    p.feed(text)
+    assert len(p.tables) == 1
+    rows = {r[0][0].split()[0]: r[1:] for r in p.tables[0]}
+    header = [c[0] for c in p.tables[0][0][1:]]
+    assert len(header) == 6  # columns = configurations
+    status = [c[0] for c in rows["status"]]
+    assert status.count("ok") == 3 and status.count("error") == 3
+    # ape_rmse_m: scale error 0 retraces the reference, so its column must be the best one.
+    ape = rows["ape_rmse_m"]
+    best = [i for i, (_, cls) in enumerate(ape) if cls == "best"]
+    assert len(best) == 1 and "scale_error=0.0" in header[best[0]]
+    assert "fail=no" in header[best[0]]
+    # scale_ratio has target 1.0: the -0.02 run (0.98) beats 1.1 but 1.0 wins.
+    sr = rows["scale_ratio"]
+    assert [header[i] for i, (_, c) in enumerate(sr) if c == "best"] == [header[best[0]]]
+    with open(exp_dir / "summary.csv", newline="") as fh:
+        summary = list(csv.DictReader(fh))
+    assert len(summary) == 6
+    by_run = {r["run"]: r for r in summary}
+    ok = by_run["loop__scale_error=0.1__fail=no"]
+    result = json.loads((exp_dir / ok["run"] / "result.json").read_text())
+    assert float(ok["ape_rmse_m"]) == result["metrics"]["ape_rmse_m"]
+    assert by_run["loop__scale_error=0.1__fail=raise"]["status"] == "error"
+    assert "toy task asked to fail" in by_run["loop__scale_error=0.1__fail=raise"]["message"]
+    # The map page draws the tracks with Leaflet and also carries the offline SVG.
+    map_html = (exp_dir / "map_loop.html").read_text(encoding="utf-8")
+    assert "L.polyline" in map_html and 'id="offline-tracks"' in map_html
+    assert map_html.count("<polyline") == 4  # GPS + 3 finished configurations
+
+
+def test_report_cli_errors_on_missing_folder(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "geovo", "report", str(tmp_path / "nope")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "not a folder" in r.stderr
+
+
+def chromium() -> str:
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        msg = "chromium not installed (apt-get install chromium)"
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return exe
+
+
+def run_chromium(exe: str, tmp_path, *args: str) -> subprocess.CompletedProcess:
+    profile = tmp_path / f"profile{len(list(tmp_path.glob('profile*')))}"
+    cmd = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+           "--no-first-run", "--disable-background-networking", "--disable-component-update",
+           "--disable-sync", f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0",
+           *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+def test_report_opens_in_headless_chromium(exp_dir, tmp_path):
+    exe = chromium()
+    report = write_report(exp_dir, with_map=False)
+    url = report.resolve().as_uri()
+    shot = tmp_path / "report.png"
+    r = run_chromium(exe, tmp_path, f"--screenshot={shot}", "--window-size=1280,1600", url)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 10_000
+    # Console messages and load failures of the page show up in Chromium's log.
+    bad = [ln for ln in r.stderr.splitlines()
+           if "CONSOLE" in ln or "Uncaught" in ln or "net::ERR" in ln]
+    assert not bad, bad
+    dom = run_chromium(exe, tmp_path, "--dump-dom", url)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    p = Tables()
+    p.feed(dom.stdout)
+    assert len(p.tables) == 1 and len(p.tables[0]) >= 4  # header, status, metrics
+    assert "<img" in dom.stdout and "<svg" in dom.stdout
