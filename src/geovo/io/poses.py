@@ -84,7 +84,8 @@ def _diagnose(
             raise DataError(f"{path}: line {ln}: blank line; expected {ncols} numbers ({what})")
         if len(fields) != ncols:
             raise DataError(
-                f"{path}: line {ln}: expected {ncols} numbers ({what}), found {len(fields)}"
+                f"{path}: line {ln}: expected {ncols} number{'s' * (ncols != 1)} ({what}), "
+                f"found {len(fields)}"
             )
         for j, tok in enumerate(fields):
             try:
