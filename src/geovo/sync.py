@@ -353,10 +353,14 @@ def _fast_costs(
         dk = ks + k_lo + m_lo - c
         sigma = np.mod(-dk, p_steps)
         lag = (dk + sigma) // p_steps - u0
+        # Lags outside [-(n_w - 1), n_x - 1] have no overlapping terms; without this
+        # mask they would alias (mod n_fft) onto real lags.
+        real = (lag > -n_w) & (lag < n_x)
         rows = np.mod(lag, n_fft)
         out_c = scipy.fft.irfft(spec_cnt[c], n_fft, axis=0, workers=workers)[rows, sigma]
         out_s = scipy.fft.irfft(spec_sq[c], n_fft, axis=0, workers=workers)[rows, sigma]
-        cc = np.rint(out_c).astype(np.int64)
+        cc = np.where(real, np.rint(out_c), 0).astype(np.int64)
+        out_s = np.where(real, out_s, 0.0)
         sq += np.where(cc > 0, np.maximum(out_s, 0.0), 0.0)
         cnt += cc
     return sq, cnt
