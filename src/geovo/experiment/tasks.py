@@ -49,6 +49,14 @@ class TaskKind:
     params_model: type[BaseModel]
     run: Callable[[Run, Path], dict[str, Any]]
     prepare: Callable[[DatasetSpec, Path], DatasetSpec] | None = None
+    # Maps the user's flat parameter names (short aliases allowed) to dotted model paths.
+    normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+
+    def params(self, flat: dict[str, Any]) -> BaseModel:
+        """The validated parameter model of one run."""
+        if self.normalise is not None:
+            flat = self.normalise(flat)
+        return self.params_model.model_validate(nest(flat))
 
 
 _KINDS: dict[str, TaskKind] = {}
@@ -60,6 +68,8 @@ def register(kind: TaskKind) -> TaskKind:
 
 
 def get_kind(name: str) -> TaskKind:
+    if name == "vo" and name not in _KINDS:
+        import geovo.experiment.vo_task  # noqa: F401  (registers itself; heavy imports)
     if name not in _KINDS:
         raise ConfigError(f"task: unknown task kind {name!r}, expected one of {sorted(_KINDS)}")
     return _KINDS[name]
@@ -69,7 +79,7 @@ def validate_params(run: Run) -> BaseModel:
     """The run's parameters as the task's model; ConfigError names the run and the field."""
     kind = get_kind(run.task)
     try:
-        return kind.params_model.model_validate(nest(run.params))
+        return kind.params(run.params)
     except (ValidationError, ValueError) as err:
         if isinstance(err, ValidationError):
             e = err.errors()[0]

@@ -1,0 +1,259 @@
+"""The "vo" task kind: run geovo's stereo VO on a dataset, then score it against GPS and/or
+ground truth; synthetic drives are generated once per experiment by `prepare`.
+
+Run parameters are VOConfig fields. Nested fields may be given by their dotted
+path (`estimator.disparity_floor_px`) or, when the leaf name is unique in
+VOConfig, by the leaf alone (`disparity_floor_px`). Metrics are prefixed
+`gps.` (METHOD §3-5, via geovo.report.evaluation_output.evaluate_files) and
+`gt.` (APE/RPE/KITTI segments via geovo.metrics).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel
+
+from geovo.errors import ConfigError, DataError
+from geovo.experiment.grid import Run
+from geovo.experiment.spec import DatasetSpec
+from geovo.experiment.tasks import TaskKind, register, write_track
+
+# Directions of the metrics in the comparison table ("lower" is the default).
+BETTER: dict[str, Any] = {
+    "gps.scale_error_median": 1.0,
+    "gps.align_scale": "none",
+    "gps.align_rotation_deg": "none",
+    "gps.offset_s": "none",
+    "gps.n_intervals": "none",
+    "gps.n_low_speed": "none",
+    "gps.n_gps_fixes": "none",
+    "gps.n_gps_fixes_overlap": "none",
+    "gps.n_poses": "none",
+    "gps.gps_distance_m": "none",
+    "gps.vo_distance_m": "none",
+    "gps.sync_step_s": "none",
+    "gt.n_poses": "none",
+    "gt.distance_m": "none",
+    "vo.n_keyframes": "none",
+    "vo.failed_frames": "lower",
+    "vo.elapsed_s": "none",
+}
+
+
+def _vo_config_model() -> type[BaseModel]:
+    from geovo.vo.config import VOConfig
+
+    return VOConfig
+
+
+@cache
+def _leaf_paths() -> dict[str, str]:
+    """Unique leaf field name -> dotted path in VOConfig (ambiguous leaves are left out)."""
+    paths: dict[str, list[str]] = {}
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, f in model.model_fields.items():
+            ann = f.annotation
+            if isinstance(ann, type) and issubclass(ann, BaseModel):
+                walk(ann, prefix + name + ".")
+            else:
+                paths.setdefault(name, []).append(prefix + name)
+
+    walk(_vo_config_model(), "")
+    return {k: v[0] for k, v in paths.items() if len(v) == 1}
+
+
+def normalise(flat: dict[str, Any]) -> dict[str, Any]:
+    leaves = _leaf_paths()
+    return {(k if "." in k else leaves.get(k, k)): v for k, v in flat.items()}
+
+
+def _gt_frame_plan(positions_cam_m: np.ndarray) -> dict[str, np.ndarray]:
+    """Camera frame (x right, y down, z forward) -> plan view x right, y forward, z up."""
+    p = positions_cam_m
+    return {"x_m": p[:, 0], "y_m": p[:, 2], "z_m": -p[:, 1]}
+
+
+def _flat_numbers(prefix: str, d: dict) -> dict[str, float]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, bool):
+            out[prefix + k] = float(v)
+        elif isinstance(v, int | float) and np.isfinite(v):
+            out[prefix + k] = float(v)
+    return out
+
+
+def _gt_metrics(run_dir: Path, gt_path: str, poses_path: Path, frame_step: int,
+                eval_cfg) -> tuple[dict[str, float], list[str]]:
+    from geovo import metrics as m
+    from geovo.io.poses import read_poses
+    from geovo.types import Trajectory
+
+    gt_all = read_poses(gt_path)
+    est = read_poses(poses_path, "kitti")
+    idx = np.arange(len(est)) * frame_step
+    if idx[-1] >= len(gt_all):
+        raise DataError(f"{gt_path}: {len(gt_all)} poses, but the VO reached frame {idx[-1]}")
+    gt = Trajectory(gt_all.poses[idx])
+    warnings: list[str] = []
+    a = m.ape(gt, est, align="origin")
+    rpe_t = m.rpe(gt, est, 1, "translation")
+    rpe_r = m.rpe(gt, est, 1, "rotation_angle_deg")
+    dist_m = float(np.sum(np.linalg.norm(np.diff(gt.positions_m, axis=0), axis=1)))
+    out = {"gt.ape_rmse_m": a.rmse, "gt.ape_max_m": a.max, "gt.rpe_trans_rmse_m": rpe_t.rmse,
+           "gt.rpe_rot_rmse_deg": rpe_r.rmse, "gt.distance_m": dist_m, "gt.n_poses": len(gt)}
+    if dist_m > 0:
+        out["gt.final_drift_percent"] = float(
+            100 * np.linalg.norm(est.positions_m[-1] - gt.positions_m[-1]) / dist_m)
+    lengths = tuple(eval_cfg.metrics.segment_lengths_m)
+    if dist_m <= min(lengths):
+        # Short sequence: KITTI's 100..800 m never fit; use quarters of the path instead.
+        lengths = tuple(float(round(dist_m * f, 1)) for f in (0.25, 0.5, 0.75))
+        warnings.append(f"gt: sequence is {dist_m:.1f} m long; KITTI segments of {lengths} m")
+    step = max(1, eval_cfg.metrics.segment_step_frames // frame_step)
+    seg = m.kitti_segment_errors(gt.poses, est.poses, lengths, step)
+    out["gt.kitti_t_err_percent"] = seg.translation_percent
+    out["gt.kitti_r_err_deg_per_m"] = seg.rotation_deg_per_m
+    write_track(run_dir / "track_reference.csv", _gt_frame_plan(gt.positions_m))
+    est_o = m.aligned_poses(gt, est, "origin")[:, :3, 3]
+    write_track(run_dir / "track_estimate.csv", _gt_frame_plan(est_o))
+    return out, warnings
+
+
+def _gps_metrics(run_dir: Path, ds: DatasetSpec, poses_path: Path, frame_step: int,
+                 eval_cfg) -> tuple[dict[str, float], list[str], list[str]]:
+    from geovo.geo import from_local_m, track_to_local_m
+    from geovo.io.gps import read_gps
+    from geovo.report.evaluation_output import evaluate_files
+
+    cfg = eval_cfg.model_copy(update={"frame_step": frame_step, "poses_format": "kitti"})
+    ev_dir = run_dir / "evaluation"
+    metrics = evaluate_files(poses_path, ds.gps, ds.frame_times, cfg, ev_dir)
+    out = _flat_numbers("gps.", metrics)
+    track = read_gps(ds.gps)
+    gps_local = track_to_local_m(track, cfg.geo)
+    h0 = float(track.height_m[0]) if np.isfinite(track.height_m[0]) else 0.0
+    origin = (float(track.lat_deg[0]), float(track.lon_deg[0]), h0)
+    aligned = np.loadtxt(ev_dir / "aligned_vo.csv", delimiter=",", skiprows=1, ndmin=2)[:, 2:5]
+    gps_xyz = np.nan_to_num(gps_local)
+    write_track(run_dir / "track_reference.csv",
+                {"x_m": gps_xyz[:, 0], "y_m": gps_xyz[:, 1], "z_m": gps_xyz[:, 2]})
+    write_track(run_dir / "track_estimate.csv",
+                {"x_m": aligned[:, 0], "y_m": aligned[:, 1], "z_m": aligned[:, 2]})
+    lat, lon, _ = from_local_m(np.nan_to_num(aligned), origin, cfg.geo)
+    write_track(run_dir / "track_estimate_wgs84.csv", {"lat_deg": lat, "lon_deg": lon})
+    write_track(run_dir / "track_reference_wgs84.csv",
+                {"lat_deg": track.lat_deg, "lon_deg": track.lon_deg})
+    figures = sorted(str(p.relative_to(run_dir)) for p in (ev_dir / "figures").glob("*.png"))
+    return out, [str(w) for w in metrics.get("warnings", [])], figures
+
+
+def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
+    import cv2
+
+    from geovo.config import EvaluateConfig
+    from geovo.vo.pipeline import run_to_dir
+
+    cv2.setNumThreads(1)  # one run per worker process: no oversubscription of the cores
+    cfg = KIND.params(run.params)
+    ds = run.dataset
+    if ds.path is None:
+        raise DataError(f"dataset {ds.name}: no folder (synthetic data was not prepared)")
+    vo_dir = run_dir / "vo"
+    run_to_dir(ds.path, vo_dir, cfg)
+    poses_path = vo_dir / "poses_kitti.txt"
+    metrics: dict[str, float] = {}
+    warnings: list[str] = []
+    figures: list[str] = []
+    summary_path = vo_dir / "summary.json"
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        metrics.update(_flat_numbers("vo.", summary))
+    eval_cfg = EvaluateConfig.model_validate(run.evaluation.get("config", {}))
+    have_ll = False
+    if run.evaluation.get("ground_truth", True) and ds.ground_truth:
+        m, w = _gt_metrics(run_dir, ds.ground_truth, poses_path, cfg.frame_step, eval_cfg)
+        metrics.update(m)
+        warnings += w
+    if run.evaluation.get("gps", True) and ds.gps:
+        m, w, figures = _gps_metrics(run_dir, ds, poses_path, cfg.frame_step, eval_cfg)
+        metrics.update(m)
+        warnings += w
+        have_ll = True
+    outputs: dict[str, Any] = {"poses_kitti": "vo/poses_kitti.txt", "figures": figures}
+    if (run_dir / "track_estimate.csv").exists():
+        outputs.update(track_estimate="track_estimate.csv", track_reference="track_reference.csv")
+    if have_ll:
+        outputs.update(track_estimate_wgs84="track_estimate_wgs84.csv",
+                       track_reference_wgs84="track_reference_wgs84.csv")
+    return {"metrics": metrics, "better": BETTER, "outputs": outputs, "warnings": warnings}
+
+
+def prepare(ds: DatasetSpec, target: Path) -> DatasetSpec:
+    """Generate a synthetic drive into `target` once (atomically: temp folder, then rename)."""
+    if ds.synthetic is None:
+        return ds
+    from geovo.sim.drive import generate_drive
+
+    stamp_text = json.dumps(ds.synthetic, sort_keys=True)
+    stamp = hashlib.sha1(stamp_text.encode()).hexdigest()
+    marker = target / ".geovo-synthetic"
+    if not (marker.exists() and marker.read_text(encoding="utf-8") == stamp):
+        if target.exists():
+            raise ConfigError(
+                f"{target}: holds a synthetic drive made with another configuration; "
+                "use another --out"
+            )
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+        try:
+            generate_drive(tmp, _drive_config(ds))
+            (tmp / ".geovo-synthetic").write_text(stamp, encoding="utf-8")
+            tmp.rename(target)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return ds.model_copy(update=_drive_files(ds, target))
+
+
+def _drive_config(ds: DatasetSpec):
+    from pydantic import ValidationError
+
+    from geovo.sim.config import DriveConfig
+
+    try:
+        return DriveConfig.model_validate(ds.synthetic)
+    except ValidationError as err:
+        e = err.errors()[0]
+        loc = ".".join(str(x) for x in e["loc"])
+        raise ConfigError(f"dataset {ds.name}: synthetic.{loc}: {e['msg']}") from None
+
+
+def _drive_files(ds: DatasetSpec, folder: Path) -> dict[str, str | None]:
+    """Paths of what generate_drive wrote; explicit dataset entries win."""
+
+    def first(*names: str) -> str | None:
+        for n in names:
+            if (folder / n).exists():
+                return str(folder / n)
+        return None
+
+    return {
+        "path": str(folder),
+        "gps": ds.gps or first("gps.gpx", "gps_track.gpx", "gps.nmea", "gps.csv"),
+        "frame_times": ds.frame_times or first("frame_times.txt", "times.txt"),
+        "ground_truth": ds.ground_truth or first("poses.txt", "ground_truth_kitti.txt",
+                                                 "poses_gt.txt"),
+    }
+
+
+KIND = register(TaskKind("vo", _vo_config_model(), vo_run, prepare, normalise))
