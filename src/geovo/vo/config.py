@@ -24,6 +24,9 @@ class DetectorConfig(_Strict):
     nms_threshold: int = Field(
         50, ge=0, description="Minimum |filter response| of a maximum/minimum (5x5 filters)."
     )
+    half_resolution: bool = Field(
+        True, description="Detect on the 2x2-averaged image, describe/refine at full size."
+    )
     margin_px: int = Field(
         8, ge=7, description="Border without features; keeps the descriptor pattern inside."
     )
@@ -35,12 +38,11 @@ class DetectorConfig(_Strict):
 class MatcherConfig(_Strict):
     """Circular matching, sub-pixel refinement, outlier removal, bucketing (§6.3-4)."""
 
-    bin_size_px: int = Field(50, ge=4, description="Size of the candidate-lookup grid bins [px].")
     match_radius_px: int = Field(
         200, ge=1, description="Temporal search radius without a motion prediction [px]."
     )
     predicted_radius_px: int = Field(
-        20,
+        10,
         ge=1,
         description="Temporal search radius around the position predicted from the previous "
         "motion and the stereo depth [px] (replaces libviso2's sparse first pass).",

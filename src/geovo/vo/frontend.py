@@ -1,0 +1,183 @@
+"""Front ends: turn consecutive stereo pairs into quad matches for the motion estimator.
+
+Both implementations keep only the previous frame's features (never the whole
+sequence), so memory stays flat. `process(left, right, T_prev_cur_pred)`
+returns the matches between the previous and this frame (none for the first
+frame) plus the milliseconds spent detecting and matching.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from geovo.errors import DataError
+from geovo.types import StereoCamera
+from geovo.vo import matching
+from geovo.vo.config import VOConfig
+from geovo.vo.features import detect
+
+
+@dataclass(frozen=True)
+class FrontEndOutput:
+    matches: np.ndarray  # (N, 8) [u_lp, v_lp, u_rp, v_rp, u_lc, v_lc, u_rc, v_rc]
+    detection_ms: float
+    matching_ms: float
+
+
+class FrontEnd(Protocol):
+    def process(
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
+    ) -> FrontEndOutput: ...
+
+    def reset(self) -> None: ...
+
+
+def _check_pair(left: np.ndarray, right: np.ndarray, camera: StereoCamera) -> None:
+    if left.ndim != 2 or right.ndim != 2:
+        raise DataError(
+            f"stereo pair: expected 2-D grayscale images, found {left.shape} and {right.shape}"
+        )
+    if left.shape != right.shape:
+        raise DataError(
+            f"stereo pair: left is {left.shape[1]}x{left.shape[0]} but right is "
+            f"{right.shape[1]}x{right.shape[0]}; they must have the same size"
+        )
+    if (left.shape[1], left.shape[0]) != (camera.width_px, camera.height_px):
+        raise DataError(
+            f"stereo pair: image is {left.shape[1]}x{left.shape[0]}, camera expects "
+            f"{camera.width_px}x{camera.height_px}"
+        )
+
+
+def _empty() -> np.ndarray:
+    return np.zeros((0, 8), dtype=np.float64)
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
+
+
+class VisoFrontEnd:
+    """The libviso2-style front end: blob/corner features, quad matching, refinement."""
+
+    def __init__(self, camera: StereoCamera, cfg: VOConfig) -> None:
+        self.camera = camera
+        self.cfg = cfg
+        self._prev: tuple[matching.BinnedFeatures, matching.BinnedFeatures] | None = None
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def _detect(self, img: np.ndarray) -> matching.BinnedFeatures:
+        c = self.camera
+        row_bin_px = 2 if self.cfg.detector.half_resolution else 1
+        return matching.bin_features(detect(img, self.cfg.detector), c.height_px, row_bin_px)
+
+    def process(
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
+    ) -> FrontEndOutput:
+        _check_pair(left, right, self.camera)
+        t0 = time.perf_counter()
+        cur = (self._detect(left), self._detect(right))
+        det_ms = _ms(t0)
+        prev, self._prev = self._prev, cur
+        if prev is None:
+            return FrontEndOutput(_empty(), det_ms, 0.0)
+        t1 = time.perf_counter()
+        matches = self._match(prev, cur, T_prev_cur_pred)
+        return FrontEndOutput(matches, det_ms, _ms(t1))
+
+    def _match(self, prev, cur, T_prev_cur_pred) -> np.ndarray:
+        mc = self.cfg.matcher
+        c = self.camera
+        lp, rp = prev
+        lc, rc = cur
+        T_cur_prev = None
+        if mc.use_prediction and T_prev_cur_pred is not None:
+            T_cur_prev = np.linalg.inv(T_prev_cur_pred)
+        args = (c.f_px, c.cx_px, c.cy_px, c.baseline_m)
+        idx, cost = matching.quad_match(lp, rp, lc, rc, mc, T_cur_prev, *args)
+        if T_cur_prev is not None and idx.shape[0] < mc.min_predicted_matches:
+            idx, cost = matching.quad_match(lp, rp, lc, rc, mc, None, *args)
+        if idx.shape[0] == 0:
+            return _empty()
+        F = (lp.feats, rp.feats, lc.feats, rc.feats)
+        pos = matching.positions(idx, *F)
+        keep = matching.remove_outliers(pos, mc)
+        pos, idx, cost = pos[keep], idx[keep], cost[keep]
+        sel = matching.bucket(pos, cost, mc)
+        return matching.refine(pos[sel], idx[sel], *F, mc.subpixel)
+
+
+class KltFrontEnd:
+    """OpenCV front end: Shi-Tomasi corners, pyramidal Lucas-Kanade for stereo and time.
+
+    Corners of left(t-1) are tracked to right(t-1) and left(t), and left(t) to
+    right(t); each track must pass a forward-backward check, stereo tracks
+    must stay on their row and have non-negative disparity.
+    """
+
+    def __init__(self, camera: StereoCamera, cfg: VOConfig) -> None:
+        self.camera = camera
+        self.cfg = cfg
+        self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def _track(self, a, b, pts):
+        k = self.cfg.klt
+        lk = dict(winSize=(k.window_px, k.window_px), maxLevel=k.pyramid_levels,
+                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **lk)
+        p0, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
+        fb = np.linalg.norm(p0.reshape(-1, 2) - pts.reshape(-1, 2), axis=1)
+        ok = (st1.ravel() == 1) & (st0.ravel() == 1) & (fb <= k.forward_backward_px)
+        h, w = a.shape
+        q = p1.reshape(-1, 2)
+        ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
+        return q, ok
+
+    def process(
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
+    ) -> FrontEndOutput:
+        _check_pair(left, right, self.camera)
+        k = self.cfg.klt
+        t0 = time.perf_counter()
+        corners = cv2.goodFeaturesToTrack(
+            left, k.max_corners, k.quality_level, k.min_distance_px, blockSize=7
+        )
+        det_ms = _ms(t0)
+        prev, self._prev = self._prev, (left, right, corners)
+        if prev is None or prev[2] is None:
+            return FrontEndOutput(_empty(), det_ms, 0.0)
+        t1 = time.perf_counter()
+        lp_img, rp_img, pts = prev
+        tol = self.cfg.matcher.stereo_row_tolerance_px
+        lp = pts.reshape(-1, 2)
+        rp, ok_s = self._track(lp_img, rp_img, pts)
+        lc, ok_t = self._track(lp_img, left, pts)
+        rc, ok_c = self._track(left, right, lc.reshape(-1, 1, 2).astype(np.float32))
+        ok = ok_s & ok_t & ok_c
+        ok &= (np.abs(rp[:, 1] - lp[:, 1]) <= tol) & (lp[:, 0] - rp[:, 0] >= 0)
+        ok &= (np.abs(rc[:, 1] - lc[:, 1]) <= tol) & (lc[:, 0] - rc[:, 0] >= 0)
+        pos = np.column_stack([lp, rp, lc, rc]).astype(np.float64)[ok]
+        keep = matching.remove_outliers(pos, self.cfg.matcher)
+        pos = pos[keep]
+        cost = np.zeros(pos.shape[0])
+        pos = pos[matching.bucket(pos, cost, self.cfg.matcher)]
+        return FrontEndOutput(pos, det_ms, _ms(t1))
+
+
+def make_frontend(camera: StereoCamera, cfg: VOConfig) -> FrontEnd:
+    """The front end named by cfg.frontend: "viso" (default) or "klt"."""
+    if cfg.frontend == "viso":
+        return VisoFrontEnd(camera, cfg)
+    if cfg.frontend == "klt":
+        return KltFrontEnd(camera, cfg)
+    raise DataError(f"frontend: expected 'viso' or 'klt', found {cfg.frontend!r}")

@@ -1,0 +1,344 @@
+"""Circular (quad) matching, sub-pixel refinement, outlier removal, bucketing (METHOD §6.3-4).
+
+A match is a cycle left(t-1) -> right(t-1) -> right(t) -> left(t) -> left(t-1)
+that closes on its start feature; stereo legs stay on the same row (+- a
+tolerance) with non-negative disparity, temporal legs search a box
+around the position predicted from the previous motion and the feature's
+stereo depth (or, without a prediction, around the feature itself with the
+large radius). Candidates come from a per-class grid of bins one row high with
+columns sorted inside (see BinnedFeatures), so a query only compares
+features inside its search box. libviso2 gets its temporal
+prior from a sparse first matching pass; the constant-velocity prediction
+plays the same role here and the matcher falls back to the wide search when
+it finds too few cycles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numba import njit, uint64
+
+from geovo.vo.config import MatcherConfig
+from geovo.vo.features import PATTERN, Features
+
+
+@dataclass(frozen=True)
+class BinnedFeatures:
+    """Features sorted by (class, row, column) with the start of every (class, row) bin.
+
+    The bins are one image row high, so a stereo query (+-2 rows) or a
+    temporal box touches exactly its rows and, by bisection on the sorted
+    columns, exactly its candidates; no feature outside the box is compared.
+    """
+
+    feats: Features
+    starts: np.ndarray  # int64 (4 * n_rows + 1,): first feature of bin (class, row bin)
+    n_rows: int
+    row_bin_px: int  # 2 when features come from the half-resolution image (even rows only)
+
+
+def bin_features(feats: Features, height_px: int, row_bin_px: int = 1) -> BinnedFeatures:
+    """Reorder features by (class, row bin, column) and index the (class, row bin) bins."""
+    n_rows = -(-height_px // row_bin_px)
+    row_key = feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px
+    o = np.argsort(row_key * 65536 + feats.u_px, kind="stable")
+    f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], np.ascontiguousarray(feats.desc[o]),
+                 feats.du, feats.dv)
+    starts = np.searchsorted(row_key[o], np.arange(4 * n_rows + 1))
+    return BinnedFeatures(f, starts, n_rows, row_bin_px)
+
+
+@njit(cache=True)
+def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, rb, max_cost):
+    """Index of the lowest-SAD candidate of class c inside the box, or -1."""
+    v_lo = max(v_lo, 0)
+    b_lo = v_lo // rb
+    b_hi = min(v_hi // rb, nr - 1)
+    best = -1
+    best_cost = max_cost + 1
+    m = D.shape[1]
+    uqi = uint64(qi)
+    for rbin in range(b_lo, b_hi + 1):
+        k = c * nr + rbin
+        lo = starts[k]
+        hi = starts[k + 1]
+        # first column >= u_lo by bisection
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if U[mid] < u_lo:
+                lo = mid + 1
+            else:
+                hi = mid
+        j = lo
+        end = starts[k + 1]
+        while j < end and U[j] <= u_hi:
+            if V[j] < v_lo or V[j] > v_hi:
+                j += 1
+                continue
+            # int16 lanes and unsigned indices (no wrap-around test) let LLVM vectorise.
+            cost = np.int16(0)
+            uj = uint64(j)
+            for x in range(m):
+                ux = uint64(x)
+                cost += np.int16(abs(qd[uqi, ux] - D[uj, ux]))
+            if cost < best_cost:
+                best_cost = cost
+                best = j
+            j += 1
+    return best, best_cost
+
+
+@njit(cache=True)
+def _quad(
+    Ulp, Vlp, Clp, Dlp, Slp,
+    Urp, Vrp, Drp, Srp,
+    Urc, Vrc, Drc, Src,
+    Ulc, Vlc, Dlc, Slc,
+    nr, rb, T, has_pred, f, cu, cv, b,
+    radius, row_tol, max_disp, max_cost,
+):
+    n = Ulp.shape[0]
+    out = np.empty((n, 4), np.int64)
+    costs = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        c = Clp[i]
+        u, v = Ulp[i], Vlp[i]
+        j, c1 = _best(Dlp, i, c, u - max_disp, u, v - row_tol, v + row_tol,
+                      Urp, Vrp, Drp, Srp, nr, rb, max_cost)
+        if j < 0:
+            continue
+        # Centre of the temporal searches: predicted positions in the current images.
+        cur = Urp[j]
+        cvr = Vrp[j]
+        fu = 0.0
+        fv = 0.0
+        if has_pred:
+            d = max(float(u - Urp[j]), 1.0)
+            z0 = f * b / d
+            x0 = (u - cu) * z0 / f
+            y0 = (v - cv) * z0 / f
+            x = T[0, 0] * x0 + T[0, 1] * y0 + T[0, 2] * z0 + T[0, 3]
+            y = T[1, 0] * x0 + T[1, 1] * y0 + T[1, 2] * z0 + T[1, 3]
+            z = T[2, 0] * x0 + T[2, 1] * y0 + T[2, 2] * z0 + T[2, 3]
+            if z > 0.1:
+                pul = f * x / z + cu
+                pv = f * y / z + cv
+                pur = f * (x - b) / z + cu
+                if abs(pul) < 1e6 and abs(pv) < 1e6 and abs(pur) < 1e6:
+                    cur = int(np.round(pur))
+                    cvr = int(np.round(pv))
+                    fu = pul - u
+                    fv = pv - v
+        k, c2 = _best(Drp, j, c, cur - radius, cur + radius, cvr - radius, cvr + radius,
+                      Urc, Vrc, Drc, Src, nr, rb, max_cost)
+        if k < 0:
+            continue
+        uk, vk = Urc[k], Vrc[k]
+        l, c3 = _best(Drc, k, c, uk, uk + max_disp, vk - row_tol, vk + row_tol,
+                      Ulc, Vlc, Dlc, Slc, nr, rb, max_cost)
+        if l < 0:
+            continue
+        bu = int(np.round(Ulc[l] - fu))
+        bv = int(np.round(Vlc[l] - fv))
+        i2, c4 = _best(Dlc, l, c, bu - radius, bu + radius, bv - radius, bv + radius,
+                       Ulp, Vlp, Dlp, Slp, nr, rb, max_cost)
+        if i2 != i:
+            continue
+        out[m, 0] = i
+        out[m, 1] = j
+        out[m, 2] = k
+        out[m, 3] = l
+        costs[m] = c1 + c2 + c3 + c4
+        m += 1
+    return out[:m].copy(), costs[:m].copy()
+
+
+@njit(cache=True)
+def _sad_at(ref, ri, du, dv, u, v, pattern):
+    m = pattern.shape[0]
+    cost = 0
+    for k in range(m):
+        y = v + pattern[k, 1]
+        x = u + pattern[k, 0]
+        cost += abs(np.int32(ref[ri, k]) - np.int32(du[y, x]))
+        cost += abs(np.int32(ref[ri, m + k]) - np.int32(dv[y, x]))
+    return cost
+
+
+@njit(cache=True)
+def _parabola(cm, c0, cp):
+    den = cm - 2.0 * c0 + cp
+    if den <= 0.0:
+        return 0.0
+    off = 0.5 * (cm - cp) / den
+    return min(max(off, -0.5), 0.5)
+
+
+@njit(cache=True)
+def _refine_one(ref, ri, du, dv, u0, v0, pattern, h, w, lim):
+    """Best integer position within +-1 px, then a parabola fit per axis."""
+    bu, bv = u0, v0
+    bc = _sad_at(ref, ri, du, dv, u0, v0, pattern)
+    for dy in range(-1, 2):
+        for dx in range(-1, 2):
+            if dx == 0 and dy == 0:
+                continue
+            uu, vv = u0 + dx, v0 + dy
+            if uu < lim or vv < lim or uu >= w - lim or vv >= h - lim:
+                continue
+            c = _sad_at(ref, ri, du, dv, uu, vv, pattern)
+            if c < bc:
+                bc, bu, bv = c, uu, vv
+    if bu - 1 < lim or bv - 1 < lim or bu + 1 >= w - lim or bv + 1 >= h - lim:
+        return float(bu), float(bv)
+    cl = _sad_at(ref, ri, du, dv, bu - 1, bv, pattern)
+    cr = _sad_at(ref, ri, du, dv, bu + 1, bv, pattern)
+    ct = _sad_at(ref, ri, du, dv, bu, bv - 1, pattern)
+    cb = _sad_at(ref, ri, du, dv, bu, bv + 1, pattern)
+    return bu + _parabola(cl, bc, cr), bv + _parabola(ct, bc, cb)
+
+
+@njit(cache=True)
+def _refine(pos, ref_desc, ref_idx, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, pattern, subpixel):
+    """Refine the right(t-1), left(t), right(t) positions against the left(t-1) descriptor."""
+    n = pos.shape[0]
+    out = pos.copy()
+    h, w = du_rp.shape
+    lim = 5
+    if not subpixel:
+        return out
+    for i in range(n):
+        ri = ref_idx[i]
+        out[i, 2], out[i, 3] = _refine_one(ref_desc, ri, du_rp, dv_rp, int(pos[i, 2]),
+                                           int(pos[i, 3]), pattern, h, w, lim)
+        out[i, 4], out[i, 5] = _refine_one(ref_desc, ri, du_lc, dv_lc, int(pos[i, 4]),
+                                           int(pos[i, 5]), pattern, h, w, lim)
+        out[i, 6], out[i, 7] = _refine_one(ref_desc, ri, du_rc, dv_rc, int(pos[i, 6]),
+                                           int(pos[i, 7]), pattern, h, w, lim)
+    return out
+
+
+def quad_match(
+    lp: BinnedFeatures,
+    rp: BinnedFeatures,
+    lc: BinnedFeatures,
+    rc: BinnedFeatures,
+    cfg: MatcherConfig,
+    T_cur_prev: np.ndarray | None,
+    f_px: float,
+    cx_px: float,
+    cy_px: float,
+    baseline_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed cycles as (M, 4) feature indices [lp, rp, rc, lc] and their summed SAD costs."""
+    has_pred = T_cur_prev is not None
+    T = np.eye(4) if T_cur_prev is None else np.ascontiguousarray(T_cur_prev, dtype=np.float64)
+    radius = cfg.predicted_radius_px if has_pred else cfg.match_radius_px
+    a, b_, c, d = lp.feats, rp.feats, rc.feats, lc.feats
+    return _quad(
+        a.u_px, a.v_px, a.cls, a.desc, lp.starts,
+        b_.u_px, b_.v_px, b_.desc, rp.starts,
+        c.u_px, c.v_px, c.desc, rc.starts,
+        d.u_px, d.v_px, d.desc, lc.starts,
+        lp.n_rows, lp.row_bin_px, T, has_pred,
+        float(f_px), float(cx_px), float(cy_px), float(baseline_m),
+        int(radius), cfg.stereo_row_tolerance_px, cfg.max_disparity_px, cfg.max_cost,
+    )
+
+
+def positions(idx: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Features):
+    """(M, 8) float64 [u_lp, v_lp, u_rp, v_rp, u_lc, v_lc, u_rc, v_rc] of index cycles."""
+    i, j, k, m = idx[:, 0], idx[:, 1], idx[:, 2], idx[:, 3]
+    return np.column_stack(
+        [lp.u_px[i], lp.v_px[i], rp.u_px[j], rp.v_px[j],
+         lc.u_px[m], lc.v_px[m], rc.u_px[k], rc.v_px[k]]
+    ).astype(np.float64)
+
+
+def refine(pos: np.ndarray, idx: np.ndarray, lp: Features, rp: Features, lc: Features,
+           rc: Features, subpixel: bool) -> np.ndarray:
+    """Sub-pixel positions (parabola fit of the SAD against the left(t-1) descriptor)."""
+    if pos.shape[0] == 0:
+        return pos
+    return _refine(
+        np.ascontiguousarray(pos), lp.desc, np.ascontiguousarray(idx[:, 0]),
+        rp.du, rp.dv, lc.du, lc.dv, rc.du, rc.dv, PATTERN, subpixel,
+    )
+
+
+def _delaunay_edges(pts: np.ndarray) -> np.ndarray:
+    """Unique (a, b) index pairs of the Delaunay edges of integer-valued points.
+
+    cv2.Subdiv2D is ~3x faster than scipy's qhull here. It returns triangle
+    corners as coordinates, which are mapped back to indices exactly since the
+    points are whole pixels; a point coinciding with another gets no edges.
+    """
+    n = pts.shape[0]
+    pts = np.rint(pts)
+    lo = pts.min(axis=0) - 1.0
+    hi = pts.max(axis=0) + 2.0
+    sd = cv2.Subdiv2D((int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])))
+    sd.insert(pts.astype(np.float32))
+    tri = sd.getTriangleList().reshape(-1, 3, 2)
+    inside = np.all((tri >= lo) & (tri <= hi), axis=(1, 2))  # drop the virtual outer corners
+    tri = np.rint(tri[inside]).astype(np.int64)
+    key_pts = np.rint(pts[:, 0]).astype(np.int64) * 65536 + np.rint(pts[:, 1]).astype(np.int64)
+    order = np.argsort(key_pts, kind="stable")
+    sorted_keys = key_pts[order]
+    k = tri[:, :, 0] * 65536 + tri[:, :, 1]
+    pos_in = np.clip(np.searchsorted(sorted_keys, k), 0, n - 1)
+    found = sorted_keys[pos_in] == k
+    idx = order[pos_in]
+    idx = idx[np.all(found, axis=1)]
+    if idx.shape[0] == 0:
+        return np.zeros((0, 2), np.int64)
+    e = np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [0, 2]]])
+    e.sort(axis=1)
+    key = np.unique(e[:, 0] * n + e[:, 1])  # each undirected edge once
+    return np.column_stack([key // n, key % n])
+
+
+def remove_outliers(pos: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """Mask of matches whose flow and disparity agree with enough Delaunay neighbours.
+
+    A neighbour agrees when both temporal flows (left and right) differ by at
+    most the flow tolerance and both disparities (t-1 and t) by at most the
+    disparity tolerance.
+    """
+    n = pos.shape[0]
+    if n < 4 or cfg.outlier_min_support == 0:
+        return np.ones(n, dtype=bool)
+    e = _delaunay_edges(pos[:, 0:2])
+    if e.shape[0] == 0:
+        return np.ones(n, dtype=bool)
+    flow_l = pos[:, 4:6] - pos[:, 0:2]
+    flow_r = pos[:, 6:8] - pos[:, 2:4]
+    disp = np.column_stack([pos[:, 0] - pos[:, 2], pos[:, 4] - pos[:, 6]])
+    a, b = e[:, 0], e[:, 1]
+    ok = (
+        (np.abs(flow_l[a] - flow_l[b]).max(axis=1) <= cfg.outlier_flow_tolerance_px)
+        & (np.abs(flow_r[a] - flow_r[b]).max(axis=1) <= cfg.outlier_flow_tolerance_px)
+        & (np.abs(disp[a] - disp[b]).max(axis=1) <= cfg.outlier_disp_tolerance_px)
+    )
+    support = np.bincount(a[ok], minlength=n) + np.bincount(b[ok], minlength=n)
+    return support >= cfg.outlier_min_support
+
+
+def bucket(pos: np.ndarray, cost: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
+    """Indices of at most bucket_max_features matches (lowest cost) per cell of left(t-1)."""
+    n = pos.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    cu = (pos[:, 0] // cfg.bucket_width_px).astype(np.int64)
+    cv = (pos[:, 1] // cfg.bucket_height_px).astype(np.int64)
+    key = cv * (cu.max() + 1) + cu
+    order = np.lexsort((cost, key))
+    ks = key[order]
+    first = np.r_[0, np.flatnonzero(ks[1:] != ks[:-1]) + 1]
+    group_start = np.repeat(first, np.diff(np.r_[first, n]))
+    rank = np.arange(n) - group_start
+    return np.sort(order[rank < cfg.bucket_max_features])

@@ -1,0 +1,236 @@
+"""The VO frame loop: key-frames in, chained poses and per-frame bookkeeping out.
+
+`run_vo` walks key-frames 0, K, 2K, ..., asks the front end for quad matches
+against the previous key-frame (predicting with the last motion), asks the
+estimator for the motion, chains it, and records timings and counts. A failed
+frame takes the previous motion (constant velocity) or the identity and the
+run goes on. Only the previous key-frame's features are kept, so memory is
+flat. `run_to_dir` adds opening the dataset and writing the result files.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from geovo.errors import ConfigError, VOError
+from geovo.io.atomic import atomic_write_text
+from geovo.io.datasets import StereoSequence, open_sequence
+from geovo.types import StereoCamera, Trajectory
+from geovo.vo.config import VOConfig
+from geovo.vo.estimate import make_estimator
+from geovo.vo.frontend import make_frontend
+
+FRAME_COLUMNS = (
+    "index", "t_s", "detection_ms", "matching_ms", "estimation_ms", "load_ms",
+    "matches", "inliers", "failed", "reason",
+)
+
+
+@dataclass(frozen=True)
+class VOResult:
+    """Poses of the used key-frames (in key-frame-0 camera coordinates) and per-frame records."""
+
+    trajectory: Trajectory  # with the key-frames' timestamps
+    frame_index: np.ndarray  # (N,) dataset frame numbers used
+    detection_ms: np.ndarray
+    matching_ms: np.ndarray
+    estimation_ms: np.ndarray
+    load_ms: np.ndarray
+    n_matches: np.ndarray
+    n_inliers: np.ndarray
+    failed: np.ndarray  # bool; frame 0 is never failed
+    reasons: tuple[str, ...]
+    camera: StereoCamera
+
+    @property
+    def failures(self) -> int:
+        return int(self.failed.sum())
+
+    @property
+    def frame_ms(self) -> np.ndarray:
+        """Per-frame time excluding image loading."""
+        return self.detection_ms + self.matching_ms + self.estimation_ms
+
+    def summary(self) -> dict:
+        """Counts and timing statistics (frames after the first, which has nothing to match)."""
+        ms = self.frame_ms[1:] if len(self.frame_ms) > 1 else self.frame_ms
+        stage = {}
+        for name in ("detection_ms", "matching_ms", "estimation_ms", "load_ms"):
+            v = getattr(self, name)[1:]
+            stage[name] = float(np.median(v)) if v.size else 0.0
+        return {
+            "frames": int(len(self.frame_index)),
+            "failures": self.failures,
+            "median_ms_per_frame": float(np.median(ms)),
+            "mean_ms_per_frame": float(np.mean(ms)),
+            "first_frame_ms": float(self.frame_ms[0]),
+            "median_stage_ms": stage,
+            "median_matches": float(np.median(self.n_matches[1:])) if len(ms) else 0.0,
+            "median_inliers": float(np.median(self.n_inliers[1:])) if len(ms) else 0.0,
+        }
+
+
+def key_frames(n_frames: int, cfg: VOConfig) -> np.ndarray:
+    """Dataset frame numbers used: 0, K, 2K, ... (at most cfg.max_frames of them)."""
+    idx = np.arange(0, n_frames, cfg.frame_step)
+    if cfg.max_frames is not None:
+        idx = idx[: cfg.max_frames]
+    return idx
+
+
+def run_vo(
+    sequence: StereoSequence,
+    cfg: VOConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> VOResult:
+    """Run the VO over the key-frames of a sequence; progress(done, total) after each frame."""
+    cfg = cfg or VOConfig()
+    frames = key_frames(len(sequence), cfg)
+    name = getattr(sequence, "name", "sequence")
+    if frames.size < 2:
+        raise VOError(
+            f"{name}: {len(sequence)} frame(s) with frame step {cfg.frame_step} give "
+            f"{frames.size} key-frame(s); visual odometry needs at least 2"
+        )
+    camera = sequence.camera
+    frontend = make_frontend(camera, cfg)
+    estimator = make_estimator(cfg.estimator)
+    rng = np.random.default_rng(cfg.estimator.seed)
+    n = frames.size
+    poses = np.empty((n, 4, 4))
+    rec = {k: np.zeros(n) for k in ("det", "mat", "est", "load")}
+    n_matches = np.zeros(n, dtype=np.int64)
+    n_inliers = np.zeros(n, dtype=np.int64)
+    failed = np.zeros(n, dtype=bool)
+    reasons = [""] * n
+    pose = np.eye(4)
+    last_motion: np.ndarray | None = None
+    for k, fi in enumerate(frames):
+        t0 = time.perf_counter()
+        left, right = sequence.load_pair(int(fi))
+        rec["load"][k] = (time.perf_counter() - t0) * 1e3
+        out = frontend.process(left, right, last_motion)
+        rec["det"][k] = out.detection_ms
+        rec["mat"][k] = out.matching_ms
+        if k > 0:
+            t1 = time.perf_counter()
+            est = estimator.estimate(out.matches, camera, rng)
+            rec["est"][k] = (time.perf_counter() - t1) * 1e3
+            n_matches[k] = est.n_matches
+            n_inliers[k] = est.n_inliers
+            if est.success:
+                motion = est.T_prev_cur
+            else:
+                failed[k] = True
+                reasons[k] = est.reason
+                use_cv = cfg.failure_motion == "constant-velocity" and last_motion is not None
+                motion = last_motion if use_cv else np.eye(4)
+            last_motion = motion if (est.success or last_motion is not None) else None
+            pose = pose @ motion
+        poses[k] = pose
+        if progress is not None:
+            progress(k + 1, n)
+    times = np.asarray(sequence.timestamps_s, dtype=np.float64)[frames]
+    return VOResult(
+        Trajectory(poses, times), frames, rec["det"], rec["mat"], rec["est"], rec["load"],
+        n_matches, n_inliers, failed, tuple(reasons), camera,
+    )
+
+
+def frames_csv(result: VOResult) -> str:
+    """The per-frame table as CSV text (one row per used key-frame)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(FRAME_COLUMNS)
+    t = result.trajectory.timestamps_s
+    for k in range(len(result.frame_index)):
+        w.writerow([
+            int(result.frame_index[k]), f"{t[k]:.6f}", f"{result.detection_ms[k]:.3f}",
+            f"{result.matching_ms[k]:.3f}", f"{result.estimation_ms[k]:.3f}",
+            f"{result.load_ms[k]:.3f}", int(result.n_matches[k]), int(result.n_inliers[k]),
+            int(result.failed[k]), result.reasons[k],
+        ])
+    return buf.getvalue()
+
+
+def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
+    """RPE (10-key-frame windows), ATE after SE(3), drift and KITTI segments vs ground truth."""
+    from geovo import metrics
+
+    gt_all = sequence.ground_truth
+    if gt_all is None:
+        raise ConfigError(f"{sequence.name}: --evaluate needs ground truth; the dataset has none")
+    g = gt_all.poses[result.frame_index]
+    g = np.linalg.inv(g[0]) @ g  # in the first key-frame's coordinates, like the estimate
+    gt = Trajectory(g, result.trajectory.timestamps_s)
+    est = result.trajectory
+    out: dict = {}
+    delta = min(10, len(gt) - 1)
+    drift = metrics.rpe_percent(gt, est, delta_frames=delta, all_pairs=True)
+    out["rpe_delta_frames"] = delta
+    out["rpe_translation_percent"] = drift.translation_percent.to_dict()
+    out["rpe_rotation_deg_per_m"] = drift.rotation_deg_per_m.to_dict()
+    out["ate_se3_m"] = metrics.ape(gt, est, "translation", "se3").to_dict()
+    step = np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1)
+    dist_m = float(step.sum())
+    out["distance_m"] = dist_m
+    final_err = float(np.linalg.norm(est.poses[-1, :3, 3] - g[-1, :3, 3]))
+    out["final_drift_percent"] = final_err / dist_m * 100.0 if dist_m > 0 else float("nan")
+    lengths = (100, 200, 300, 400, 500, 600, 700, 800)
+    if dist_m < 100:  # short sequence: the devkit lengths do not fit, use 10 m steps
+        lengths = tuple(float(x) for x in range(10, int(dist_m), 10)) or (dist_m / 2,)
+    try:
+        seg = metrics.kitti_segment_errors(g, est.poses, lengths, 10)
+        out["kitti_segments"] = {
+            "lengths_m": list(seg.lengths_used),
+            "translation_percent": seg.translation_percent,
+            "rotation_deg_per_m": seg.rotation_deg_per_m,
+        }
+    except Exception as err:  # noqa: BLE001 - reported, not fatal: segments are optional
+        out["kitti_segments"] = {"error": str(err)}
+    return out
+
+
+def run_to_dir(
+    dataset_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    cfg: VOConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    evaluate: bool = False,
+    on_start: Callable[[int], None] | None = None,
+) -> dict:
+    """Open a dataset, run the VO, write poses/frames/summary/config into out_dir.
+
+    Returns the summary dict (also written to summary.json). on_start(n_key_frames)
+    is called once the dataset is open (e.g. to size a progress bar).
+    """
+    from geovo.io.poses import write_kitti_poses, write_tum_trajectory
+
+    cfg = cfg or VOConfig()
+    seq = open_sequence(dataset_dir)
+    if evaluate and seq.ground_truth is None:
+        raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none")
+    if on_start is not None:
+        on_start(int(key_frames(len(seq), cfg).size))
+    result = run_vo(seq, cfg, progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
+    write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
+    atomic_write_text(out / "frames.csv", frames_csv(result))
+    summary = {"dataset": str(dataset_dir), "camera": result.camera.to_dict(),
+               "frontend": cfg.frontend, "estimator": cfg.estimator.kind, **result.summary()}
+    if evaluate:
+        summary["evaluation"] = evaluate_against(seq, result)
+    atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
