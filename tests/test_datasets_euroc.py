@@ -1,0 +1,119 @@
+"""EuRoC reader: rectification direction, row alignment, ground truth mapping."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from geovo.calib.rectify import stereo_rectify
+from geovo.errors import DataError
+from geovo.io.datasets import open_sequence
+from geovo.io.datasets.euroc import EurocSequence, read_sensor_yaml
+
+
+def sensor(path: Path) -> dict:
+    """The test's own parse of sensor.yaml (skip the OpenCV '%YAML:1.0' line)."""
+    return yaml.safe_load("\n".join(path.read_text().splitlines()[1:]))
+
+
+def t_bs(path: Path) -> np.ndarray:
+    return np.array(sensor(path)["T_BS"]["data"], dtype=float).reshape(4, 4)
+
+
+def stereo_dy(left: np.ndarray, right: np.ndarray, sift) -> np.ndarray:
+    """Row differences of SIFT left/right matches (cross-checked), sub-pixel keypoints."""
+    k1, d1 = sift.detectAndCompute(left, None)
+    k2, d2 = sift.detectAndCompute(right, None)
+    matches = cv2.BFMatcher(cv2.NORM_L2, crossCheck=True).match(d1, d2)
+    return np.array([k1[m.queryIdx].pt[1] - k2[m.trainIdx].pt[1] for m in matches])
+
+
+@pytest.fixture(scope="module")
+def euroc_seq():
+    from conftest import require_data
+
+    return EurocSequence(require_data("euroc", "V1_01_easy_head"))
+
+
+def test_frames_camera_times(euroc_seq, euroc_v101: Path):
+    seq = open_sequence(euroc_v101)
+    assert isinstance(seq, EurocSequence) and len(seq) == 40
+    cam0 = euroc_v101 / "mav0" / "cam0"
+    ns = np.loadtxt(cam0 / "data.csv", delimiter=",", usecols=0, dtype=np.int64)
+    np.testing.assert_allclose(seq.timestamps_s, (ns - ns[0]) * 1e-9, atol=1e-12)
+    # Baseline = distance between the two camera centres in the body frame.
+    c0, c1 = t_bs(cam0 / "sensor.yaml"), t_bs(euroc_v101 / "mav0/cam1/sensor.yaml")
+    assert seq.camera.baseline_m == pytest.approx(np.linalg.norm(c1[:3, 3] - c0[:3, 3]), rel=1e-9)
+    assert (seq.camera.width_px, seq.camera.height_px) == (752, 480)
+    frame = seq[0]
+    assert frame.left.dtype == np.uint8 and frame.left.shape == (480, 752)
+
+
+def test_rectified_rows_match(euroc_seq):
+    sift = cv2.SIFT_create(500)
+    dy = np.concatenate([stereo_dy(*euroc_seq.load_pair(i), sift) for i in range(len(euroc_seq))])
+    # Acceptance: corresponding points on the same row, median |dy| < 0.5 px over 40 frames.
+    assert np.median(np.abs(dy)) < 0.5
+    # The check has power: the raw (unrectified) pairs are ~12 px off.
+    left = cv2.imread(str(euroc_seq.left_paths[0]), 0)
+    right = cv2.imread(str(euroc_seq.right_paths[0]), 0)
+    assert np.median(np.abs(stereo_dy(left, right, sift))) > 5
+
+
+def test_extrinsics_direction(euroc_seq, euroc_v101: Path):
+    """The opposite direction, inv(T_BS0) T_BS1, would break the rows (and flip the baseline)."""
+    m = euroc_v101 / "mav0"
+    y0, y1 = read_sensor_yaml(m / "cam0/sensor.yaml"), read_sensor_yaml(m / "cam1/sensor.yaml")
+    wrong = np.linalg.inv(y0["T_BS"]) @ y1["T_BS"]
+    bad = stereo_rectify(y0["K"], y0["D"], y1["K"], y1["D"], wrong[:3, :3], wrong[:3, 3],
+                         y0["size"])
+    assert bad.rectified_baseline < 0 < euroc_seq.calibration.rectified_baseline
+    left = cv2.imread(str(euroc_seq.left_paths[5]), 0)
+    right = cv2.imread(str(euroc_seq.right_paths[5]), 0)
+    dy = stereo_dy(*bad.rectify_pair(left, right), cv2.SIFT_create(500))
+    assert np.median(np.abs(dy)) > 2
+
+
+def test_ground_truth_is_left_rectified_camera(euroc_seq, euroc_v101: Path):
+    """Right camera centre = left rectified pose applied to (b, 0, 0): checks R1 and T_BS0."""
+    gt = euroc_seq.ground_truth
+    rows = np.loadtxt(euroc_v101 / "groundtruth_tum.txt")
+    assert gt is not None and len(gt) == rows.shape[0]
+    from scipy.spatial.transform import Rotation
+
+    c1 = t_bs(euroc_v101 / "mav0/cam1/sensor.yaml")
+    b = euroc_seq.camera.baseline_m
+    for k in (0, len(gt) // 2, len(gt) - 1):
+        t_wb = np.eye(4)
+        t_wb[:3, :3] = Rotation.from_quat(rows[k, 4:8]).as_matrix()
+        t_wb[:3, 3] = rows[k, 1:4]
+        right_centre = (t_wb @ c1)[:3, 3]
+        np.testing.assert_allclose(gt.poses[k] @ [b, 0, 0, 1], [*right_centre, 1], atol=1e-6)
+        # rectified optical axes of both cameras are parallel: right z-axis ~ left z-axis
+        z_right = (t_wb @ c1)[:3, :3] @ euroc_seq.calibration.R2.T[:, 2]
+        np.testing.assert_allclose(gt.poses[k][:3, 2], z_right, atol=1e-6)
+    assert gt.timestamps_s[0] == pytest.approx(rows[0, 0] - euroc_seq.t0_s, abs=1e-6)
+
+
+def test_synthetic_errors(tmp_path: Path, euroc_v101: Path):
+    root = tmp_path / "seq" / "mav0"
+    for cam in ("cam0", "cam1"):
+        (root / cam / "data").mkdir(parents=True)
+        src = euroc_v101 / "mav0" / cam
+        (root / cam / "sensor.yaml").write_text((src / "sensor.yaml").read_text())
+        (root / cam / "data.csv").write_text("#timestamp [ns],filename\n100,100.png\n")
+    cv2.imwrite(str(root / "cam0/data/100.png"), np.zeros((480, 752), np.uint8))
+    with pytest.raises(DataError, match=r"cam1/data/100\.png: image listed in data.csv"):
+        open_sequence(tmp_path / "seq")
+    cv2.imwrite(str(root / "cam1/data/100.png"), np.zeros((240, 376), np.uint8))
+    seq = open_sequence(root)  # the mav0 folder itself is accepted too
+    with pytest.raises(DataError, match=r"100\.png is 752x480 but .*100\.png is 376x240"):
+        seq[0]
+    text = (root / "cam1/sensor.yaml").read_text().replace("intrinsics:", "intrinsix:")
+    (root / "cam1/sensor.yaml").write_text(text)
+    with pytest.raises(DataError, match=r"cam1/sensor.yaml: missing field 'intrinsics'"):
+        open_sequence(root)
