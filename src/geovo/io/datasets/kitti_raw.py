@@ -3,8 +3,8 @@
 Layout (KITTI raw devkit): `<date>/<date>_drive_XXXX_sync/` holds
 `image_00/data/*.png` (left), `image_01/data/*.png` (right), each with a
 `timestamps.txt` of date-time lines (`2011-09-26 13:02:25.964389445`), and
-optionally `oxts/data/*.txt` + `oxts/timestamps.txt` (GPS/IMU, 10 Hz: first
-fields lat lon alt in degrees/metres, field 24 the number of satellites).
+optionally `oxts/data/*.txt` + `oxts/timestamps.txt` (GPS/IMU, 10 Hz, 30 fields: first
+fields lat lon alt in degrees/metres, field 27 the number of satellites).
 `calib_cam_to_cam.txt` lives in the date folder (the drive's parent) and gives
 the rectified projections `P_rect_00` / `P_rect_01`; it is also looked for in
 the drive folder itself. Times are seconds from the first image, computed in
@@ -34,7 +34,7 @@ from geovo.io.datasets.kitti_odometry import camera_from_projections, projection
 from geovo.types import GpsTrack
 
 _STAMP_RE = re.compile(r"(\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?")
-OXTS_SATS_COLUMN = 23  # 0-based: numsats
+OXTS_SATS_COLUMN = 26  # 0-based (devkit: ..., pos_accuracy, vel_accuracy, navstat, numsats)
 
 
 def is_kitti_raw(path: Path) -> bool:
