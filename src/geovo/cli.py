@@ -42,6 +42,9 @@ def _register() -> None:
     app.command("extract", help=extract.__doc__)(extract.main)
     app.command("calibrate", help=calibrate.__doc__)(calibrate.main)
     app.command("rectify", help=rectify.__doc__)(rectify.main)
+    from geovo.commands import run
+
+    app.command("run", help=run.__doc__)(run.main)
 
 
 _register()

@@ -1,0 +1,128 @@
+"""Run geovo's stereo visual odometry on a dataset folder and write poses, timings, summary."""
+
+from __future__ import annotations
+
+import json
+import sys
+from datetime import datetime
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from geovo.errors import ConfigError
+
+
+class FrontendName(StrEnum):
+    viso = "viso"
+    klt = "klt"
+
+
+class EstimatorName(StrEnum):
+    gn = "gn"
+    pnp = "pnp"
+
+
+class FloorPolicy(StrEnum):
+    clamp = "clamp"
+    drop = "drop"
+
+
+def _load_config(path: Path | None) -> dict:
+    if path is None:
+        return {}
+    import yaml
+
+    text = path.read_text(encoding="utf-8")
+    try:
+        is_yaml = path.suffix.lower() in (".yaml", ".yml")
+        data = yaml.safe_load(text) if is_yaml else json.loads(text)
+    except (yaml.YAMLError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of VO settings, found {type(data).__name__}")
+    return data
+
+
+def main(
+    dataset_dir: Annotated[Path, typer.Argument(help="Stereo dataset folder (e.g. KITTI 06).")],
+    frame_step: Annotated[
+        int | None, typer.Option(help="Key-frame step K: use frames 0, K, 2K, ...")
+    ] = None,
+    disparity_floor: Annotated[
+        float | None, typer.Option(help="Zero-disparity floor [px] (libviso2 original: 1.0).")
+    ] = None,
+    floor_policy: Annotated[
+        FloorPolicy | None, typer.Option(help="clamp: d = max(d, floor); drop: discard d < floor.")
+    ] = None,
+    frontend: Annotated[FrontendName | None, typer.Option(help="Feature front end.")] = None,
+    estimator: Annotated[EstimatorName | None, typer.Option(help="Motion estimator.")] = None,
+    max_frames: Annotated[
+        int | None, typer.Option(help="Process at most N key-frames.")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default: results/run-<YYYYmmdd-HHMMSS>).")
+    ] = None,
+    evaluate: Annotated[
+        bool, typer.Option("--evaluate", help="Score against the dataset's ground truth.")
+    ] = False,
+    config: Annotated[
+        Path | None, typer.Option(help="VO configuration file (JSON or YAML); options override.")
+    ] = None,
+) -> None:
+    from geovo.vo.config import VOConfig
+    from geovo.vo.pipeline import run_to_dir
+
+    data = _load_config(config)
+    if frame_step is not None:
+        data["frame_step"] = frame_step
+    if max_frames is not None:
+        data["max_frames"] = max_frames
+    if frontend is not None:
+        data["frontend"] = frontend.value
+    est = dict(data.get("estimator") or {})
+    if estimator is not None:
+        est["kind"] = estimator.value
+    if disparity_floor is not None:
+        est["disparity_floor_px"] = disparity_floor
+    if floor_policy is not None:
+        est["floor_policy"] = floor_policy.value
+    data["estimator"] = est
+    cfg = VOConfig.model_validate(data)
+    out_dir = out if out is not None else Path("results") / datetime.now().strftime(
+        "run-%Y%m%d-%H%M%S"
+    )
+    console = Console(stderr=True)
+    progress = Progress(
+        TextColumn("[bold]vo"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=console,
+    )
+    task = None
+
+    def on_start(total: int) -> None:
+        nonlocal task
+        progress.start()
+        task = progress.add_task("vo", total=total)
+
+    def on_progress(done: int, total: int) -> None:
+        progress.update(task, completed=done)
+
+    try:
+        summary = run_to_dir(dataset_dir, out_dir, cfg, on_progress, evaluate, on_start)
+    finally:
+        progress.stop()
+    line = (
+        f"{summary['frames']} key-frames, {summary['failures']} failed, median "
+        f"{summary['median_ms_per_frame']:.1f} ms/frame"
+    )
+    ev = summary.get("evaluation")
+    if ev:
+        line += (
+            f"; RPE {ev['rpe_translation_percent']['mean']:.2f} % "
+            f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, "
+            f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m"
+        )
+    print(f"{line} -> {out_dir}", file=sys.stderr)
