@@ -169,7 +169,7 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
     if ds.path is None:
         raise DataError(f"dataset {ds.name}: no folder (synthetic data was not prepared)")
     vo_dir = run_dir / "vo"
-    run_to_dir(ds.path, vo_dir, cfg)
+    run_to_dir(Path(ds.path), vo_dir, cfg)
     poses_path = vo_dir / "poses_kitti.txt"
     metrics: dict[str, float] = {}
     warnings: list[str] = []
