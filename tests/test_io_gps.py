@@ -73,9 +73,10 @@ def test_gpx10_route_and_waypoint_fallback(tmp_path):
 
 
 @pytest.mark.parametrize("body, msg", [
-    ('<trkpt lat="1" lon="2"><ele>3</ele></trkpt>', "line 3: <trkpt> 0 has no <time>"),
+    ('<trkpt lat="1" lon="2"><ele>3</ele></trkpt>', "line 3: <trkpt> 0: no <time>"),
     ('<trkpt lat="x" lon="2"><time>2001-01-01T00:00:00Z</time></trkpt>', "line 3: .*lat.*'x'"),
-    ('<trkpt lat="1" lon="2"><time>yesterday</time></trkpt>', "line 3: <time>: expected ISO"),
+    ('<trkpt lat="1" lon="2"><time>yesterday</time></trkpt>',
+     "line 3: <trkpt> 0: <time>: expected ISO"),
     ('<trkpt lat="95" lon="2"><time>2001-01-01T00:00:00Z</time></trkpt>', "line 3: fix 0"),
     ('<trkpt lat="1" lon="2"><time>2001-01-01T00:00:05Z</time></trkpt>\n'
      '<trkpt lat="1" lon="2"><time>2001-01-01T00:00:04Z</time></trkpt>',
