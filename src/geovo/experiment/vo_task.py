@@ -29,6 +29,9 @@ from geovo.experiment.tasks import TaskKind, register, write_track
 # Directions of the metrics in the comparison table ("lower" is the default).
 BETTER: dict[str, Any] = {
     "gps.scale_error_median": 1.0,
+    "gps.scale_error_median_highspeed": 1.0,
+    "gps.low_speed_threshold_m": "none",
+    "gps.align_degenerate": "none",
     "gps.align_scale": "none",
     "gps.align_rotation_deg": "none",
     "gps.offset_s": "none",

@@ -198,19 +198,20 @@ def run_figure(r: RunRecord):
     est, ref = _track(r, "track_estimate"), _track(r, "track_reference")
     if est is None:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    same_length = ref is not None and len(ref["x_m"]) == len(est["x_m"])
+    fig, axes = plt.subplots(1, 2 if same_length else 1, figsize=(10 if same_length else 5, 4),
+                             squeeze=False)
+    axes = axes[0]
     if ref is not None:
         axes[0].plot(ref["x_m"], ref["y_m"], "k-", lw=2, label="reference")
     axes[0].plot(est["x_m"], est["y_m"], "-", color=COLORS[0], label="estimate")
     axes[0].set_aspect("equal", adjustable="datalim")
     axes[0].set(xlabel="x [m]", ylabel="y [m]", title="plan view")
     axes[0].legend(fontsize=8)
-    if ref is not None and len(ref["x_m"]) == len(est["x_m"]):
+    if same_length:
         e = np.hypot(est["x_m"] - ref["x_m"], est["y_m"] - ref["y_m"])
         axes[1].plot(e, color=COLORS[1])
-        axes[1].set(xlabel="sample", ylabel="horizontal error [m]", title="position error")
-    else:
-        axes[1].axis("off")
+        axes[1].set(xlabel="pose", ylabel="horizontal error [m]", title="position error")
     for a in axes:
         a.grid(alpha=0.3)
     fig.suptitle(r.name, fontsize=9)
