@@ -18,7 +18,7 @@ import numpy as np
 from geovo.sim.config import StreetConfig
 from geovo.sim.motion import Motion
 
-_QUAD_M = 5.0  # chord sagitta on a 20 m inner radius: < 0.2 m
+_SAGITTA_M = 0.1  # largest gap between a facade quad and the curved facade it stands for
 
 ROAD, FACADE, DISTANT = 0, 1, 2
 
@@ -65,11 +65,18 @@ def build_facades(cfg: StreetConfig, motion: Motion, rng: np.random.Generator) -
         dist = rng.uniform(*cfg.facade_distance_m, size=n_blocks)
         height = rng.uniform(*cfg.facade_height_m, size=n_blocks)
         gap = rng.random(n_blocks) < cfg.gap_probability
-        n_sub = int(math.ceil(cfg.block_length_m / _QUAD_M))
-        sub_len = cfg.block_length_m / n_sub
         tex = 0.0
         for b in range(n_blocks):
-            starts = s0 + b * cfg.block_length_m + sub_len * np.arange(n_sub)
+            b0 = s0 + b * cfg.block_length_m
+            # one quad on a straight block; split where the street turns so that the chord
+            # stays within _SAGITTA_M of the offset curve: n chords of an arc of length L
+            # (offset curve, up to L (1 + d kappa)) turning dtheta have sagitta L dtheta / (8 n^2)
+            th = np.interp([b0, b0 + cfg.block_length_m], motion.s_grid_m, motion.heading_grid_rad)
+            turn = abs(float(th[1] - th[0]))
+            arc = cfg.block_length_m + dist[b] * turn
+            n_sub = max(1, int(math.ceil(math.sqrt(arc * turn / (8 * _SAGITTA_M)))))
+            sub_len = cfg.block_length_m / n_sub
+            starts = b0 + sub_len * np.arange(n_sub)
             ends = np.minimum(starts + sub_len, s1)
             keep = ends > starts
             starts, ends = starts[keep], ends[keep]

@@ -1,0 +1,380 @@
+"""A ray-casting renderer of the synthetic street: textured road, facade quads, distant sky.
+
+Per pixel (numba) the ray hits the road plane z = 0, the nearest facade quad
+(the same quads as the point cloud), or nothing, in which case it sees a
+panorama at infinity (skyline + sky, indexed by direction, so it carries
+zero-disparity texture exactly like the distant points). Textures:
+- band-limited random noise made periodic by FFT synthesis, plus random
+  rectangles (sharp corners for a feature detector);
+- each surface class samples TWO tiles of coprime sizes and adds them, so the
+  sum repeats only after 13 x 1024 texels (~0.5 km): no period within view for
+  a tracker to alias on, at a few MB of memory;
+- a mip pyramid with trilinear lookup chosen from the pixel footprint, so
+  far / grazing surfaces are low-passed instead of shimmering.
+Output: 8-bit rectified stereo pairs (left camera at the pose, right camera
+`baseline_m` along its x axis) with Gaussian sensor noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numba import njit, prange
+
+from geovo.sim.config import RenderConfig
+from geovo.sim.world import Street
+from geovo.types import StereoCamera
+
+# tile sizes [texels]: their sum repeats every lcm = 13 * 1024 texels (~530 m at 4 cm), and
+# both halve exactly down to 13 / 8 texels, so every pyramid level stays periodic
+_TILE_A, _TILE_B = 1024, 832
+_SKY_W, _SKY_H = 4096, 1024  # panorama: 360 deg x (_SKY_EL_LO .. _SKY_EL_HI)
+_SKY_EL_LO, _SKY_EL_HI = -10.0, 80.0
+_CULL_RANGE_M = 300.0
+
+
+@dataclass(frozen=True)
+class MipTexture:
+    """All pyramid levels of one periodic tile, flattened, with per-level (offset, w, h)."""
+
+    data: np.ndarray  # float32 (sum of level sizes,)
+    meta: np.ndarray  # int64 (L, 3)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the kernel needs that does not change from frame to frame."""
+
+    road: tuple[MipTexture, MipTexture]
+    facade: tuple[MipTexture, MipTexture]
+    sky: np.ndarray  # float32 (_SKY_H, _SKY_W)
+    texel_m: float
+    q_origin: np.ndarray
+    q_u: np.ndarray
+    q_n: np.ndarray
+    q_len: np.ndarray
+    q_h: np.ndarray
+    q_tex_u: np.ndarray  # texture offset along [m] (continuous per side + random per block)
+    q_tex_v: np.ndarray  # texture offset up [m]
+    q_gain: np.ndarray  # brightness factor per quad (blocks differ)
+
+
+def _periodic_noise(
+    shape: tuple[int, int], rng: np.random.Generator, beta: float, kmin: float
+) -> np.ndarray:
+    """Zero-mean unit-sigma periodic noise, amplitude ~ k^-beta for k >= kmin cycles per width."""
+    h, w = shape
+    white = rng.standard_normal((h, w))
+    spec = np.fft.rfft2(white)
+    ky = np.fft.fftfreq(h)[:, None] * w  # in cycles per width on both axes
+    kx = np.fft.rfftfreq(w)[None, :] * w
+    k = np.hypot(kx, ky)
+    env = np.where(k >= kmin, np.maximum(k, 1.0) ** (-beta), 0.0)
+    # keep texture coarser than ~2 texels: bilinear lookups then stay alias-free
+    env *= np.exp(-((k / (0.25 * w)) ** 2))
+    out = np.fft.irfft2(spec * env, s=(h, w))
+    return (out - out.mean()) / out.std()
+
+
+def _rectangles(tile: np.ndarray, rng: np.random.Generator, n: int, size_tx: tuple[int, int],
+                ) -> np.ndarray:
+    """Random solid rectangles (away from the border so the tile stays periodic)."""
+    out = tile.copy()
+    th, tw = tile.shape
+    for _ in range(n):
+        w, h = rng.integers(size_tx[0], size_tx[1], size=2)
+        x = int(rng.integers(0, tw - w - 1))
+        y = int(rng.integers(0, th - h - 1))
+        out[y:y + h, x:x + w] = rng.normal(0.0, 1.6)
+    return out
+
+
+def _mip(tile: np.ndarray, sigma: float) -> MipTexture:
+    levels = [np.clip(128.0 + sigma * tile, 0, 255).astype(np.float32)]
+    while min(levels[-1].shape) > 8 and levels[-1].shape[0] % 2 == 0:
+        levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
+    meta, off = [], 0
+    for lv in levels:
+        meta.append((off, lv.shape[1], lv.shape[0]))
+        off += lv.size
+    return MipTexture(np.concatenate([lv.ravel() for lv in levels]), np.array(meta, np.int64))
+
+
+def _surface(rng: np.random.Generator, sigma: float, n_rect: int, rect_tx: tuple[int, int],
+             beta: float = 1.0) -> tuple[MipTexture, MipTexture]:
+    tiles = []
+    for size in (_TILE_A, _TILE_B):
+        t = _periodic_noise((size, size), rng, beta=beta, kmin=2.0)
+        t = _rectangles(t, rng, int(n_rect * (size / _TILE_A) ** 2), rect_tx)
+        tiles.append(_mip(t / math.sqrt(2.0), sigma))  # sum of two ~ the wanted sigma
+    return tiles[0], tiles[1]
+
+
+def _sky(rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """Panorama: textured skyline (distant city / hills) under a smooth bright sky."""
+    az = np.arange(_SKY_W)
+    prof = np.zeros(_SKY_W)
+    for k in range(1, 40):  # periodic random skyline, 2..12 deg
+        prof += rng.normal(0, 1.0 / k) * np.cos(2 * np.pi * k * az / _SKY_W + rng.uniform(0, 6.3))
+    prof = 7.0 + 5.0 * prof / np.abs(prof).max()
+    el = _SKY_EL_LO + (np.arange(_SKY_H)[::-1] + 0.5) * (_SKY_EL_HI - _SKY_EL_LO) / _SKY_H
+    noise = _periodic_noise((_SKY_H, _SKY_W), rng, beta=1.0, kmin=4.0)
+    noise = _rectangles(noise, rng, 600, (3, 20))
+    ground = 95.0 + 0.7 * sigma * noise
+    sky = 205.0 + 25.0 * np.clip((el[:, None] - 10) / 60, 0, 1) + 0.12 * sigma * noise
+    img = np.where(el[:, None] < prof[None, :], ground, sky)
+    return np.clip(img, 0, 255).astype(np.float32)
+
+
+def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> Scene:
+    """Textures and facade quad parameters of a street (one-off, ~1 s)."""
+    sig = cfg.contrast
+    # asphalt: flatter spectrum (more fine grain) than facades
+    road = _surface(rng, 0.6 * sig, 400, (3, 20), beta=0.6)
+    facade = _surface(rng, sig, 500, (6, 60))
+    sky = _sky(rng, sig)
+    f = street.facades
+    q = len(f)
+    block_u = rng.uniform(0, 1000.0, size=q)  # each quad its own texture offset
+    # quads of one block share texture continuity along the side via tex_u0; the random
+    # offset is drawn per block of equal height (same building) to keep blocks distinct
+    _, block_id = np.unique(np.round(f.height_m * 1000) + 1e6 * (f.side > 0), return_inverse=True)
+    tex_u = f.tex_u0_m + block_u[block_id] if q else np.zeros(0)
+    tex_v = rng.uniform(0, 1000.0, size=q)[block_id] if q else np.zeros(0)
+    gain = rng.uniform(0.75, 1.15, size=q)[block_id] if q else np.zeros(0)
+    return Scene(
+        road=road, facade=facade, sky=sky, texel_m=cfg.texel_m,
+        q_origin=f.origin_m, q_u=f.u_axis, q_n=f.normal, q_len=f.length_m, q_h=f.height_m,
+        q_tex_u=np.asarray(tex_u, float), q_tex_v=np.asarray(tex_v, float),
+        q_gain=np.asarray(gain, float),
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _bilinear(data, meta, lvl, u, v):
+    off, w, h = meta[lvl, 0], meta[lvl, 1], meta[lvl, 2]
+    # wrap with float floor instead of integer modulo (a division per lookup is the
+    # renderer's hottest cost otherwise)
+    x = u - 0.5
+    y = v - 0.5
+    x -= w * math.floor(x / w)
+    y -= h * math.floor(y / h)
+    xi0 = min(int(x), w - 1)
+    yi0 = min(int(y), h - 1)
+    fx = x - xi0
+    fy = y - yi0
+    xi1 = xi0 + 1 if xi0 + 1 < w else 0
+    yi1 = yi0 + 1 if yi0 + 1 < h else 0
+    r0 = off + yi0 * w
+    r1 = off + yi1 * w
+    a = data[r0 + xi0]
+    b = data[r0 + xi1]
+    c = data[r1 + xi0]
+    d = data[r1 + xi1]
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _trilinear(data, meta, u0, v0, level):
+    """Lookup at texel coords (u0, v0) of level 0, blended between two pyramid levels."""
+    n_lv = meta.shape[0]
+    if level < 0.0:
+        level = 0.0
+    if level > n_lv - 1.0:
+        level = n_lv - 1.0
+    l0 = int(math.floor(level))
+    l1 = min(l0 + 1, n_lv - 1)
+    t = level - l0
+    s0 = 1.0 / (1 << l0)
+    s1 = 1.0 / (1 << l1)
+    a = _bilinear(data, meta, l0, u0 * s0, v0 * s0)
+    if t <= 1e-6:
+        return a
+    b = _bilinear(data, meta, l1, u0 * s1, v0 * s1)
+    return a * (1 - t) + b * t
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=True)
+def _ray(r_wc, f, cx, cy, r, c):
+    xc = (c - cx) / f  # pixel centres at integer coordinates, as in projection
+    yc = (r - cy) / f
+    dx = r_wc[0, 0] * xc + r_wc[0, 1] * yc + r_wc[0, 2]
+    dy = r_wc[1, 0] * xc + r_wc[1, 1] * yc + r_wc[1, 2]
+    dz = r_wc[2, 0] * xc + r_wc[2, 1] * yc + r_wc[2, 2]
+    return dx, dy, dz
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+def _render_kernel(
+    r_wc, o, f, cx, cy, height, width, texel,
+    road_a, road_a_meta, road_b, road_b_meta,
+    fac_a, fac_a_meta, fac_b, fac_b_meta,
+    q_origin, q_u, q_n, q_len, q_h, q_tex_u, q_tex_v, q_gain, q_box,
+    sky, sky_el_lo, sky_el_hi,
+):
+    """Ray casting in two passes: nearest hit (road, then each quad over its image box), shade."""
+    best = np.full((height, width), 1e30)
+    hit = np.full((height, width), -1, np.int64)  # -1 sky, -2 road, >= 0 quad
+    for r in prange(height):
+        for c in range(width):
+            dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
+            if dz < -1e-12:
+                best[r, c] = -o[2] / dz
+                hit[r, c] = -2
+    for q in range(q_origin.shape[0]):
+        num = q_n[q, 0] * (q_origin[q, 0] - o[0]) + q_n[q, 1] * (q_origin[q, 1] - o[1])
+        for r in range(q_box[q, 0], q_box[q, 1]):
+            for c in range(q_box[q, 2], q_box[q, 3]):
+                dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
+                den = q_n[q, 0] * dx + q_n[q, 1] * dy
+                if abs(den) < 1e-12:
+                    continue
+                t = num / den
+                if t <= 0.0 or t >= best[r, c]:
+                    continue
+                hx = o[0] + t * dx - q_origin[q, 0]
+                hy = o[1] + t * dy - q_origin[q, 1]
+                hz = o[2] + t * dz
+                a = hx * q_u[q, 0] + hy * q_u[q, 1]
+                if a < 0.0 or a > q_len[q] or hz < 0.0 or hz > q_h[q]:
+                    continue
+                best[r, c] = t
+                hit[r, c] = q
+    out = np.empty((height, width), np.float32)
+    sky_h, sky_w = sky.shape
+    for r in prange(height):
+        for c in range(width):
+            dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
+            dn = math.sqrt(dx * dx + dy * dy + dz * dz)
+            h = hit[r, c]
+            if h == -1:
+                az = math.atan2(dy, dx)
+                el = math.degrees(math.asin(dz / dn))
+                su = (az / (2 * math.pi)) % 1.0 * sky_w
+                sv = (sky_el_hi - el) / (sky_el_hi - sky_el_lo) * sky_h
+                sv = min(max(sv, 0.0), sky_h - 1.0)
+                xi = int(su) % sky_w
+                yi = int(sv)
+                fx = su - math.floor(su)
+                x1 = (xi + 1) % sky_w
+                out[r, c] = sky[yi, xi] * (1 - fx) + sky[yi, x1] * fx
+                continue
+            t = best[r, c]
+            hx = o[0] + t * dx
+            hy = o[1] + t * dy
+            hz = o[2] + t * dz
+            if h == -2:
+                cos_inc = -dz / dn
+            else:
+                cos_inc = abs(q_n[h, 0] * dx + q_n[h, 1] * dy) / dn
+            # pixel footprint on the surface, geometric mean of the two axes
+            foot = t * dn / (f * math.sqrt(max(cos_inc, 1e-3)))
+            level = math.log2(max(foot / texel, 1e-6))
+            if h == -2:
+                u0 = hx / texel
+                v0 = hy / texel
+                val = 0.5 * (
+                    _trilinear(road_a, road_a_meta, u0, v0, level)
+                    + _trilinear(road_b, road_b_meta, u0, v0, level)
+                )
+                out[r, c] = 0.8 * val
+            else:
+                a = (hx - q_origin[h, 0]) * q_u[h, 0] + (hy - q_origin[h, 1]) * q_u[h, 1]
+                u0 = (q_tex_u[h] + a) / texel
+                v0 = (q_tex_v[h] + hz) / texel
+                val = 0.5 * (
+                    _trilinear(fac_a, fac_a_meta, u0, v0, level)
+                    + _trilinear(fac_b, fac_b_meta, u0, v0, level)
+                )
+                out[r, c] = q_gain[h] * val
+    return out
+
+
+def _quad_corners(scene: Scene) -> np.ndarray:
+    base = scene.q_origin
+    ends = base + scene.q_len[:, None] * scene.q_u
+    up = np.array([0.0, 0.0, 1.0])
+    # in polygon order: bottom start, bottom end, top end, top start
+    return np.stack(
+        [base, ends, ends + scene.q_h[:, None] * up, base + scene.q_h[:, None] * up], axis=1
+    )
+
+
+def _image_boxes(
+    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera
+) -> tuple[np.ndarray, np.ndarray]:
+    """Quads that may be seen and their pixel boxes [r0, r1) x [c0, c1).
+
+    Each quad polygon is clipped to the near plane before projection, so a quad
+    passing beside the camera gets a tight box instead of the whole image; boxes
+    are what keep the per-pixel work proportional to the visible area.
+    """
+    if scene.q_origin.shape[0] == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 4), np.int64)
+    o = pose_wc[:3, 3]
+    xc = (_quad_corners(scene) - o) @ pose_wc[:3, :3]  # (Q, 4, 3) camera coordinates
+    near_m = 0.05
+    keep, boxes = [], []
+    f, cx, cy = cam.f_px, cam.cx_px, cam.cy_px
+    candidates = np.flatnonzero(
+        (xc[..., 2].max(axis=1) > near_m)
+        & (np.linalg.norm(xc, axis=2).min(axis=1) < _CULL_RANGE_M)
+    )
+    for q in candidates:
+        poly = xc[q]
+        pts = []
+        for i in range(4):  # Sutherland-Hodgman against z = near_m
+            a, b = poly[i], poly[(i + 1) % 4]
+            if a[2] > near_m:
+                pts.append(a)
+            if (a[2] > near_m) != (b[2] > near_m):
+                s = (near_m - a[2]) / (b[2] - a[2])
+                pts.append(a + s * (b - a))
+        p = np.array(pts)
+        u = f * p[:, 0] / p[:, 2] + cx
+        v = f * p[:, 1] / p[:, 2] + cy
+        c0 = max(int(np.floor(u.min())) - 1, 0)
+        c1 = min(int(np.ceil(u.max())) + 2, cam.width_px)
+        r0 = max(int(np.floor(v.min())) - 1, 0)
+        r1 = min(int(np.ceil(v.max())) + 2, cam.height_px)
+        if c0 < c1 and r0 < r1:
+            keep.append(q)
+            boxes.append((r0, r1, c0, c1))
+    if not keep:
+        return np.zeros(0, np.int64), np.zeros((0, 4), np.int64)
+    return np.array(keep, np.int64), np.array(boxes, np.int64)
+
+
+def render_view(scene: Scene, pose_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
+    """Float32 noise-free grey image of one camera with camera-to-world pose `pose_wc`."""
+    idx, boxes = _image_boxes(scene, pose_wc, cam)
+    return _render_kernel(
+        np.ascontiguousarray(pose_wc[:3, :3]), np.ascontiguousarray(pose_wc[:3, 3]),
+        float(cam.f_px), float(cam.cx_px), float(cam.cy_px), int(cam.height_px),
+        int(cam.width_px), float(scene.texel_m),
+        scene.road[0].data, scene.road[0].meta, scene.road[1].data, scene.road[1].meta,
+        scene.facade[0].data, scene.facade[0].meta, scene.facade[1].data, scene.facade[1].meta,
+        np.ascontiguousarray(scene.q_origin[idx]), np.ascontiguousarray(scene.q_u[idx]),
+        np.ascontiguousarray(scene.q_n[idx]), scene.q_len[idx], scene.q_h[idx],
+        scene.q_tex_u[idx], scene.q_tex_v[idx], scene.q_gain[idx], boxes,
+        scene.sky, _SKY_EL_LO, _SKY_EL_HI,
+    )
+
+
+def render_stereo(
+    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera, noise_sigma: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """uint8 (left, right) images; the right camera is baseline_m along the left x axis."""
+    right = pose_wc.copy()
+    right[:3, 3] = pose_wc[:3, 3] + cam.baseline_m * pose_wc[:3, 0]
+    out = []
+    for pose in (pose_wc, right):
+        img = render_view(scene, pose, cam)
+        if noise_sigma > 0:
+            img = img + noise_sigma * rng.standard_normal(img.shape).astype(np.float32)
+        out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    return out[0], out[1]
