@@ -255,3 +255,18 @@ def test_cli_rectify_folder(result, tmp_path: Path):
     want, _ = result.calibration.rectify_pair(cv2.imread(str(pairs / "left01.png"), 0),
                                               cv2.imread(str(pairs / "right01.png"), 0))
     np.testing.assert_array_equal(got, want)
+
+
+def test_cli_swapped_sides_need_swap(board_set: Path, tmp_path: Path):
+    folder = tmp_path / "swapped"
+    folder.mkdir()
+    for k in range(1, 11):  # files named the wrong way round
+        (folder / f"left{k:02d}.png").write_bytes((board_set / f"right{k:02d}.png").read_bytes())
+        (folder / f"right{k:02d}.png").write_bytes((board_set / f"left{k:02d}.png").read_bytes())
+    r = run_geovo("calibrate", str(folder), "--out", str(tmp_path / "s.yaml"))
+    assert_one_line_error(r, "rerun with --swap")
+    assert not (tmp_path / "s.yaml").exists()
+    r = run_geovo("calibrate", str(folder), "--swap", "--out", str(tmp_path / "s.yaml"))
+    assert r.returncode == 0, r.stderr
+    assert read_calibration(tmp_path / "s.yaml").camera.baseline_m == pytest.approx(BASELINE,
+                                                                                    rel=0.01)

@@ -110,15 +110,15 @@ def main(
             flags, alpha, swap, progress,
         )
     calib = result.calibration
-    for pair, why in result.skipped:
-        _warn(f"skipped pair {pair.left.name}/{pair.right.name}: {why}")
-    for w in result.warnings:
-        _warn(w)
     if calib.rectified_baseline <= 0:
         raise CalibrationError(
             f"{images_dir}: the photos named 'right' come from the camera left of the 'left' "
             f"one (baseline {calib.rectified_baseline:.4g}); rerun with --swap"
         )
+    for pair, why in result.skipped:
+        _warn(f"skipped pair {pair.left.name}/{pair.right.name}: {why}")
+    for w in result.warnings:
+        _warn(w)
 
     print(f"pairs: {len(result.used)} used of {len(result.used) + len(result.skipped)}")
     print(
