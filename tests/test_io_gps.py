@@ -191,6 +191,14 @@ def test_nmea_gga_only_is_relative_and_rolls_over(tmp_path):
     assert g.t0_utc is None
 
 
+def test_nmea_date_known_only_after_midnight(tmp_path):
+    # The first fix has no RMC; its date is the next RMC's date minus the midnight roll-over.
+    lines = [gga("235959.00"), gga("000000.00"), rmc("000000.00", "011112")]
+    g = read_gps(write_lines(tmp_path, lines))
+    np.testing.assert_allclose(g.t_s, [0.0, 1.0], rtol=0, atol=1e-9)
+    assert g.t0_utc == datetime(2012, 10, 31, 23, 59, 59, tzinfo=UTC)
+
+
 def test_nmea_msl_when_separation_missing(tmp_path):
     g = read_gps(write_lines(tmp_path, [gga("120000", sep=""), gga("120001")]))
     np.testing.assert_array_equal(g.height_m, [123.4, 123.4])  # never mixed with ellipsoidal

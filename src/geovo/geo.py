@@ -39,7 +39,7 @@ def _as_columns(lat_deg, lon_deg, h_m) -> tuple[np.ndarray, np.ndarray, np.ndarr
         raise DataError(
             f"lat/lon/h must be 1-D arrays of one length, got {lat.shape}, {lon.shape}, {h.shape}"
         )
-    if lat.size and (np.nanmax(np.abs(lat)) > 90.0 or np.nanmax(np.abs(lon)) > 360.0):
+    if np.any(np.abs(lat) > 90.0) or np.any(np.abs(lon) > 360.0):
         raise DataError("latitude must be within [-90, 90] deg and longitude within [-360, 360]")
     return lat, lon, h
 
