@@ -89,6 +89,7 @@ def test_fer_gps_metrics_equal_evaluate_files(tmp_path, fer_bumble, fake_vo):
             gps: {fer_bumble / "gps_track.gpx"}
             frame_times: {fer_bumble / "frame_times.txt"}
         axes: {{frame_step: [3]}}
+        evaluation: {{ground_truth: false}}
     """))
     out = run_experiment(load_experiment(exp), tmp_path / "out", workers=0)
     assert not out.failed, out.failed

@@ -45,9 +45,10 @@ BETTER: dict[str, Any] = {
     "gps.sync_step_s": "none",
     "gt.n_poses": "none",
     "gt.distance_m": "none",
-    "vo.n_keyframes": "none",
-    "vo.failed_frames": "lower",
-    "vo.elapsed_s": "none",
+    "vo.frames": "none",
+    "vo.first_frame_ms": "none",
+    "vo.median_matches": "higher",
+    "vo.median_inliers": "higher",
 }
 
 
@@ -95,18 +96,37 @@ def _flat_numbers(prefix: str, d: dict) -> dict[str, float]:
     return out
 
 
-def _gt_metrics(run_dir: Path, gt_path: str, poses_path: Path, frame_step: int,
+def _frame_index(vo_dir: Path, n_poses: int, frame_step: int) -> np.ndarray:
+    """Dataset frame of every pose: frames.csv's index column, else i * frame_step."""
+    f = vo_dir / "frames.csv"
+    if f.exists():
+        idx = np.loadtxt(f, delimiter=",", skiprows=1, usecols=0, dtype=np.int64, ndmin=1)
+        if idx.shape == (n_poses,):
+            return idx
+    return np.arange(n_poses) * frame_step
+
+
+def _ground_truth(ds: DatasetSpec):
+    """All-frame ground truth: the explicit file, else what the dataset reader provides."""
+    if ds.ground_truth:
+        from geovo.io.poses import read_poses
+
+        return read_poses(ds.ground_truth)
+    from geovo.io.datasets import open_sequence
+
+    return open_sequence(Path(ds.path)).ground_truth
+
+
+def _gt_metrics(run_dir: Path, gt_all, est, frame_index: np.ndarray, source: str,
                 eval_cfg) -> tuple[dict[str, float], list[str]]:
     from geovo import metrics as m
-    from geovo.io.poses import read_poses
     from geovo.types import Trajectory
 
-    gt_all = read_poses(gt_path)
-    est = read_poses(poses_path, "kitti")
-    idx = np.arange(len(est)) * frame_step
+    idx = frame_index
     if idx[-1] >= len(gt_all):
-        raise DataError(f"{gt_path}: {len(gt_all)} poses, but the VO reached frame {idx[-1]}")
-    gt = Trajectory(gt_all.poses[idx])
+        raise DataError(f"{source}: {len(gt_all)} poses, but the VO reached frame {idx[-1]}")
+    g = gt_all.poses[idx]
+    gt = Trajectory(np.linalg.inv(g[0]) @ g)  # in the first key-frame's camera, like the VO
     warnings: list[str] = []
     a = m.ape(gt, est, align="origin")
     rpe_t = m.rpe(gt, est, 1, "translation")
@@ -122,7 +142,7 @@ def _gt_metrics(run_dir: Path, gt_path: str, poses_path: Path, frame_step: int,
         # Short sequence: KITTI's 100..800 m never fit; use quarters of the path instead.
         lengths = tuple(float(round(dist_m * f, 1)) for f in (0.25, 0.5, 0.75))
         warnings.append(f"gt: sequence is {dist_m:.1f} m long; KITTI segments of {lengths} m")
-    step = max(1, eval_cfg.metrics.segment_step_frames // frame_step)
+    step = max(1, round(eval_cfg.metrics.segment_step_frames / max(1, np.median(np.diff(idx)))))
     seg = m.kitti_segment_errors(gt.poses, est.poses, lengths, step)
     out["gt.kitti_t_err_percent"] = seg.translation_percent
     out["gt.kitti_r_err_deg_per_m"] = seg.rotation_deg_per_m
@@ -132,13 +152,19 @@ def _gt_metrics(run_dir: Path, gt_path: str, poses_path: Path, frame_step: int,
     return out, warnings
 
 
-def _gps_metrics(run_dir: Path, ds: DatasetSpec, poses_path: Path, frame_step: int,
+def _gps_metrics(run_dir: Path, ds: DatasetSpec, vo_dir: Path, frame_step: int,
                  eval_cfg) -> tuple[dict[str, float], list[str], list[str]]:
     from geovo.geo import from_local_m, track_to_local_m
     from geovo.io.gps import read_gps
     from geovo.report.evaluation_output import evaluate_files
 
-    cfg = eval_cfg.model_copy(update={"frame_step": frame_step, "poses_format": "kitti"})
+    # With a frame-time file pose i is frame i*k; without one the TUM stamps of the VO
+    # (the dataset's own timestamps) time the poses.
+    if ds.frame_times:
+        poses_path, fmt = vo_dir / "poses_kitti.txt", "kitti"
+    else:
+        poses_path, fmt = vo_dir / "poses_tum.txt", "tum"
+    cfg = eval_cfg.model_copy(update={"frame_step": frame_step, "poses_format": fmt})
     ev_dir = run_dir / "evaluation"
     metrics = evaluate_files(poses_path, ds.gps, ds.frame_times, cfg, ev_dir)
     out = _flat_numbers("gps.", metrics)
@@ -183,12 +209,18 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
         metrics.update(_flat_numbers("vo.", summary))
     eval_cfg = EvaluateConfig.model_validate(run.evaluation.get("config", {}))
     have_ll = False
-    if run.evaluation.get("ground_truth", True) and ds.ground_truth:
-        m, w = _gt_metrics(run_dir, ds.ground_truth, poses_path, cfg.frame_step, eval_cfg)
-        metrics.update(m)
-        warnings += w
+    if run.evaluation.get("ground_truth", True):
+        gt_all = _ground_truth(ds)
+        if gt_all is not None:
+            from geovo.io.poses import read_poses
+
+            est = read_poses(poses_path, "kitti")
+            idx = _frame_index(vo_dir, len(est), cfg.frame_step)
+            m, w = _gt_metrics(run_dir, gt_all, est, idx, ds.ground_truth or ds.path, eval_cfg)
+            metrics.update(m)
+            warnings += w
     if run.evaluation.get("gps", True) and ds.gps:
-        m, w, figures = _gps_metrics(run_dir, ds, poses_path, cfg.frame_step, eval_cfg)
+        m, w, figures = _gps_metrics(run_dir, ds, vo_dir, cfg.frame_step, eval_cfg)
         metrics.update(m)
         warnings += w
         have_ll = True
