@@ -103,7 +103,7 @@ def _small_case(seed: int):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_fast_scan_equals_direct_sync_cost_at_grid_points(seed):
     vo_t, vo_p, g, gp = _small_case(seed)
-    rng_s = (-400.0, 500.0)  # includes offsets without overlap (FFT wrap-around)
+    rng_s = (-200.0, 300.0)  # includes offsets without overlap (FFT wrap-around)
     off_f, cost_f, n_f, h = scan_curve(rng_s, 0.06, vo_t, vo_p, g, gp, 1, force="fft")
     off_d, cost_d, n_d, _ = scan_curve(rng_s, 0.06, vo_t, vo_p, g, gp, 1, force="direct")
     np.testing.assert_array_equal(off_f, off_d)

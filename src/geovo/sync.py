@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.fft
+from numba import njit
 from scipy.optimize import minimize_scalar
 
 from geovo.config import SyncConfig
@@ -77,22 +78,28 @@ class SyncResult:
 
 
 def _interp(
-    t_query_s: np.ndarray, t_s: np.ndarray, positions_m: np.ndarray, tol_s: float
+    t_query_s: np.ndarray, t_s: np.ndarray, cols_m: np.ndarray, tol_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation, NaN outside [t0 - tol, tN + tol].
+    """Linear interpolation of (3, N) position columns: ((3, *Q) positions, inside mask).
 
-    np.interp per axis (a binary search per query, like searchsorted, so
-    O((N + Q) log N)) is ~4x faster than gathering rows with searchsorted indices.
+    NaN outside [t0 - tol, tN + tol]. np.interp per axis (a binary search per
+    query, like searchsorted: O((N + Q) log N)) on contiguous columns is ~4x faster
+    than gathering (N, 3) rows with searchsorted indices.
     """
     tq = np.asarray(t_query_s, dtype=np.float64)
     inside = (tq >= t_s[0] - tol_s) & (tq <= t_s[-1] + tol_s)
     flat = tq.ravel()
-    out = np.empty(flat.shape + (3,))
+    out = np.empty((3, flat.size))
     for axis in range(3):
-        out[:, axis] = np.interp(flat, t_s, positions_m[:, axis])
-    out = out.reshape(tq.shape + (3,))
-    out[~inside] = np.nan
+        out[axis] = np.interp(flat, t_s, cols_m[axis])
+    out = out.reshape((3,) + tq.shape)
+    out[:, ~inside] = np.nan
     return out, inside
+
+
+def _norm0(d: np.ndarray) -> np.ndarray:
+    """Euclidean norm over axis 0 of (3, ...) columns."""
+    return np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
 
 
 def interpolate_positions(
@@ -106,7 +113,8 @@ def interpolate_positions(
     p = np.asarray(positions_m, dtype=np.float64)
     if t_s.shape[0] < 2:
         raise SyncError(f"need at least 2 timed positions to interpolate, got {t_s.shape[0]}")
-    return _interp(t_query_s, t_s, p, 0.0)
+    out, inside = _interp(t_query_s, t_s, np.ascontiguousarray(p.T), 0.0)
+    return np.moveaxis(out, 0, -1).copy(), inside
 
 
 def increments(p: np.ndarray) -> np.ndarray:
@@ -165,7 +173,7 @@ def _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m):
         if not np.all(np.isfinite(p)):
             row = int(np.flatnonzero(~np.all(np.isfinite(p), axis=1))[0])
             raise SyncError(f"{name} positions contain NaN/inf at index {row}")
-    return vo_t, vo_p, g_t, g_p
+    return vo_t, np.ascontiguousarray(vo_p.T), g_t, g_p
 
 
 # ------------------------------------------------------------------------ cost
@@ -174,7 +182,7 @@ def _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m):
 def _direct_costs(
     offsets_s: np.ndarray,
     vo_t: np.ndarray,
-    vo_p: np.ndarray,
+    vo_c: np.ndarray,
     g_start: np.ndarray,
     g_end: np.ndarray,
     d_gps: np.ndarray,
@@ -189,14 +197,24 @@ def _direct_costs(
     per = max(1, _CHUNK_POINTS // n_int)
     for lo in range(0, offsets_s.shape[0], per):
         tau = offsets_s[lo : lo + per, None]
-        ps, ins = _interp(g_start[None, :] - tau, vo_t, vo_p, _TIME_TOL_S)
-        pe, ine = _interp(g_end[None, :] - tau, vo_t, vo_p, _TIME_TOL_S)
+        ps, ins = _interp(g_start[None, :] - tau, vo_t, vo_c, _TIME_TOL_S)
+        pe, ine = _interp(g_end[None, :] - tau, vo_t, vo_c, _TIME_TOL_S)
         ok = ins & ine
-        a = np.linalg.norm(pe - ps, axis=-1)
+        a = _norm0(pe - ps)
         r2 = np.where(ok, (a - d_gps[None, :]) ** 2, 0.0)
         sq[lo : lo + per] = r2.sum(axis=1)
         cnt[lo : lo + per] = ok.sum(axis=1)
     return sq, cnt
+
+
+def _cost_one(
+    offset_s: float, vo_t: np.ndarray, vo_c: np.ndarray, g_t: np.ndarray, d_gps: np.ndarray
+) -> tuple[float, int]:
+    """(sum of squared residuals, count) at one offset; each fix is interpolated once."""
+    p, ins = _interp(g_t - offset_s, vo_t, vo_c, _TIME_TOL_S)
+    ok = ins[:-1] & ins[1:]
+    a = _norm0(p[:, 1:] - p[:, :-1])
+    return float(np.sum((a[ok] - d_gps[ok]) ** 2)), int(np.count_nonzero(ok))
 
 
 def sync_cost(
@@ -211,11 +229,9 @@ def sync_cost(
     Mean over those intervals of (Δs_vo' - Δs_gps)^2 with p_vo'(t) = p_vo(t - tau);
     NaN when no interval overlaps.
     """
-    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
-    d = step_lengths_m(g_p)
-    sq, cnt = _direct_costs(np.array([float(offset_s)]), vo_t, vo_p, g_t[:-1], g_t[1:], d)
-    n = int(cnt[0])
-    return (float(sq[0] / n) if n else float("nan")), n
+    vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    sq, n = _cost_one(float(offset_s), vo_t, vo_c, g_t, step_lengths_m(g_p))
+    return (sq / n if n else float("nan")), n
 
 
 # ------------------------------------------------------------------ fast scan
@@ -227,12 +243,40 @@ def _grid_step(h_target_s: float, gps_t: np.ndarray) -> float:
     return med / max(1, int(np.ceil(med / h_target_s - 1e-9)))
 
 
+def _range_sums(
+    values: np.ndarray, weights: np.ndarray, lo: np.ndarray, width: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each lo[k]: count and weight sum of integer values in [lo[k], lo[k] + width]."""
+    v0 = int(values.min())
+    span = int(values.max()) - v0 + 1
+    c_cum = np.concatenate([[0], np.cumsum(np.bincount(values - v0, minlength=span))])
+    w_cum = np.concatenate([[0.0], np.cumsum(np.bincount(values - v0, weights, span))])
+    i_a = np.clip(lo - v0, 0, span)
+    i_b = np.clip(lo + width - v0 + 1, 0, span)
+    return c_cum[i_b] - c_cum[i_a], w_cum[i_b] - w_cum[i_a]
+
+
+@njit(cache=True)
+def _accumulate_members(a: np.ndarray, base: np.ndarray, d: np.ndarray, out: np.ndarray) -> None:
+    """out[k] += a[i] (a[i] - 2 d_j) with i = base_j - k, for each member j (a = 0 if invalid)."""
+    n_a = a.shape[0]
+    n_k = out.shape[0]
+    for j in range(base.shape[0]):
+        b = base[j]
+        k_a = max(0, b - n_a + 1)
+        k_b = min(n_k, b + 1)
+        two_d = 2.0 * d[j]
+        for k in range(k_a, k_b):
+            x = a[b - k]
+            out[k] += x * (x - two_d)
+
+
 def _fast_costs(
     k_lo: int,
     n_k: int,
     h: float,
     vo_t: np.ndarray,
-    vo_p: np.ndarray,
+    vo_c: np.ndarray,
     g_t: np.ndarray,
     d_gps: np.ndarray,
     force: str | None = None,
@@ -244,7 +288,7 @@ def _fast_costs(
     offsets = (k_lo + np.arange(n_k)) * h
     n_int = d_gps.shape[0]
     if force == "direct" or (force is None and n_k * n_int <= _DIRECT_MAX_EVALS):
-        return _direct_costs(offsets, vo_t, vo_p, g_t[:-1], g_t[1:], d_gps)
+        return _direct_costs(offsets, vo_t, vo_c, g_t[:-1], g_t[1:], d_gps)
 
     # g = n h + r with phase r in about [0, h); keys group equal phases to 0.1 ns.
     n_idx = np.floor(g_t / h + 1e-7).astype(np.int64)
@@ -263,7 +307,7 @@ def _fast_costs(
     off_grid = np.flatnonzero(~on_grid)
     if off_grid.size:
         s2, c2 = _direct_costs(
-            offsets, vo_t, vo_p, g_t[:-1][off_grid], g_t[1:][off_grid], d_gps[off_grid]
+            offsets, vo_t, vo_c, g_t[:-1][off_grid], g_t[1:][off_grid], d_gps[off_grid]
         )
         sq += s2
         cnt += c2
@@ -280,7 +324,7 @@ def _fast_costs(
     all_r = np.concatenate([r[:-1][on], r[1:][on]])
     uk, first = np.unique(all_keys, return_index=True)
     samples = {
-        int(k): _interp(m_times + all_r[i], vo_t, vo_p, _TIME_TOL_S)
+        int(k): _interp(m_times + all_r[i], vo_t, vo_c, _TIME_TOL_S)
         for k, i in zip(uk, first, strict=True)
     }
 
@@ -297,19 +341,25 @@ def _fast_costs(
     n_x = int(u_abs[on].max()) - u0 + 1
     n_fft = scipy.fft.next_fast_len(n_x + n_w - 1, real=True)
 
-    quads = np.stack([s_key[on], e_key[on], dn[on], resid[on]], axis=1)
-    uniq, inverse = np.unique(quads, axis=0, return_inverse=True)
-    order = np.argsort(inverse.ravel(), kind="stable")
-    bounds = np.searchsorted(inverse.ravel()[order], np.arange(uniq.shape[0] + 1))
-    groups = {
-        tuple(int(v) for v in u): on[order[bounds[g] : bounds[g + 1]]]
-        for g, u in enumerate(uniq)
-    }
+    # One int64 key per (start phase, end phase, length in steps, residue mod P).
+    _, ph = np.unique(np.concatenate([s_key[on], e_key[on]]), return_inverse=True)
+    ph = ph.ravel()
+    n_ph = int(ph.max()) + 1
+    ph_s, ph_e = ph[: on.size], ph[on.size :]
+    dn_on = dn[on] - int(dn[on].min())
+    combo = ((ph_s * n_ph + ph_e) * (int(dn_on.max()) + 1) + dn_on) * p_steps + resid[on]
+    order = np.argsort(combo, kind="stable")
+    uniq, first_at = np.unique(combo[order], return_index=True)
+    bounds = np.append(first_at, on.size)
+    groups = {}
+    for g in range(uniq.size):
+        j0 = on[order[first_at[g]]]
+        key = (int(s_key[j0]), int(e_key[j0]), int(dn[j0]), int(resid[j0]))
+        groups[key] = on[order[bounds[g] : bounds[g + 1]]]
 
-    # Measured: one FFT group ~ 5 n_fft P log2(n_fft) element-ops, a direct member ~ n_k.
-    fft_cost = 1.0 * n_fft * p_steps * np.log2(n_fft)
+    # Rough costs in element-ops: an FFT group ~ 3 n_fft P log2(n_fft), a member ~ n_k.
+    fft_cost = 3.0 * n_fft * p_steps * np.log2(n_fft)
     ks = np.arange(n_k)
-    spec_cnt: dict[int, np.ndarray] = {}
     spec_sq: dict[int, np.ndarray] = {}
     workers = os.cpu_count() or 1
     for (sk, ek, step, c), members in groups.items():
@@ -319,35 +369,37 @@ def _fast_costs(
         valid = np.zeros(n_w * p_steps)
         if step < n_m:
             ok = ins[: n_m - step] & ine[step:]
-            a_part = np.linalg.norm(pe[step:] - ps[: n_m - step], axis=1)
+            a_part = _norm0(pe[:, step:] - ps[:, : n_m - step])
             a[: n_m - step] = np.where(ok, a_part, 0.0)
             valid[: n_m - step] = ok
+        # Validity is one block [m_a, m_b] of VO indices (the VO span is an interval),
+        # so count and sum d^2 per offset are range counts over the start indices.
+        ok_idx = np.flatnonzero(valid)
+        if ok_idx.size == 0:
+            continue
+        n_mem = n_idx[members]
+        lo_k = m_lo + k_lo + ks + ok_idx[0]
+        width = int(ok_idx[-1] - ok_idx[0])
+        c_k, d2_k = _range_sums(n_mem, d_gps[members] ** 2, lo_k, width)
+        cnt += c_k
+        sq += d2_k
         use_fft = force == "fft" or (force is None and members.size * n_k > fft_cost)
         if not use_fft:
-            for j in members:
-                # Y index n_j - (k_lo + k) - m_lo falls by one per k: a reversed slice.
-                base = int(n_idx[j]) - m_lo - k_lo
-                k_a, k_b = max(0, base - n_m + 1), min(n_k, base + 1)
-                if k_b <= k_a:
-                    continue
-                sl = slice(base - k_b + 1, base - k_a + 1)
-                v = valid[sl][::-1]
-                sq[k_a:k_b] += v * (a[sl][::-1] - d_gps[j]) ** 2
-                cnt[k_a:k_b] += v.astype(np.int64)
+            # sum over members of a^2 - 2 a d at Y index n_j - (k_lo + k) - m_lo
+            _accumulate_members(a, n_mem - m_lo - k_lo, d_gps[members], sq)
             continue
         xi = u_abs[members] - u0
         x_imp = np.bincount(xi, minlength=n_x).astype(np.float64)
         x_d = np.bincount(xi, weights=d_gps[members], minlength=n_x)
-        x_d2 = np.bincount(xi, weights=d_gps[members] ** 2, minlength=n_x)
-        fx = scipy.fft.rfft(np.stack([x_imp, x_d, x_d2]), n_fft, axis=1, workers=workers)
-        y = np.stack([valid, a, a * a]).reshape(3, n_w, p_steps)
-        fy = np.conj(scipy.fft.rfft(y, n_fft, axis=1, workers=workers))
-        f_cnt = fx[0][:, None] * fy[0]
-        f_sq = fx[2][:, None] * fy[0] - 2.0 * fx[1][:, None] * fy[1] + fx[0][:, None] * fy[2]
-        spec_cnt[c] = spec_cnt[c] + f_cnt if c in spec_cnt else f_cnt
+        fx = scipy.fft.rfft(np.stack([x_imp, x_d]), n_fft, axis=1, workers=workers)
+        y = np.stack([a * a, a]).reshape(2, n_w, p_steps)
+        fy = scipy.fft.rfft(y, n_fft, axis=1, workers=workers)
+        # sum a^2 - 2 sum a d, as one spectrum: X * conj(Y) is the cross-correlation
+        f_sq = fx[0][:, None] * np.conj(fy[0])
+        f_sq -= 2.0 * fx[1][:, None] * np.conj(fy[1])
         spec_sq[c] = spec_sq[c] + f_sq if c in spec_sq else f_sq
 
-    for c in spec_cnt:
+    for c, spec in spec_sq.items():
         # Fine Y index of lag k: n - (k_lo + k) - m_lo with n = c + P u; split into
         # P w + sigma to find the sub-sequence sigma and the coarse lag u - w.
         dk = ks + k_lo + m_lo - c
@@ -357,12 +409,9 @@ def _fast_costs(
         # mask they would alias (mod n_fft) onto real lags.
         real = (lag > -n_w) & (lag < n_x)
         rows = np.mod(lag, n_fft)
-        out_c = scipy.fft.irfft(spec_cnt[c], n_fft, axis=0, workers=workers)[rows, sigma]
-        out_s = scipy.fft.irfft(spec_sq[c], n_fft, axis=0, workers=workers)[rows, sigma]
-        cc = np.where(real, np.rint(out_c), 0).astype(np.int64)
-        out_s = np.where(real, out_s, 0.0)
-        sq += np.where(cc > 0, np.maximum(out_s, 0.0), 0.0)
-        cnt += cc
+        out = scipy.fft.irfft(spec, n_fft, axis=0, workers=workers)[rows, sigma]
+        sq += np.where(real, out, 0.0)
+    sq = np.where(cnt > 0, np.maximum(sq, 0.0), 0.0)
     return sq, cnt
 
 
@@ -436,12 +485,16 @@ def scan_curve(
     h is step_s rounded down to divide the median GPS interval. Cost is NaN where
     fewer than min_intervals intervals overlap.
     """
-    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    return _scan(range_s, step_s, vo_t, vo_c, g_t, step_lengths_m(g_p), min_intervals, force)
+
+
+def _scan(range_s, step_s, vo_t, vo_c, g_t, d_gps, min_intervals, force=None):
     h = _grid_step(step_s, g_t)
     k_lo = int(np.floor(range_s[0] / h))
     k_hi = int(np.ceil(range_s[1] / h))
     n_k = k_hi - k_lo + 1
-    sq, cnt = _fast_costs(k_lo, n_k, h, vo_t, vo_p, g_t, step_lengths_m(g_p), force)
+    sq, cnt = _fast_costs(k_lo, n_k, h, vo_t, vo_c, g_t, d_gps, force)
     with np.errstate(invalid="ignore", divide="ignore"):
         cost = np.where(cnt >= max(1, min_intervals), sq / np.maximum(cnt, 1), np.nan)
     return (k_lo + np.arange(n_k)) * h, cost, cnt, h
@@ -456,7 +509,8 @@ def estimate_offset(
 ) -> SyncResult:
     """Find tau (GPS time of VO time 0) minimising J; coarse exact scan + bounded refinement."""
     cfg = cfg or SyncConfig()
-    vo_t, vo_p, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    d_gps = step_lengths_m(g_p)
     warnings: list[str] = []
     gaps = _gaps(g_t)
     if gaps:
@@ -469,14 +523,15 @@ def estimate_offset(
 
     if cfg.offset_s is not None:
         tau = float(cfg.offset_s)
-        cost, n = sync_cost(tau, vo_t, vo_p, g_t, g_p)
+        sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+        cost = sq / n if n else float("nan")
         if n < cfg.min_intervals:
             raise SyncError(
                 f"offset {tau} s leaves {n} GPS intervals inside the VO span; "
                 f"at least {cfg.min_intervals} are needed"
             )
         rng = (tau - 5.0, tau + 5.0)
-        off, curve, _, h = scan_curve(rng, step_target, vo_t, vo_p, g_t, g_p, cfg.min_intervals)
+        off, curve, _, h = _scan(rng, step_target, vo_t, vo_c, g_t, d_gps, cfg.min_intervals)
         frac = _overlap_fraction(tau, vo_t, g_t)
         if frac < cfg.min_overlap_fraction:
             warnings.append(
@@ -490,7 +545,7 @@ def estimate_offset(
     else:
         rng, w = _default_range(vo_t, g_t, cfg.min_overlap_fraction)
         warnings += w
-    off, curve, cnt, h = scan_curve(rng, step_target, vo_t, vo_p, g_t, g_p, cfg.min_intervals)
+    off, curve, cnt, h = _scan(rng, step_target, vo_t, vo_c, g_t, d_gps, cfg.min_intervals)
     finite = np.flatnonzero(np.isfinite(curve))
     if finite.size == 0:
         raise SyncError(
@@ -500,11 +555,9 @@ def estimate_offset(
         )
     best = int(finite[np.argmin(curve[finite])])
 
-    d_gps = step_lengths_m(g_p)
-
     def objective(tau: float) -> float:
-        sq, n = _direct_costs(np.array([tau]), vo_t, vo_p, g_t[:-1], g_t[1:], d_gps)
-        return float(sq[0] / n[0]) if n[0] >= cfg.min_intervals else np.inf
+        sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+        return sq / n if n >= cfg.min_intervals else np.inf
 
     lo = max(off[best] - h, rng[0])
     hi = min(off[best] + h, rng[1])
@@ -514,7 +567,7 @@ def estimate_offset(
                               options={"xatol": min(1e-4, h * 1e-2)})
         if np.isfinite(res.fun) and res.fun < cost:
             tau, cost = float(res.x), float(res.fun)
-    _, n_best = sync_cost(tau, vo_t, vo_p, g_t, g_p)
+    _, n_best = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
 
     if best in (int(finite[0]), int(finite[-1])):
         warnings.append(
