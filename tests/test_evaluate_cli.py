@@ -1,0 +1,232 @@
+"""`geovo evaluate` / `geovo compare` end to end on the real fer-bumble drive, and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from geovo import sync
+from geovo.config import EvaluateConfig
+from geovo.evaluation import evaluate, load_inputs
+from geovo.geo import track_to_local_m
+
+FRAME_INTERVAL_S = 0.04  # 25 Hz camera (data README)
+
+
+def run_geovo(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "geovo", *map(str, args)],
+        capture_output=True, text=True, timeout=300, cwd=cwd,
+    )
+
+
+def assert_one_line_error(r: subprocess.CompletedProcess, *needles: str) -> None:
+    assert r.returncode == 1, (r.returncode, r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+@pytest.fixture(scope="module")
+def fer_result(request):
+    from conftest import require_data
+
+    root = require_data("fer-bumble")
+    cfg = EvaluateConfig(frame_step=3)
+    traj, gps, _ = load_inputs(
+        root / "vo" / "libviso2_lcd_corrected.txt", root / "gps_track.gpx",
+        root / "frame_times.txt", cfg,
+    )
+    return root, traj, gps, evaluate(traj, gps, cfg)
+
+
+def test_fer_offset_is_global_minimum_of_cost_curve(fer_result):
+    _, traj, gps, res = fer_result
+    # Independent brute-force scan of J(tau) at 5 ms over the whole default range.
+    gps_p = track_to_local_m(gps, "enu")
+    a, b = res.sync.range_s
+    taus = np.arange(a, b, 0.005)
+    costs = np.array([
+        sync.sync_cost(t, traj.timestamps_s, traj.positions_m, gps.t_s, gps_p)[0] for t in taus
+    ])
+    best = taus[np.nanargmin(costs)]
+    # The issue's acceptance: within one frame interval of the curve's true minimum.
+    assert abs(res.sync.offset_s - best) < FRAME_INTERVAL_S
+    assert res.metrics["n_intervals"] >= 90  # ~111 s of VO inside 127 s of 1 Hz GPS
+
+
+def test_fer_trajectory_follows_gps_loop(fer_result):
+    _, _, _, res = fer_result
+    # A loop of ~1 km: after a 4-interval first-n alignment the libviso2 run stays within tens
+    # of metres of the GPS (its published drift on this drive is a few %); far worse = broken.
+    assert res.metrics["gps_distance_m"] > 500
+    assert np.median(res.position_errors_m) < 30
+    assert 0.8 < res.metrics["scale_error_median"] < 1.25
+
+
+def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
+    out = tmp_path / "out"
+    r = run_geovo(
+        "evaluate", "--poses", fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+        "--frame-times", fer_bumble / "frame_times.txt", "--gps", fer_bumble / "gps_track.gpx",
+        "--frame-step", 3, "--out", out,
+    )
+    assert r.returncode == 0, r.stderr
+    for f in ("metrics.json", "intervals.csv", "aligned_vo.csv", "sync_curve.csv",
+              "report.html", "config.json"):
+        assert (out / f).is_file(), f
+    for f in ("trajectory", "distance", "rotation", "sync_curve", "gps_hdop"):
+        assert (out / "figures" / f"{f}.png").stat().st_size > 1000
+    m = json.loads((out / "metrics.json").read_text())
+    for k in ("offset_s", "sync_cost", "n_intervals", "mse_trans_m2", "mae_trans_m",
+              "mse_rot_deg2", "mae_rot_deg", "scale_error_median", "align_rotation_deg",
+              "warnings"):
+        assert k in m, k
+    rows = (out / "intervals.csv").read_text().splitlines()
+    assert rows[0] == "t_s,ds_gps_m,ds_vo_m,dphi_gps_deg,dphi_vo_deg,scale,low_speed"
+    assert len(rows) - 1 == m["n_intervals"]
+    assert "offset_s" in r.stdout
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 5
+
+
+def test_given_offset_skips_search(fer_bumble, tmp_path):
+    r = run_geovo(
+        "evaluate", "--poses", fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+        "--frame-times", fer_bumble / "frame_times.txt", "--gps", fer_bumble / "gps_track.gpx",
+        "--frame-step", 3, "--offset", 12.5, "--out", tmp_path / "o",
+    )
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["offset_s"] == 12.5
+
+
+def test_compare_table(fer_bumble, tmp_path):
+    files = sorted((fer_bumble / "vo").glob("*.txt"))
+    r = run_geovo("compare", *files, "--frame-times", fer_bumble / "frame_times.txt",
+                  "--gps", fer_bumble / "gps_track.gpx", "--frame-step", 3,
+                  "--out", tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    header = (tmp_path / "c" / "compare.csv").read_text().splitlines()[0].split(",")
+    assert header == ["metric"] + [f.stem for f in files]
+
+
+# ---------------------------------------------------------------- bad input
+
+
+@pytest.fixture
+def small_inputs(tmp_path, fer_bumble):
+    """A copy-free setup: real GPS + frame times, poses written by the test."""
+    return fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt", tmp_path
+
+
+def _kitti_lines(n: int) -> str:
+    rows = []
+    for i in range(n):
+        rows.append(f"1 0 0 0 0 1 0 0 0 0 1 {0.3 * i}")
+    return "\n".join(rows) + "\n"
+
+
+def test_missing_file(small_inputs):
+    gps, times, tmp = small_inputs
+    r = run_geovo("evaluate", "--poses", tmp / "nope.txt", "--frame-times", times, "--gps", gps)
+    assert_one_line_error(r, "nope.txt")
+
+
+def test_wrong_column_count_names_line(small_inputs):
+    gps, times, tmp = small_inputs
+    p = tmp / "poses.txt"
+    lines = _kitti_lines(5).splitlines()
+    lines[3] = "1 0 0 0 0 1 0 0 0 0 1"
+    p.write_text("\n".join(lines) + "\n")
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", times, "--gps", gps)
+    assert_one_line_error(r, "poses.txt", "4")
+
+
+def test_nan_pose(small_inputs):
+    gps, times, tmp = small_inputs
+    p = tmp / "poses.txt"
+    lines = _kitti_lines(5).splitlines()
+    lines[2] = "1 0 0 nan 0 1 0 0 0 0 1 0"
+    p.write_text("\n".join(lines) + "\n")
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", times, "--gps", gps)
+    assert_one_line_error(r, "poses.txt", "3")
+
+
+def test_non_monotonic_frame_times(small_inputs):
+    gps, _, tmp = small_inputs
+    p = tmp / "poses.txt"
+    p.write_text(_kitti_lines(5))
+    t = tmp / "times.txt"
+    t.write_text("0.0\n0.04\n0.08\n0.06\n0.16\n")
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", t, "--gps", gps)
+    assert_one_line_error(r, "times.txt", "4")
+
+
+def test_duplicated_frame_times(small_inputs):
+    gps, _, tmp = small_inputs
+    p = tmp / "poses.txt"
+    p.write_text(_kitti_lines(5))
+    t = tmp / "times.txt"
+    t.write_text("0.0\n0.04\n0.04\n0.12\n0.16\n")
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", t, "--gps", gps)
+    assert_one_line_error(r, "times.txt", "3")
+
+
+def test_pose_count_does_not_fit_times(small_inputs):
+    gps, _, tmp = small_inputs
+    p = tmp / "poses.txt"
+    p.write_text(_kitti_lines(5))
+    t = tmp / "times.txt"
+    t.write_text("".join(f"{0.04 * i:.2f}\n" for i in range(10)))
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", t, "--gps", gps, "--frame-step", 3)
+    assert_one_line_error(r, "5 poses", "frame step 3", "13", "10")
+
+
+def _short_vo(tmp_path, seconds: float):
+    t = np.arange(int(seconds / 0.12) + 1) * 0.12
+    times = tmp_path / "times.txt"
+    times.write_text("".join(f"{x:.6f}\n" for x in t))
+    p = tmp_path / "poses.txt"
+    p.write_text("".join(f"1 0 0 0 0 1 0 0 0 0 1 {5 * x:.6f}\n" for x in t))
+    return p, times
+
+
+def test_too_few_fixes_for_sync(fer_bumble, tmp_path):
+    # 3 s of VO overlaps at most 3 one-second GPS intervals; J(tau) needs 5 (SyncConfig).
+    p, times = _short_vo(tmp_path, 3.0)
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", times,
+                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0)
+    assert_one_line_error(r, "GPS intervals", "at least 5")
+
+
+def test_too_few_fixes_for_first_n(fer_bumble, tmp_path):
+    # 7.2 s of VO overlaps 7 or 8 fixes: enough for sync, not for first-n with N=8 (needs 9).
+    p, times = _short_vo(tmp_path, 7.2)
+    r = run_geovo("evaluate", "--poses", p, "--frame-times", times,
+                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0, "--align-n", 8)
+    assert_one_line_error(r, "GPS fixes", "at least 9")
+
+
+def test_gps_gaps_are_reported(fer_bumble, tmp_path):
+    # Remove three fixes from the real GPX (a copy the test writes, the input is untouched).
+    text = (fer_bumble / "gps_track.gpx").read_text()
+    parts = text.split("<trkpt ")
+    kept = parts[:40] + parts[43:]
+    gpx = tmp_path / "gaps.gpx"
+    gpx.write_text("<trkpt ".join(kept))
+    r = run_geovo(
+        "evaluate", "--poses", fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+        "--frame-times", fer_bumble / "frame_times.txt", "--gps", gpx,
+        "--frame-step", 3, "--out", tmp_path / "o",
+    )
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert len(m["gps_gaps"]) == 1
+    assert m["gps_gaps"][0][1] == pytest.approx(4.0)
