@@ -108,3 +108,18 @@ def test_colliding_names_get_a_hash(tmp_path):
 
 def test_nest_dotted_keys():
     assert nest({"a.b": 1, "a.c": 2, "d": 3}) == {"a": {"b": 1, "c": 2}, "d": 3}
+
+
+def test_example_experiment_is_valid():
+    """examples/floor_x_step.yaml: floor x frame step on the synthetic drive and KITTI 06."""
+    from pathlib import Path
+
+    spec = load_experiment(Path(__file__).resolve().parents[1] / "examples" / "floor_x_step.yaml")
+    runs = expand(spec)
+    assert [d.name for d in spec.datasets] == ["simdrive", "kitti06"]
+    assert spec.datasets[1].path.endswith("kitti-odometry/06")
+    assert len(runs) == 2 * 2 * 3
+    for r in runs:
+        cfg = validate_params(r)
+        assert cfg.estimator.disparity_floor_px == r.swept["disparity_floor_px"]
+        assert cfg.frame_step == r.swept["frame_step"]
