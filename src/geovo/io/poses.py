@@ -18,7 +18,6 @@ not strictly increase.
 
 from __future__ import annotations
 
-import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,15 +113,14 @@ def read_number_table(
     except UnicodeDecodeError as err:
         line = data[: err.start].count(b"\n") + 1
         raise DataError(f"{p}: line {line}: not UTF-8 text ({what})") from None
-    all_lines = text.split("\n")
-    if all_lines and all_lines[-1] == "":
-        all_lines.pop()  # the newline that ends the last line
+    lines = text.split("\n")
+    if lines[-1] == "":
+        lines.pop()  # the newline that ends the last line
     if "#" in text:
-        keep = [i for i, s in enumerate(all_lines) if not s.startswith("#")]
-        lines = [all_lines[i] for i in keep]
+        keep = [i for i, s in enumerate(lines) if not s.startswith("#")]
+        lines = [lines[i] for i in keep]
         line_no = np.asarray(keep, dtype=np.int64) + 1
     else:
-        lines = all_lines
         line_no = np.arange(1, len(lines) + 1, dtype=np.int64)
     if not lines:
         raise DataError(f"{p}: no data lines ({what}); the file is empty or only comments")
@@ -131,8 +129,8 @@ def read_number_table(
         if ncols == 0:
             raise DataError(f"{p}: line {int(line_no[0])}: blank line ({what})")
     try:
-        values = np.loadtxt(io.StringIO("\n".join(lines)), dtype=np.float64, comments=None,
-                            ndmin=2)
+        # numpy's C parser over a list of lines is faster than over one stream
+        values = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
         ok = values.shape == (len(lines), ncols)  # loadtxt skips blank lines: caught here
     except ValueError:
         ok = False
