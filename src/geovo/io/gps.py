@@ -270,8 +270,7 @@ def write_gpx(path: str | os.PathLike, track: GpsTrack, name: str = "geovo") -> 
         'xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" '
         'xsi:schemaLocation="http://www.topografix.com/GPX/1/1 '
         'http://www.topografix.com/GPX/1/1/gpx.xsd">\n',
-        f"<metadata><time>{times[0] if n else _iso(t0)}Z</time></metadata>\n"
-        if n else f"<metadata><time>{_iso(t0)}</time></metadata>\n",
+        f"<metadata><time>{_iso(t0)}</time></metadata>\n",
         f"<trk><name>{_xml_escape(name)}</name><trkseg>\n",
     ]
     h, sats, hdop = track.height_m.tolist(), track.sats.tolist(), track.hdop.tolist()
