@@ -224,6 +224,14 @@ def test_nmea_duplicate_epoch(tmp_path):
         read_gps(write_lines(tmp_path, [gga("120000"), gga("120000")]))
 
 
+def test_nmea_no_fix_sentences_before_first_fix_are_not_bad(tmp_path):
+    # Before a fix receivers send empty GGA/RMC (no time either): dropped, not malformed.
+    lines = [nmea("GPGGA,,,,,,0,00,99.99,,,,,,"), nmea("GPRMC,,V,,,,,,,,,,N")] * 3
+    lines += [gga("120000"), gga("120001")]
+    _, stats = parse_nmea(write_lines(tmp_path, lines))
+    assert (stats.n_bad, stats.n_no_fix) == (0, 3)  # 3 epochs of a GGA + RMC pair
+
+
 def test_nmea_no_fix(tmp_path):
     with pytest.raises(DataError, match="no GPS fixes found"):
         read_gps(write_lines(tmp_path, [gga("120000", q=0), rmc("120000", "010120", "V")]))

@@ -339,6 +339,13 @@ def _latlon(value: str, hemi: str, deg_digits: int, pos: str, neg: str) -> float
     return -v if hemi == neg else v
 
 
+def _tod_or_nan(s: str) -> float:
+    try:
+        return _tod_s(s)
+    except ValueError:
+        return np.nan
+
+
 def _opt(s: str) -> float:
     return float(s) if s.strip() else np.nan
 
@@ -365,9 +372,9 @@ def _parse_sentence(f: list[str], line: int) -> _Rec | None:
         if len(f) < 10:
             raise ValueError(f"GGA has {len(f)} fields, expected at least 10")
         quality = int(f[6]) if f[6].strip() else 0
+        if quality == 0:  # receivers send these before the first fix, often without a time
+            return _Rec("GGA", line, _tod_or_nan(f[1]), False)
         tod = _tod_s(f[1])
-        if quality == 0:
-            return _Rec("GGA", line, tod, False)
         return _Rec(
             "GGA", line, tod, True,
             lat=_latlon(f[2], f[3], 2, "N", "S"), lon=_latlon(f[4], f[5], 3, "E", "W"),
@@ -376,11 +383,11 @@ def _parse_sentence(f: list[str], line: int) -> _Rec | None:
         )
     if len(f) < 10:
         raise ValueError(f"RMC has {len(f)} fields, expected at least 10")
-    tod = _tod_s(f[1])
     if f[2] != "A":
         if f[2] != "V":
             raise ValueError(f"RMC status {f[2]!r}, expected A or V")
-        return _Rec("RMC", line, tod, False)
+        return _Rec("RMC", line, _tod_or_nan(f[1]), False)
+    tod = _tod_s(f[1])
     d = f[9]
     day = None
     if d.strip():
@@ -390,6 +397,10 @@ def _parse_sentence(f: list[str], line: int) -> _Rec | None:
         day = date(1900 + yy if yy >= 80 else 2000 + yy, int(d[2:4]), int(d[:2])).toordinal()
     return _Rec("RMC", line, tod, True, lat=_latlon(f[3], f[4], 2, "N", "S"),
                 lon=_latlon(f[5], f[6], 3, "E", "W"), day=day)
+
+
+def _same_time(a: float, b: float) -> bool:
+    return a == b or (a != a and b != b)  # two sentences without a time (no fix) pair up
 
 
 def _assign_days(tod: np.ndarray, known: list[int | None]) -> tuple[np.ndarray, bool]:
@@ -463,7 +474,7 @@ def parse_nmea(path: str | os.PathLike) -> tuple[GpsTrack, NmeaStats]:
     epochs: list[dict[str, _Rec]] = []
     for r in recs:
         e = epochs[-1] if epochs else None
-        if e is not None and r.kind not in e and next(iter(e.values())).tod_s == r.tod_s:
+        if e is not None and r.kind not in e and _same_time(next(iter(e.values())).tod_s, r.tod_s):
             e[r.kind] = r
         else:
             epochs.append({r.kind: r})
