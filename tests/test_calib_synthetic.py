@@ -69,9 +69,20 @@ def board_poses(n: int = 12) -> list[tuple[np.ndarray, np.ndarray]]:
     return poses
 
 
-def write_board_set(folder: Path, n: int = 12) -> None:
+def circles_texture() -> np.ndarray:
+    """COLS x ROWS black dots, unit spacing, radius 0.3; dot (j, i) at board point (j, i)."""
+    tex = np.full(((ROWS + 3) * TEX_PX, (COLS + 3) * TEX_PX), 235, np.uint8)
+    for i in range(ROWS):
+        for j in range(COLS):
+            # centre at texture coordinate (x + 2) * TEX_PX - 0.5 (see render), 1/16 px units
+            centre = (int(((j + 2) * TEX_PX - 0.5) * 16), int(((i + 2) * TEX_PX - 0.5) * 16))
+            cv2.circle(tex, centre, int(0.3 * TEX_PX * 16), 20, -1, cv2.LINE_AA, shift=4)
+    return tex
+
+
+def write_board_set(folder: Path, n: int = 12, tex: np.ndarray | None = None) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    tex = board_texture()
+    tex = board_texture() if tex is None else tex
     t_rl = np.array([-BASELINE, 0, 0])  # x_right = x_left + T (R = I)
     for k, (R, t) in enumerate(board_poses(n)):
         cv2.imwrite(str(folder / f"left{k + 1:02d}.png"), render(K_TRUE, R, t, tex))
@@ -137,6 +148,17 @@ def test_board_never_found(tmp_path: Path):
     write_board_set(folder, n=3)
     with pytest.raises(CalibrationError, match="5x4 found in 0 of 3 pairs"):
         calibrate_stereo(folder, (5, 4))
+
+
+def test_circle_grid(tmp_path: Path):
+    folder = tmp_path / "circles"
+    write_board_set(folder, n=10, tex=circles_texture())
+    res = calibrate_stereo(folder, (COLS, ROWS), pattern="circles")
+    assert len(res.used) == 10
+    # A dot's image centroid is not the projected centre under perspective (~0.1 px here),
+    # so allow 1 % on f and baseline.
+    assert res.calibration.K1[0, 0] == pytest.approx(F_PX, rel=0.01)
+    assert res.calibration.camera.baseline_m == pytest.approx(BASELINE, rel=0.01)
 
 
 def test_compare_rotation_and_baseline(result):

@@ -100,8 +100,9 @@ def parse_board(text: str) -> tuple[int, int]:
 def find_pairs(folder: Path) -> list[BoardPair]:
     """Left/right photo pairs: `left/` + `right/` with equal names, or names with left/right.
 
-    `left01.jpg`/`right01.jpg`, `img_L_3.png`/`img_R_3.png` style names pair up;
-    a left photo without its right partner (or vice versa) is a DataError.
+    `left01.jpg`/`right01.jpg`, `cam_Left_3.png`/`cam_Right_3.png` style names pair up
+    (the first 'left' in the name, any case, becomes 'right'); a left photo without
+    its right partner (or vice versa) is a DataError.
     """
     if not folder.is_dir():
         raise DataError(f"{folder}: calibration image folder not found")
@@ -109,7 +110,7 @@ def find_pairs(folder: Path) -> list[BoardPair]:
         lefts = _images(folder / "left")
         rights = {p.name: p for p in _images(folder / "right")}
         pairs = [BoardPair(p.stem, p, rights.pop(p.name, folder / "right" / p.name)) for p in lefts]
-        leftover = sorted(rights)
+        leftover = sorted(rights.values())
     else:
         files = _images(folder)
         by_lower = {p.name.lower(): p for p in files}
@@ -124,7 +125,7 @@ def find_pairs(folder: Path) -> list[BoardPair]:
             pairs.append(BoardPair(p.stem, p, by_lower.get(name.lower(), p.with_name(name))))
         paired = {pair.right.name.lower() for pair in pairs}
         leftover = sorted(
-            p.name for p in files if "right" in p.name.lower() and p.name.lower() not in paired
+            p for p in files if "right" in p.name.lower() and p.name.lower() not in paired
         )
     for pair in pairs:
         if not pair.right.is_file():
@@ -132,7 +133,7 @@ def find_pairs(folder: Path) -> list[BoardPair]:
                 f"{pair.right}: right image missing (its left image {pair.left} exists)"
             )
     if leftover:
-        raise DataError(f"{folder / leftover[0]}: right image has no matching left image")
+        raise DataError(f"{leftover[0]}: right image has no matching left image")
     if not pairs:
         raise DataError(
             f"{folder}: no left/right photo pairs found (looked for left/ + right/ folders, or "
