@@ -41,8 +41,9 @@ class MotionConfig(_Strict):
 
     `straight`: a straight drive. `turns`: starts in a turn (so the first GPS
     intervals are not collinear, METHOD §4), then alternates straights and turns.
-    Speed varies sinusoidally around `speed_kmh` (stop-and-go traffic); the
-    variation is what makes the GPS time offset observable from Δs (METHOD §3).
+    Speed varies around `speed_kmh` as a sum of sines (stop-and-go traffic) that
+    never repeats within the drive; the variation is what makes the GPS time
+    offset observable from Δs (METHOD §3), and a periodic one would alias it.
     """
 
     kind: Literal["straight", "turns"] = "straight"
@@ -56,11 +57,16 @@ class MotionConfig(_Strict):
     speed_variation: float = Field(
         0.0, ge=0, lt=1, description="Speed amplitude as a fraction of the mean speed."
     )
-    speed_period_s: float = Field(20.0, gt=0, description="Period of the speed variation [s].")
+    speed_periods_s: tuple[float, ...] = Field(
+        (9.0, 17.0, 31.0),
+        min_length=1,
+        description="Periods of the speed variation [s], summed with random phases; "
+        "incommensurate so the speed profile does not repeat within a drive.",
+    )
     frame_rate_hz: float = Field(25.0, gt=0, le=1000, description="Camera frame rate [Hz].")
-    turn_radius_m: float = Field(30.0, gt=1, description="Radius of every turn [m].")
+    turn_radius_m: float = Field(25.0, gt=1, description="Radius of every turn [m].")
     turn_angles_deg: tuple[float, ...] = Field(
-        (90.0, -90.0, 60.0, -120.0),
+        (120.0, -90.0, 90.0, -120.0),
         description="Turns in driving order, positive = left; only for kind=turns.",
     )
     straight_m: float = Field(40.0, ge=0, description="Straight between two turns [m].")
@@ -70,6 +76,13 @@ class MotionConfig(_Strict):
     jitter_pitch_deg: float = Field(0.0, ge=0, le=10, description="Pitch jitter sigma [deg].")
     jitter_roll_deg: float = Field(0.0, ge=0, le=10, description="Roll jitter sigma [deg].")
     jitter_period_s: float = Field(1.5, gt=0, description="Typical period of the jitter [s].")
+
+    @field_validator("speed_periods_s")
+    @classmethod
+    def _periods_positive(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not (math.isfinite(p) and p > 0) for p in v):
+            raise ValueError(f"speed periods must be > 0 s, got {list(v)}")
+        return v
 
     @field_validator("frame_rate_hz")
     @classmethod
@@ -201,10 +214,13 @@ class GpsConfig(_Strict):
         (0.5, 2.0), description="Horizontal error sigma drawn per drive from this range [m]."
     )
     error_correlation_s: float = Field(
-        300.0, gt=0, description="Correlation time of the wandering error [s]."
+        1800.0,
+        gt=0,
+        description="Correlation time of the wandering error [s] (atmosphere and orbit errors "
+        "change over tens of minutes; fix-to-fix noise is the jitter below).",
     )
-    jitter_sigma_m: float = Field(0.03, ge=0, description="White fix-to-fix noise sigma [m].")
-    vertical_factor: float = Field(2.0, ge=0, description="Vertical error / horizontal error.")
+    jitter_sigma_m: float = Field(0.02, ge=0, description="White fix-to-fix noise sigma [m].")
+    vertical_factor: float = Field(1.5, ge=0, description="Vertical error / horizontal error.")
     dropped_fixes: int = Field(2, ge=0, description="Fixes removed at random (not the ends).")
     tail_s: float = Field(3.0, ge=0, description="GPS keeps logging this long after the drive.")
     offset_range_s: tuple[float, float] = Field(
@@ -253,7 +269,7 @@ class DriveConfig(_Strict):
     seed: int = Field(0, ge=0, description="One seed for everything random.")
     rig: RigConfig = RigConfig()
     motion: MotionConfig = MotionConfig(
-        kind="turns", length_m=None, duration_s=40.0, speed_kmh=36.0, speed_variation=0.4,
+        kind="turns", length_m=None, duration_s=40.0, speed_kmh=50.0, speed_variation=0.4,
         jitter_pitch_deg=0.1, jitter_roll_deg=0.1,
     )
     street: StreetConfig = StreetConfig()

@@ -31,8 +31,8 @@ class Motion:
     heading_grid_rad: np.ndarray  # (G,) math angle of travel (0 = east, ccw)
     speed_mps: float
     speed_variation: float
-    speed_period_s: float
-    speed_phase_rad: float
+    speed_omegas_rad_s: np.ndarray  # (S,) angular frequencies of the speed variation
+    speed_phases_rad: np.ndarray  # (S,)
     duration_s: float
     length_m: float
     mount_height_m: float
@@ -42,15 +42,15 @@ class Motion:
 
     def distance_m(self, t_s: np.ndarray) -> np.ndarray:
         """Arc length travelled at time t (t = 0: camera frame 0), closed form."""
-        t = np.asarray(t_s, dtype=np.float64)
-        w = 2.0 * math.pi / self.speed_period_s
-        a, ph = self.speed_variation, self.speed_phase_rad
-        return self.speed_mps * (t - a / w * (np.cos(w * t + ph) - math.cos(ph)))
+        return _distance(
+            np.asarray(t_s, dtype=np.float64), self.speed_mps, self.speed_variation,
+            self.speed_omegas_rad_s, self.speed_phases_rad,
+        )
 
     def speed_at(self, t_s: np.ndarray) -> np.ndarray:
-        w = 2.0 * math.pi / self.speed_period_s
-        arg = w * np.asarray(t_s, dtype=np.float64) + self.speed_phase_rad
-        return self.speed_mps * (1 + self.speed_variation * np.sin(arg))
+        t = np.asarray(t_s, dtype=np.float64)[..., None]
+        wave = np.sin(self.speed_omegas_rad_s * t + self.speed_phases_rad).mean(axis=-1)
+        return self.speed_mps * (1 + self.speed_variation * wave)
 
     def poses(self, t_s: np.ndarray) -> np.ndarray:
         """(N, 4, 4) left-camera-to-world poses at times t_s."""
@@ -77,6 +77,13 @@ class Motion:
             # a sum of J unit sines with random phases has variance J/2
             out.append(self.jitter_amps_rad[i] * wave / math.sqrt(self.jitter_freqs_hz.size / 2))
         return out[0], out[1]
+
+
+def _distance(t: np.ndarray, v: float, a: float, w: np.ndarray, ph: np.ndarray) -> np.ndarray:
+    """Integral of v (1 + a mean_i sin(w_i t + ph_i)); speed stays >= v (1 - a) > 0."""
+    tt = t[..., None]
+    integ = -(np.cos(w * tt + ph) - np.cos(ph)) / w
+    return v * (t + a * integ.mean(axis=-1))
 
 
 def poses_from_heading(
@@ -137,7 +144,6 @@ def make_motion(
     rng: np.random.Generator,
     before_s: float = 0.0,
     after_s: float = 0.0,
-    speed_phase_rad: float | None = None,
     margin_m: float = 0.0,
 ) -> Motion:
     """Build the drive; the path covers [-before_s, duration + after_s] plus margin_m each end.
@@ -145,12 +151,12 @@ def make_motion(
     The margin is street the car never drives (what the camera sees ahead/behind).
     """
     v = cfg.speed_kmh / 3.6
-    phase = float(rng.uniform(0, 2 * math.pi)) if speed_phase_rad is None else speed_phase_rad
-    w = 2 * math.pi / cfg.speed_period_s
     a = cfg.speed_variation
+    omegas = 2 * math.pi / np.asarray(cfg.speed_periods_s, dtype=np.float64)
+    phases = rng.uniform(0, 2 * math.pi, size=omegas.size)
 
     def dist(t: float) -> float:
-        return v * (t - a / w * (math.cos(w * t + phase) - math.cos(phase)))
+        return float(_distance(np.asarray(t, dtype=np.float64), v, a, omegas, phases))
 
     if cfg.length_m is not None:
         length = cfg.length_m
@@ -185,7 +191,7 @@ def make_motion(
     th_grid = np.concatenate([np.full(n_back, theta0), theta])
     n_j = 4
     freqs = (1.0 / cfg.jitter_period_s) * rng.uniform(0.5, 2.0, size=n_j)
-    phases = rng.uniform(0, 2 * math.pi, size=(2, n_j))
+    j_phases = rng.uniform(0, 2 * math.pi, size=(2, n_j))
     amps = np.radians([cfg.jitter_pitch_deg, cfg.jitter_roll_deg])
     return Motion(
         s_grid_m=s_grid,
@@ -193,13 +199,13 @@ def make_motion(
         heading_grid_rad=th_grid,
         speed_mps=v,
         speed_variation=a,
-        speed_period_s=cfg.speed_period_s,
-        speed_phase_rad=phase,
+        speed_omegas_rad_s=omegas,
+        speed_phases_rad=phases,
         duration_s=float(duration),
         length_m=float(length),
         mount_height_m=rig.mount_height_m,
         jitter_freqs_hz=freqs,
-        jitter_phases_rad=phases,
+        jitter_phases_rad=j_phases,
         jitter_amps_rad=amps,
     )
 

@@ -1,0 +1,314 @@
+"""A complete synthetic recording with a known truth: `geovo simulate drive`.
+
+Writes, in the plain-folder layout `geovo run` reads: `left/NNNNNN.png`,
+`right/NNNNNN.png` (rendered, 8-bit rectified), `frame_times.txt` (camera clock,
+frame 0 = 0 s, 25 Hz nominal with jitter and late frames), `calib.yaml` (an
+ideal rectified rig, `images_rectified: true`); plus `gps.gpx` (1 Hz consumer
+GPS on its own clock), `poses_true.txt` / `poses_true_tum.txt` (true key-frame
+poses in the frame-0 camera frame), `vo_sim.txt` (the VO estimator run on the
+simulated feature tracks, no images involved), `truth.json` (the hidden
+offset, the true VO -> ENU rotation, the rig, the seed) and `config.json`.
+
+`simulate_drive` computes everything without touching the disk (tests use it);
+`generate_drive` writes it. The same seed gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from geovo.calib.calibfile import write_calibration
+from geovo.calib.rectify import StereoCalibration
+from geovo.errors import ConfigError, DataError
+from geovo.geo import from_local_m
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.io.gps import write_gpx
+from geovo.io.poses import write_kitti_poses, write_tum_trajectory
+from geovo.io.timestamps import write_frame_times
+from geovo.sim.camera import make_camera, rectified_calibration
+from geovo.sim.config import DriveConfig, GpsConfig, TimingConfig
+from geovo.sim.motion import Motion, frame_count, make_motion
+from geovo.sim.project import iter_matches
+from geovo.sim.study import chain
+from geovo.sim.world import Street, make_street
+from geovo.types import GpsTrack, StereoCamera, Trajectory
+from geovo.vo.config import EstimatorConfig
+from geovo.vo.estimate import make_estimator
+
+# random streams: np.random.default_rng([seed, STREAM, ...])
+(STREAM_WORLD, STREAM_MOTION, STREAM_NOISE, STREAM_TRACK, STREAM_RANSAC, STREAM_GPS,
+ STREAM_TIMING, STREAM_SCENE, STREAM_PIXELS, STREAM_OFFSET) = range(1, 11)
+
+
+@dataclass(frozen=True)
+class DriveData:
+    """Everything of a synthetic drive, in memory."""
+
+    config: DriveConfig
+    camera: StereoCamera
+    motion: Motion
+    street: Street
+    frame_times_s: np.ndarray  # (F,) camera clock, frame 0 = 0
+    poses_world: np.ndarray  # (F, 4, 4) left camera -> ENU world, every frame
+    keyframe_step: int
+    gps: GpsTrack
+    gps_local_m: np.ndarray  # (M, 3) noisy fixes in the ENU world (before lat/lon)
+    offset_s: float  # tau: GPS time (s after the first fix) of camera frame 0
+    gps_error_sigma_m: float
+    dropped_fix_indices: tuple[int, ...]
+
+    @property
+    def key_indices(self) -> np.ndarray:
+        return np.arange(0, self.frame_times_s.shape[0], self.keyframe_step)
+
+    @property
+    def true_vo_poses(self) -> np.ndarray:
+        """(K, 4, 4) key-frame poses in frame-0 camera coordinates (what a perfect VO outputs)."""
+        pw = self.poses_world[self.key_indices]
+        return np.linalg.inv(pw[0])[None] @ pw
+
+    @property
+    def rotation_vo_to_enu(self) -> np.ndarray:
+        return self.poses_world[0, :3, :3].copy()
+
+    @property
+    def rotation_angle_deg(self) -> float:
+        r = self.rotation_vo_to_enu
+        return math.degrees(math.acos(float(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+
+
+@dataclass(frozen=True)
+class DriveInfo:
+    """What `generate_drive` wrote and the truth to check an evaluation against."""
+
+    out_dir: Path
+    n_frames: int
+    keyframe_step: int
+    offset_s: float
+    rotation_vo_to_enu: np.ndarray
+    rotation_angle_deg: float
+    camera: StereoCamera
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def _rng(seed: int, stream: int, *extra: int) -> np.random.Generator:
+    return np.random.default_rng([seed, stream, *extra])
+
+
+def frame_times(n: int, rate_hz: float, cfg: TimingConfig, rng: np.random.Generator) -> np.ndarray:
+    """Capture times: nominal k / rate plus Gaussian jitter, some frames late; frame 0 at 0."""
+    t = np.arange(n) / rate_hz
+    t = t + cfg.jitter_s * rng.standard_normal(n)
+    late = rng.random(n) < cfg.late_probability
+    t = t + np.where(late, rng.uniform(*cfg.late_delay_s, size=n), 0.0)
+    t -= t[0]
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise ConfigError(
+            f"timing: frame {int(bad[0]) + 1} comes before frame {int(bad[0])}: jitter_s "
+            f"{cfg.jitter_s} / late_delay_s {cfg.late_delay_s} must stay well below the "
+            f"frame interval {1 / rate_hz:.4f} s"
+        )
+    return t
+
+
+def _gauss_markov(n: int, dt_s: float, tau_s: float, sigma: float,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Stationary first-order Gauss-Markov samples (variance sigma^2, correlation time tau)."""
+    phi = math.exp(-dt_s / tau_s)
+    w = rng.standard_normal(n)
+    out = np.empty(n)
+    out[0] = sigma * w[0]
+    q = sigma * math.sqrt(1 - phi * phi)
+    for i in range(1, n):  # n ~ 100 fixes: a plain loop is clearer than a filter call
+        out[i] = phi * out[i - 1] + q * w[i]
+    return out
+
+
+def synthetic_gps(
+    motion: Motion, duration_s: float, offset_s: float, cfg: GpsConfig, rng: np.random.Generator
+) -> tuple[GpsTrack, np.ndarray, float, tuple[int, ...]]:
+    """1 Hz fixes on the GPS clock: truth at t_gps - offset, wandering error, jitter, dropouts."""
+    dt = 1.0 / cfg.rate_hz
+    m = int(math.floor((offset_s + duration_s + cfg.tail_s) / dt)) + 1
+    t_gps = np.arange(m) * dt
+    poses = motion.poses(t_gps - offset_s)
+    lever = np.asarray(cfg.lever_arm_m)
+    p_true = poses[:, :3, 3] + poses[:, :3, :3] @ lever
+    sigma_h = float(rng.uniform(*cfg.error_sigma_m))
+    per_axis = sigma_h / math.sqrt(2.0)  # horizontal RMS = sigma_h
+    err = np.column_stack([
+        _gauss_markov(m, dt, cfg.error_correlation_s, per_axis, rng),
+        _gauss_markov(m, dt, cfg.error_correlation_s, per_axis, rng),
+        _gauss_markov(m, dt, cfg.error_correlation_s, per_axis * cfg.vertical_factor, rng),
+    ])
+    jit = cfg.jitter_sigma_m * rng.standard_normal((m, 3)) * np.array([1, 1, cfg.vertical_factor])
+    p_meas = p_true + err + jit
+    hdop = np.round(0.7 + 0.5 * sigma_h + 0.1 * np.abs(rng.standard_normal(m)), 2)
+    sats = np.clip(np.round(9 + 1.5 * _gauss_markov(m, dt, 60.0, 1.0, rng)), 5, 12)
+    keep = np.ones(m, dtype=bool)
+    dropped: tuple[int, ...] = ()
+    if cfg.dropped_fixes and m > cfg.dropped_fixes + 2:
+        idx = np.sort(rng.choice(np.arange(1, m - 1), size=cfg.dropped_fixes, replace=False))
+        keep[idx] = False
+        dropped = tuple(int(i) for i in idx)
+    origin = (cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_height_m)
+    lat, lon, h = from_local_m(p_meas[keep], origin, "enu")
+    t0 = datetime.fromisoformat(cfg.start_utc.replace("Z", "+00:00"))
+    track = GpsTrack(t_gps[keep], lat, lon, h, hdop[keep], sats[keep], t0, "geovo-sim")
+    return track, p_meas[keep], sigma_h, dropped
+
+
+def simulate_drive(cfg: DriveConfig) -> DriveData:
+    """The drive, the street and the GPS log of `cfg` (no rendering, no files)."""
+    seed = cfg.seed
+    offset_s = float(_rng(seed, STREAM_OFFSET).uniform(*cfg.gps.offset_range_s))
+    motion = make_motion(
+        cfg.motion, cfg.rig, _rng(seed, STREAM_MOTION),
+        before_s=cfg.gps.offset_range_s[1] + 1.0,
+        after_s=cfg.gps.tail_s + 2.0 / cfg.gps.rate_hz + 1.0,
+        margin_m=cfg.street.margin_m,
+    )
+    street = make_street(cfg.street, motion, _rng(seed, STREAM_WORLD))
+    n = frame_count(motion.duration_s, cfg.motion.frame_rate_hz)
+    t = frame_times(n, cfg.motion.frame_rate_hz, cfg.timing, _rng(seed, STREAM_TIMING))
+    poses = motion.poses(t)
+    gps, gps_local, sigma_h, dropped = synthetic_gps(
+        motion, float(t[-1]), offset_s, cfg.gps, _rng(seed, STREAM_GPS)
+    )
+    return DriveData(
+        config=cfg, camera=make_camera(cfg.rig), motion=motion, street=street,
+        frame_times_s=t, poses_world=poses, keyframe_step=cfg.keyframe_step, gps=gps,
+        gps_local_m=gps_local, offset_s=offset_s, gps_error_sigma_m=sigma_h,
+        dropped_fix_indices=dropped,
+    )
+
+
+def simulated_vo(data: DriveData) -> np.ndarray:
+    """(K, 4, 4) VO poses from the simulated key-frame feature tracks via the VO estimator."""
+    cfg = data.config
+    est = make_estimator(EstimatorConfig(seed=cfg.seed))
+    pw = data.poses_world[data.key_indices]
+    rng = _rng(cfg.seed, STREAM_RANSAC)
+    rel = [
+        est.estimate(m, data.camera, rng).T_prev_cur
+        for m in iter_matches(
+            data.street, pw, data.camera, cfg.observation,
+            _rng(cfg.seed, STREAM_NOISE), _rng(cfg.seed, STREAM_TRACK),
+        )
+    ]
+    return chain(rel)
+
+
+def truth_document(data: DriveData, files: dict[str, str]) -> dict:
+    cfg = data.config
+    r = data.rotation_vo_to_enu
+    return {
+        "seed": cfg.seed,
+        "offset_s": data.offset_s,
+        "offset_meaning": "GPS time in seconds after the first GPS fix at which camera frame 0 "
+        "was taken (tau of METHOD §3)",
+        "n_frames": int(data.frame_times_s.shape[0]),
+        "frame_rate_hz": cfg.motion.frame_rate_hz,
+        "keyframe_step": data.keyframe_step,
+        "rig": {**data.camera.to_dict(), "mount_height_m": cfg.rig.mount_height_m},
+        "vo_to_enu": {
+            "rotation": r.tolist(),
+            "rotation_angle_deg": data.rotation_angle_deg,
+            "translation_m": data.poses_world[0, :3, 3].tolist(),
+            "meaning": "p_enu = rotation @ p_vo + translation; VO frame = frame-0 left camera "
+            "(x right, y down, z forward); ENU around origin (x east, y north, z up)",
+        },
+        "origin": {
+            "lat_deg": cfg.gps.origin_lat_deg, "lon_deg": cfg.gps.origin_lon_deg,
+            "height_m": cfg.gps.origin_height_m, "geo": "enu",
+        },
+        "gps": {
+            "error_sigma_m": data.gps_error_sigma_m,
+            "dropped_fix_indices": list(data.dropped_fix_indices),
+            "n_fixes": len(data.gps),
+            "lever_arm_m": list(cfg.gps.lever_arm_m),
+        },
+        "drive": {"length_m": data.motion.length_m, "duration_s": data.motion.duration_s},
+        "files": files,
+    }
+
+
+def _png(img: np.ndarray, path: Path) -> None:
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise DataError(f"{path}: PNG encoding failed")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+def generate_drive(
+    out_dir: str | Path,
+    cfg: DriveConfig | None = None,
+    on_frame: Callable[[int, int], None] | None = None,
+) -> DriveInfo:
+    """Write the synthetic recording of `cfg` into `out_dir`; returns the truth and the paths.
+
+    `on_frame(i, n)` is called after each rendered frame (progress bars).
+    """
+    cfg = DriveConfig() if cfg is None else cfg
+    out = Path(out_dir)
+    data = simulate_drive(cfg)
+    cam = data.camera
+    n = int(data.frame_times_s.shape[0])
+    files: dict[str, Path] = {}
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.render.enabled:
+        from geovo.sim.render import make_scene, render_stereo  # numba compile only if needed
+
+        scene = make_scene(data.street, cfg.render, _rng(cfg.seed, STREAM_SCENE))
+        (out / "left").mkdir(exist_ok=True)
+        (out / "right").mkdir(exist_ok=True)
+        for i in range(n):
+            left, right = render_stereo(
+                scene, data.poses_world[i], cam, cfg.render.image_noise,
+                _rng(cfg.seed, STREAM_PIXELS, i),
+            )
+            _png(left, out / "left" / f"{i:06d}.png")
+            _png(right, out / "right" / f"{i:06d}.png")
+            if on_frame is not None:
+                on_frame(i + 1, n)
+        files["left"] = out / "left"
+        files["right"] = out / "right"
+    files["frame_times"] = out / "frame_times.txt"
+    write_frame_times(files["frame_times"], data.frame_times_s)
+    files["calib"] = out / "calib.yaml"
+    c = rectified_calibration(cam)
+    calib = StereoCalibration(
+        K1=c["K1"], D1=c["D1"], K2=c["K2"], D2=c["D2"], R=c["R"], T=c["T"],
+        image_size=(cam.width_px, cam.height_px), R1=c["R1"], R2=c["R2"], P1=c["P1"],
+        P2=c["P2"], Q=c["Q"], meta={"source": "geovo simulate drive", "seed": cfg.seed},
+    )
+    write_calibration(files["calib"], calib, images_rectified=True)
+    files["gps"] = out / "gps.gpx"
+    write_gpx(files["gps"], data.gps, name=f"geovo-sim seed {cfg.seed}")
+    key_t = data.frame_times_s[data.key_indices]
+    true_traj = Trajectory(data.true_vo_poses, key_t)
+    files["poses_true"] = out / "poses_true.txt"
+    write_kitti_poses(files["poses_true"], true_traj)
+    files["poses_true_tum"] = out / "poses_true_tum.txt"
+    write_tum_trajectory(files["poses_true_tum"], true_traj)
+    files["vo_sim"] = out / "vo_sim.txt"
+    write_kitti_poses(files["vo_sim"], Trajectory(simulated_vo(data), key_t))
+    files["config"] = out / "config.json"
+    atomic_write_text(files["config"], json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
+    files["truth"] = out / "truth.json"
+    doc = truth_document(data, {k: p.name for k, p in files.items() if k != "truth"})
+    atomic_write_text(files["truth"], json.dumps(doc, indent=2) + "\n")
+    return DriveInfo(
+        out_dir=out, n_frames=n, keyframe_step=data.keyframe_step, offset_s=data.offset_s,
+        rotation_vo_to_enu=data.rotation_vo_to_enu, rotation_angle_deg=data.rotation_angle_deg,
+        camera=cam, files=files,
+    )
