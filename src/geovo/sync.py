@@ -555,19 +555,30 @@ def estimate_offset(
         )
     best = int(finite[np.argmin(curve[finite])])
 
-    def objective(tau: float) -> float:
-        sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
-        return sq / n if n >= cfg.min_intervals else np.inf
-
+    # Refine on the intervals inside over the whole bracket: the mean over a set that
+    # changes with tau jumps where an interval enters or leaves the VO span, and such a
+    # jump must not pose as the minimum (seen on real data at whole-second offsets).
     lo = max(off[best] - h, rng[0])
     hi = min(off[best] + h, rng[1])
-    tau, cost = float(off[best]), float(curve[best])
-    if hi > lo:
+    t_lo, t_hi = vo_t[0] - _TIME_TOL_S, vo_t[-1] + _TIME_TOL_S
+    fixed = (g_t[:-1] - hi >= t_lo) & (g_t[1:] - lo <= t_hi)
+    keep = np.flatnonzero(np.concatenate([fixed, [False]]) | np.concatenate([[False], fixed]))
+    g_fix, d_fix = g_t[keep], step_lengths_m(g_p[keep])
+    pair_ok = np.diff(keep) == 1  # consecutive kept fixes that form one original interval
+
+    def objective(tau: float) -> float:
+        p, _ = _interp(g_fix - tau, vo_t, vo_c, np.inf)
+        a = _norm0(p[:, 1:] - p[:, :-1])
+        return float(np.mean((a[pair_ok] - d_fix[pair_ok]) ** 2))
+
+    tau = float(off[best])
+    if hi > lo and np.count_nonzero(fixed) >= cfg.min_intervals:
         res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
                               options={"xatol": min(1e-4, h * 1e-2)})
-        if np.isfinite(res.fun) and res.fun < cost:
-            tau, cost = float(res.x), float(res.fun)
-    _, n_best = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+        if np.isfinite(res.fun) and res.fun <= objective(tau):
+            tau = float(res.x)
+    sq_best, n_best = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+    cost = sq_best / n_best if n_best else float("nan")
 
     if best in (int(finite[0]), int(finite[-1])):
         warnings.append(
