@@ -61,6 +61,9 @@ class MatcherConfig(_Strict):
         10_000, ge=0, description="Largest descriptor SAD accepted for a match (32 bytes)."
     )
     subpixel: bool = Field(True, description="Parabola-fit sub-pixel refinement.")
+    refine_radius_px: int = Field(
+        3, ge=1, le=6, description="Half-size of the dense patch compared in refinement [px]."
+    )
     outlier_flow_tolerance_px: float = Field(
         5.0, ge=0, description="Delaunay neighbours must agree in flow within this [px]."
     )

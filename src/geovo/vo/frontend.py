@@ -111,7 +111,7 @@ class VisoFrontEnd:
         keep = matching.remove_outliers(pos, mc)
         pos, idx, cost = pos[keep], idx[keep], cost[keep]
         sel = matching.bucket(pos, cost, mc)
-        return matching.refine(pos[sel], idx[sel], *F, mc.subpixel)
+        return matching.refine(pos[sel], *F, mc)
 
 
 class KltFrontEnd:

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit, uint64
 
 from geovo.vo.config import MatcherConfig
-from geovo.vo.features import PATTERN, Features
+from geovo.vo.features import Features
 
 
 @dataclass(frozen=True)
@@ -158,14 +158,14 @@ def _quad(
 
 
 @njit(cache=True)
-def _sad_at(ref, ri, du, dv, u, v, pattern):
-    m = pattern.shape[0]
-    cost = 0
-    for k in range(m):
-        y = v + pattern[k, 1]
-        x = u + pattern[k, 0]
-        cost += abs(np.int32(ref[ri, k]) - np.int32(du[y, x]))
-        cost += abs(np.int32(ref[ri, m + k]) - np.int32(dv[y, x]))
+def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
+    """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v)."""
+    cost = 0.0
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            a = float(rdu[vr + dy, ur + dx]) - float(du[v + dy, u + dx])
+            b = float(rdv[vr + dy, ur + dx]) - float(dv[v + dy, u + dx])
+            cost += a * a + b * b
     return cost
 
 
@@ -179,46 +179,46 @@ def _parabola(cm, c0, cp):
 
 
 @njit(cache=True)
-def _refine_one(ref, ri, du, dv, u0, v0, pattern, h, w, lim):
-    """Best integer position within +-1 px, then a parabola fit per axis."""
+def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w):
+    """Best integer position within +-1 px, then a parabola fit of the SSD per axis."""
+    lim = r + 2
+    if u0 < lim or v0 < lim or u0 >= w - lim or v0 >= h - lim:
+        return float(u0), float(v0)
     bu, bv = u0, v0
-    bc = _sad_at(ref, ri, du, dv, u0, v0, pattern)
+    bc = _ssd_at(rdu, rdv, ur, vr, du, dv, u0, v0, r)
     for dy in range(-1, 2):
         for dx in range(-1, 2):
             if dx == 0 and dy == 0:
                 continue
-            uu, vv = u0 + dx, v0 + dy
-            if uu < lim or vv < lim or uu >= w - lim or vv >= h - lim:
-                continue
-            c = _sad_at(ref, ri, du, dv, uu, vv, pattern)
+            c = _ssd_at(rdu, rdv, ur, vr, du, dv, u0 + dx, v0 + dy, r)
             if c < bc:
-                bc, bu, bv = c, uu, vv
+                bc, bu, bv = c, u0 + dx, v0 + dy
     if bu - 1 < lim or bv - 1 < lim or bu + 1 >= w - lim or bv + 1 >= h - lim:
         return float(bu), float(bv)
-    cl = _sad_at(ref, ri, du, dv, bu - 1, bv, pattern)
-    cr = _sad_at(ref, ri, du, dv, bu + 1, bv, pattern)
-    ct = _sad_at(ref, ri, du, dv, bu, bv - 1, pattern)
-    cb = _sad_at(ref, ri, du, dv, bu, bv + 1, pattern)
+    cl = _ssd_at(rdu, rdv, ur, vr, du, dv, bu - 1, bv, r)
+    cr = _ssd_at(rdu, rdv, ur, vr, du, dv, bu + 1, bv, r)
+    ct = _ssd_at(rdu, rdv, ur, vr, du, dv, bu, bv - 1, r)
+    cb = _ssd_at(rdu, rdv, ur, vr, du, dv, bu, bv + 1, r)
     return bu + _parabola(cl, bc, cr), bv + _parabola(ct, bc, cb)
 
 
 @njit(cache=True)
-def _refine(pos, ref_desc, ref_idx, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, pattern, subpixel):
-    """Refine the right(t-1), left(t), right(t) positions against the left(t-1) descriptor."""
+def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r):
+    """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch."""
     n = pos.shape[0]
     out = pos.copy()
     h, w = du_rp.shape
-    lim = 5
-    if not subpixel:
-        return out
     for i in range(n):
-        ri = ref_idx[i]
-        out[i, 2], out[i, 3] = _refine_one(ref_desc, ri, du_rp, dv_rp, int(pos[i, 2]),
-                                           int(pos[i, 3]), pattern, h, w, lim)
-        out[i, 4], out[i, 5] = _refine_one(ref_desc, ri, du_lc, dv_lc, int(pos[i, 4]),
-                                           int(pos[i, 5]), pattern, h, w, lim)
-        out[i, 6], out[i, 7] = _refine_one(ref_desc, ri, du_rc, dv_rc, int(pos[i, 6]),
-                                           int(pos[i, 7]), pattern, h, w, lim)
+        ur = int(pos[i, 0])
+        vr = int(pos[i, 1])
+        if ur < r or vr < r or ur >= w - r or vr >= h - r:
+            continue
+        out[i, 2], out[i, 3] = _refine_one(du_lp, dv_lp, ur, vr, du_rp, dv_rp,
+                                           int(pos[i, 2]), int(pos[i, 3]), r, h, w)
+        out[i, 4], out[i, 5] = _refine_one(du_lp, dv_lp, ur, vr, du_lc, dv_lc,
+                                           int(pos[i, 4]), int(pos[i, 5]), r, h, w)
+        out[i, 6], out[i, 7] = _refine_one(du_lp, dv_lp, ur, vr, du_rc, dv_rc,
+                                           int(pos[i, 6]), int(pos[i, 7]), r, h, w)
     return out
 
 
@@ -259,15 +259,19 @@ def positions(idx: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Fea
     ).astype(np.float64)
 
 
-def refine(pos: np.ndarray, idx: np.ndarray, lp: Features, rp: Features, lc: Features,
-           rc: Features, subpixel: bool) -> np.ndarray:
-    """Sub-pixel positions (parabola fit of the SAD against the left(t-1) descriptor)."""
-    if pos.shape[0] == 0:
+def refine(pos: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Features,
+           cfg: MatcherConfig) -> np.ndarray:
+    """Sub-pixel positions: +-1 px search, then a parabola through the patch SSD per axis.
+
+    The cost is the sum of squared Sobel differences over a dense
+    (2r+1)^2 patch around the left(t-1) feature: denser than the sparse matching
+    descriptor and quadratic near its minimum, so the parabola vertex is an
+    unbiased sub-pixel estimate (a SAD cost is V-shaped and pulls to integers).
+    """
+    if pos.shape[0] == 0 or not cfg.subpixel:
         return pos
-    return _refine(
-        np.ascontiguousarray(pos), lp.desc, np.ascontiguousarray(idx[:, 0]),
-        rp.du, rp.dv, lc.du, lc.dv, rc.du, rc.dv, PATTERN, subpixel,
-    )
+    return _refine(np.ascontiguousarray(pos), lp.du, lp.dv, rp.du, rp.dv, lc.du, lc.dv,
+                   rc.du, rc.dv, cfg.refine_radius_px)
 
 
 def _delaunay_edges(pts: np.ndarray) -> np.ndarray:

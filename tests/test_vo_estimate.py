@@ -1,0 +1,149 @@
+"""Motion estimators on synthetic matches projected from known 3-D points (no images)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from geovo.errors import DataError
+from geovo.types import StereoCamera
+from geovo.vo import EstimatorConfig, make_estimator, triangulate
+
+CAM = StereoCamera(707.0912, 601.8873, 183.1104, 0.5372, 1226, 370)
+
+
+def _T(rotvec, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+def _project(X: np.ndarray, cam: StereoCamera) -> np.ndarray:
+    u = cam.f_px * X[:, 0] / X[:, 2] + cam.cx_px
+    v = cam.f_px * X[:, 1] / X[:, 2] + cam.cy_px
+    ur = cam.f_px * (X[:, 0] - cam.baseline_m) / X[:, 2] + cam.cx_px
+    return np.column_stack([u, v, ur, v])
+
+
+def _matches(T_prev_cur, n=300, noise_px=0.3, outliers=0.1, seed=1, far=0.0):
+    """Matches of points seen from prev and cur; X_prev = T_prev_cur @ X_cur."""
+    rng = np.random.default_rng(seed)
+    X_cur = np.column_stack(
+        [rng.uniform(-15, 15, n), rng.uniform(-3, 2, n), rng.uniform(5, 60, n)]
+    )
+    n_far = int(far * n)
+    X_cur[:n_far, 2] = 1e5  # effectively at infinity: zero disparity
+    X_cur[:n_far, 0] = rng.uniform(-0.5, 0.5, n_far) * X_cur[:n_far, 2]
+    X_cur[:n_far, 1] = rng.uniform(-0.1, 0.1, n_far) * X_cur[:n_far, 2]
+    X_prev = X_cur @ T_prev_cur[:3, :3].T + T_prev_cur[:3, 3]
+    m = np.column_stack([_project(X_prev, CAM), _project(X_cur, CAM)])
+    m += rng.normal(0.0, noise_px, m.shape)
+    n_out = int(outliers * n)
+    bad = rng.choice(n, n_out, replace=False)
+    m[bad, 4:] += rng.uniform(20, 60, (n_out, 4)) * rng.choice([-1, 1], (n_out, 4))
+    return m, bad
+
+
+def _errors(T_est, T_true):
+    E = np.linalg.inv(T_true) @ T_est
+    rot_deg = np.degrees(np.linalg.norm(Rotation.from_matrix(E[:3, :3]).as_rotvec()))
+    return rot_deg, float(np.linalg.norm(E[:3, 3]))
+
+
+@pytest.mark.parametrize("kind", ["gn", "pnp"])
+def test_known_motion_recovered(kind):
+    T = _T([0.01, 0.03, -0.005], [0.1, -0.02, 1.0])
+    m, bad = _matches(T)
+    est = make_estimator(EstimatorConfig(kind=kind)).estimate(m, CAM, np.random.default_rng(0))
+    assert est.success and est.reason == ""
+    rot_deg, t_err_m = _errors(est.T_prev_cur, T)
+    # 0.3 px noise on ~270 points spread over 5-60 m: the least-squares error is ~1 mm /
+    # 0.005 deg; 1 cm and 0.05 deg leave a 10x margin but catch any convention error
+    # (a sign or inverse mistake gives errors of ~2 m / ~3.6 deg).
+    assert t_err_m < 0.01
+    assert rot_deg < 0.05
+    # every injected outlier moved >= 20 px: all must be rejected (threshold 2 px)
+    assert not est.inliers[bad].any()
+    assert est.n_inliers >= 0.95 * (len(m) - len(bad))
+    assert est.n_matches == len(m)
+
+
+def test_pure_rotation_gives_zero_translation():
+    T = _T([0.0, np.radians(3.0), 0.0], [0.0, 0.0, 0.0])
+    m, _ = _matches(T, far=0.3)
+    est = make_estimator(EstimatorConfig()).estimate(m, CAM, np.random.default_rng(0))
+    assert est.success
+    rot_deg, t_err_m = _errors(est.T_prev_cur, T)
+    assert np.linalg.norm(est.T_prev_cur[:3, 3]) < 0.01  # same noise argument as above
+    assert rot_deg < 0.05
+
+
+def test_deterministic_given_seed():
+    T = _T([0.0, 0.02, 0.0], [0.0, 0.0, 1.2])
+    m, _ = _matches(T)
+    e = make_estimator(EstimatorConfig())
+    a = e.estimate(m, CAM, np.random.default_rng(7))
+    b = e.estimate(m, CAM, np.random.default_rng(7))
+    np.testing.assert_array_equal(a.T_prev_cur, b.T_prev_cur)
+    np.testing.assert_array_equal(a.inliers, b.inliers)
+
+
+@pytest.mark.parametrize("floor", [1.0, 0.01])
+def test_floor_sets_depth_of_zero_disparity_points(floor):
+    # METHOD §6.6: Z = f b / max(d, floor); X, Y scale with b / max(d, floor).
+    u_l = np.array([700.0, 650.0, 500.0, 610.0])
+    u_r = np.array([700.0, 650.0 - 0.5 * floor, 490.0, 611.0])  # d = 0, floor/2, 10, -1
+    v = np.array([100.0, 200.0, 150.0, 183.1104])
+    X, keep = triangulate(u_l, v, u_r, CAM, floor, "clamp")
+    d_used = np.array([floor, floor, 10.0, floor])
+    fb = CAM.f_px * CAM.baseline_m
+    np.testing.assert_allclose(X[:, 2], fb / d_used, rtol=1e-12)
+    np.testing.assert_allclose(X[:, 0], (u_l - CAM.cx_px) * CAM.baseline_m / d_used, rtol=1e-12)
+    np.testing.assert_allclose(X[:, 1], (v - CAM.cy_px) * CAM.baseline_m / d_used, rtol=1e-12)
+    assert keep.all()
+    if floor == 1.0:  # the original libviso2 plane: f b / 1 px, here ~380 m for KITTI
+        assert X[0, 2] == pytest.approx(707.0912 * 0.5372)
+    X, keep = triangulate(u_l, v, u_r, CAM, floor, "drop")
+    np.testing.assert_array_equal(keep, [False, False, True, False])
+    assert X[2, 2] == pytest.approx(fb / 10.0)
+
+
+def test_drop_policy_removes_low_disparity_matches_from_estimate():
+    T = _T([0.0, 0.01, 0.0], [0.0, 0.0, 1.0])
+    m, _ = _matches(T, far=0.3, outliers=0.0)
+    est = make_estimator(EstimatorConfig(floor_policy="drop", disparity_floor_px=1.0))
+    r = est.estimate(m, CAM, np.random.default_rng(0))
+    d = m[:, 0] - m[:, 2]
+    assert r.success
+    assert not r.inliers[d < 1.0].any()  # dropped points are never inliers
+    assert _errors(r.T_prev_cur, T)[1] < 0.01
+
+
+@pytest.mark.parametrize("kind", ["gn", "pnp"])
+def test_too_few_matches_is_a_reported_failure(kind):
+    T = _T([0, 0, 0], [0, 0, 1.0])
+    m, _ = _matches(T, n=5, outliers=0.0)
+    r = make_estimator(EstimatorConfig(kind=kind)).estimate(m, CAM, np.random.default_rng(0))
+    assert not r.success
+    assert "too few matches" in r.reason
+    assert r.n_matches == 5 and r.n_inliers == 0 and r.inliers.shape == (5,)
+    np.testing.assert_array_equal(r.T_prev_cur, np.eye(4))
+    empty = make_estimator(EstimatorConfig(kind=kind)).estimate(np.zeros((0, 8)), CAM)
+    assert not empty.success
+
+
+def test_random_matches_have_no_consensus():
+    rng = np.random.default_rng(3)
+    m = np.column_stack([rng.uniform(0, 1226, (200, 1)), rng.uniform(0, 370, (200, 1))] * 4)
+    m[:, 2] -= rng.uniform(1, 50, 200)
+    m[:, 4:] = rng.uniform(0, 370, (200, 4))
+    r = make_estimator(EstimatorConfig()).estimate(m, CAM, np.random.default_rng(0))
+    # unrelated positions: any 3-point solution explains only a handful of others
+    assert r.n_inliers < 0.2 * len(m)
+
+
+def test_bad_matches_shape_is_a_data_error():
+    with pytest.raises(DataError, match=r"\(N, 8\)"):
+        make_estimator(EstimatorConfig()).estimate(np.zeros((10, 6)), CAM)
