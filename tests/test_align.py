@@ -136,3 +136,24 @@ def test_dispatch_and_unknown_method():
     assert align("first-n", gps, gps).method == "first-n"
     with pytest.raises(AlignmentError, match="unknown alignment"):
         align("bogus", gps, gps)  # type: ignore[arg-type]
+
+
+def test_fer_bumble_start_is_a_turn_not_degenerate(fer_bumble):
+    """The reference drive starts in a turn (METHOD §4), so N=4 must not be flagged."""
+    from geovo.geo import track_to_local_m
+    from geovo.io.gps import read_gpx
+    from geovo.io.poses import read_kitti_poses
+    from geovo.io.timestamps import read_frame_times
+    from geovo.sync import estimate_offset, interpolate_positions
+
+    traj = read_kitti_poses(fer_bumble / "vo" / "libviso2_lcd_corrected.txt")
+    vo_t = read_frame_times(fer_bumble / "frame_times.txt")[::3][: len(traj)]
+    gps = read_gpx(fer_bumble / "gps_track.gpx")
+    g_p = track_to_local_m(gps, "enu")
+    tau = estimate_offset(vo_t, traj.positions_m, gps.t_s, g_p).offset_s
+    vo_at, inside = interpolate_positions(gps.t_s - tau, vo_t, traj.positions_m)
+    a = align_first_n(vo_at[inside], g_p[inside], n=4)
+    assert not a.degenerate
+    # camera y (down) must map close to -up after alignment: the car drives on a road
+    down = a.rotation @ np.array([0.0, 1.0, 0.0])
+    assert down[2] < -0.95

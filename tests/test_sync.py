@@ -218,3 +218,36 @@ def test_non_increasing_vo_times_raise_sync_error():
     bad[10] = bad[9]
     with pytest.raises(SyncError, match="strictly increasing; index 10"):
         estimate_offset(bad, vo_p, g, gp)
+
+
+# ------------------------------------------------------------ real data
+
+
+def _fer_inputs(root, vo_name):
+    from geovo.geo import track_to_local_m
+    from geovo.io.gps import read_gpx
+    from geovo.io.poses import read_kitti_poses
+    from geovo.io.timestamps import read_frame_times
+
+    traj = read_kitti_poses(root / "vo" / vo_name)
+    frames = read_frame_times(root / "frame_times.txt")
+    vo_t = frames[::3][: len(traj)]  # --frame-step 3: pose i is frame 3i
+    gps = read_gpx(root / "gps_track.gpx")
+    return vo_t, traj.positions_m, gps.t_s, track_to_local_m(gps, "enu")
+
+
+def test_fer_bumble_offset_found_without_hint(fer_bumble):
+    """All four VO runs share one camera clock and one GPS log, so they must agree on tau;
+    each estimate must sit within one key-frame interval of its own curve's minimum."""
+    offsets = []
+    for name in sorted(p.name for p in (fer_bumble / "vo").glob("*.txt")):
+        vo_t, vo_p, g_t, g_p = _fer_inputs(fer_bumble, name)
+        res = estimate_offset(vo_t, vo_p, g_t, g_p, SyncConfig())
+        frame_dt = float(np.median(np.diff(vo_t)))
+        curve_min = res.curve_offset_s[np.nanargmin(res.curve_cost_m2)]
+        assert abs(res.offset_s - curve_min) < frame_dt
+        assert not any("edge" in w or "ambiguous" in w for w in res.warnings), res.warnings
+        assert res.n_intervals >= 100  # ~111 s of VO inside 127 s of 1 Hz GPS
+        offsets.append(res.offset_s)
+    assert len(offsets) == 4
+    assert np.ptp(offsets) < 0.12  # one key-frame interval
