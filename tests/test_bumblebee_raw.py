@@ -192,7 +192,8 @@ def test_extract_errors_are_one_line(tmp_path: Path):
     bad.write_bytes(bad.read_bytes()[:40])
     r = run_geovo("extract", str(tmp_path / "raw"), "--out", str(tmp_path / "out"))
     assert r.returncode == 1
-    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("geovo: error:") and r.stderr.count("\n") == 1
+    assert "Traceback" not in r.stderr
     assert "frame_0003.pgm" in r.stderr
     r = run_geovo("extract", str(tmp_path / "nowhere"), "--out", str(tmp_path / "out2"))
     assert r.returncode == 1 and "nowhere" in r.stderr and r.stderr.count("\n") == 1

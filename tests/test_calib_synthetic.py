@@ -188,7 +188,7 @@ def run_geovo(*args: str) -> subprocess.CompletedProcess:
 def assert_one_line_error(r: subprocess.CompletedProcess, *needles: str) -> None:
     assert r.returncode == 1, r.stdout + r.stderr
     assert "Traceback" not in r.stderr
-    lines = r.stderr.strip().splitlines()
+    lines = r.stderr.splitlines()
     errors = [ln for ln in lines if ln.startswith("geovo: error:")]
     assert len(errors) == 1 and errors[0] == lines[-1], r.stderr
     assert not [ln for ln in lines if not ln.startswith("geovo: ")], r.stderr

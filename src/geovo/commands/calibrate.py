@@ -8,8 +8,6 @@ from typing import Annotated
 
 import cv2
 import typer
-from rich.console import Console
-from rich.progress import Progress
 
 from geovo.calib.calibfile import read_calibration, write_calibration
 from geovo.calib.calibrate import (
@@ -19,6 +17,7 @@ from geovo.calib.calibrate import (
     rectified_check_image,
 )
 from geovo.calib.compare import compare_calibrations, format_diff
+from geovo.commands.extract import progress_bar
 from geovo.errors import CalibrationError, ConfigError
 from geovo.io.atomic import atomic_write_bytes
 from geovo.io.datasets.base import read_gray
@@ -99,7 +98,7 @@ def main(
         fix_k=_parse_fix_k(fix_k),
     )
     board_size = parse_board(board)
-    with Progress(transient=True, console=Console(stderr=True)) as bar:
+    with progress_bar() as bar:
         task = bar.add_task("finding the board", total=None)
 
         def progress(done: int, total: int) -> None:

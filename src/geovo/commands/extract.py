@@ -18,6 +18,12 @@ from geovo.io.atomic import atomic_write_bytes, atomic_write_text
 from geovo.io.datasets.bumblebee import read_bumblebee_raw, scan_raw_folder
 
 
+def progress_bar() -> Progress:
+    """A progress bar on stderr, shown only on a terminal (so logs and pipes stay clean)."""
+    console = Console(stderr=True)
+    return Progress(console=console, transient=True, disable=not console.is_terminal)
+
+
 def write_png(path: Path, img: np.ndarray) -> None:
     """Encode and write a PNG atomically."""
     ok, buf = cv2.imencode(".png", img)
@@ -43,7 +49,7 @@ def main(
             "frame written in camera-time order",
             file=sys.stderr,
         )
-    with Progress(console=Console(stderr=True), transient=True) as bar:
+    with progress_bar() as bar:
         for k in bar.track(range(len(frames)), description="extracting"):
             left, right, _ = read_bumblebee_raw(frames[k])
             if calibration is not None:

@@ -6,12 +6,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import Progress
 
 from geovo.calib.calibfile import read_calibration, write_calibration
 from geovo.calib.calibrate import find_pairs
-from geovo.commands.extract import write_png
+from geovo.commands.extract import progress_bar, write_png
 from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_bytes
 from geovo.io.datasets.base import read_gray_pair
@@ -29,7 +27,7 @@ def main(
     if out.resolve() == images_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the input folder")
     pairs = find_pairs(images_dir)
-    with Progress(console=Console(stderr=True), transient=True) as bar:
+    with progress_bar() as bar:
         for pair in bar.track(pairs, description="rectifying"):
             left, right = read_gray_pair(pair.left, pair.right)
             try:
