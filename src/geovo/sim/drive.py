@@ -264,6 +264,8 @@ def generate_drive(
     cam = data.camera
     n = int(data.frame_times_s.shape[0])
     files: dict[str, Path] = {}
+    # the feature-track VO first: a camera that sees nothing fails here, before any rendering
+    vo_sim = simulated_vo(data)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.render.enabled:
         from geovo.sim.render import make_scene, render_stereo  # numba compile only if needed
@@ -301,7 +303,7 @@ def generate_drive(
     files["poses_true_tum"] = out / "poses_true_tum.txt"
     write_tum_trajectory(files["poses_true_tum"], true_traj)
     files["vo_sim"] = out / "vo_sim.txt"
-    write_kitti_poses(files["vo_sim"], Trajectory(simulated_vo(data), key_t))
+    write_kitti_poses(files["vo_sim"], Trajectory(vo_sim, key_t))
     files["config"] = out / "config.json"
     atomic_write_text(files["config"], json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
     files["truth"] = out / "truth.json"

@@ -27,7 +27,7 @@ def png_bytes(fig: Figure) -> bytes:
 
 
 def trajectories_figure(result: StudyResult, seed: int = 0) -> Figure:
-    """Top view (x right, z forward of camera 0) of every baseline's estimate, one panel per floor."""
+    """Top view (x right, z forward of camera 0) of each baseline's estimate; a panel per floor."""
     cfg = result.config
     floors = cfg.floors_px
     fig, axes = plt.subplots(1, len(floors), figsize=(5.5 * len(floors), 5.5), squeeze=False)
