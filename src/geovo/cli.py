@@ -45,6 +45,9 @@ def _register() -> None:
     from geovo.commands import run
 
     app.command("run", help=run.__doc__)(run.main)
+    from geovo.commands import simulate
+
+    app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
 
 
 _register()
