@@ -273,10 +273,20 @@ def test_cli_rectify_folder(result, tmp_path: Path):
     out = tmp_path / "rect"
     r = run_geovo("rectify", str(pairs), "--calib", str(calib_path), "--out", str(out))
     assert r.returncode == 0, r.stderr
-    got = cv2.imread(str(out / "left" / "left01.png"), cv2.IMREAD_UNCHANGED)
+    got = cv2.imread(str(out / "left" / "01.png"), cv2.IMREAD_UNCHANGED)
+    assert sorted(p.name for p in (out / "right").iterdir()) == ["01.png", "02.png"]
     want, _ = result.calibration.rectify_pair(cv2.imread(str(pairs / "left01.png"), 0),
                                               cv2.imread(str(pairs / "right01.png"), 0))
     np.testing.assert_array_equal(got, want)
+    # With a timestamps file the output is a plain sequence that opens directly.
+    (pairs / "frame_times.txt").write_text("0.0\n0.5\n")
+    r = run_geovo("rectify", str(pairs), "--calib", str(calib_path), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    from geovo.io.datasets import open_sequence
+
+    seq = open_sequence(out)
+    assert len(seq) == 2 and seq.camera == result.calibration.camera
+    np.testing.assert_array_equal(seq[0].left, want)
 
 
 def test_cli_swapped_sides_need_swap(board_set: Path, tmp_path: Path):

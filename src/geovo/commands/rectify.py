@@ -1,7 +1,11 @@
 """Rectify a folder of left/right image pairs with a calibration file from `geovo calibrate`."""
 
+# The output is a plain stereo folder: left/NAME.png, right/NAME.png, the input's
+# timestamps file when it has one, and calib.yaml marked images_rectified.
+
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -14,6 +18,14 @@ from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_bytes
 from geovo.io.datasets.base import read_gray_pair
 from geovo.io.datasets.plain import TIME_FILES
+
+
+def output_name(left: Path, right: Path) -> str:
+    """One file name for both sides, so the output is a plain folder (left/X, right/X)."""
+    if left.name == right.name:
+        return left.stem + ".png"
+    key = re.sub("left", "", left.stem, count=1, flags=re.IGNORECASE).strip("_-. ")
+    return (key or left.stem) + ".png"
 
 
 def main(
@@ -34,8 +46,9 @@ def main(
                 rl, rr = calibration.rectify_pair(left, right)
             except DataError as err:
                 raise DataError(f"{pair.left}: {err}") from None
-            write_png(out / "left" / f"{pair.left.stem}.png", rl)
-            write_png(out / "right" / f"{pair.right.stem}.png", rr)
+            name = output_name(pair.left, pair.right)
+            write_png(out / "left" / name, rl)
+            write_png(out / "right" / name, rr)
     for name in TIME_FILES:
         if (images_dir / name).is_file():
             atomic_write_bytes(out / name, (images_dir / name).read_bytes())
