@@ -62,7 +62,7 @@ def main() -> None:
     print(f"synthetic data: {vo_t.size} VO poses, {gps_t.size} GPS fixes "
           f"({time.perf_counter() - t0:.2f} s to build, not counted)")
 
-    t1 = time.perf_counter()
+    c1, t1 = time.process_time(), time.perf_counter()
     res = estimate_offset(vo_t, vo_p, gps_t, gps_p, SyncConfig())
     t2 = time.perf_counter()
     vo_at_gps, inside = interpolate_positions(gps_t - res.offset_s, vo_t, vo_p)
@@ -70,7 +70,7 @@ def main() -> None:
     t3 = time.perf_counter()
     im = interval_metrics(gps_p[inside], al.apply(vo_at_gps[inside]))
     summary = im.summary()
-    t4 = time.perf_counter()
+    t4, c4 = time.perf_counter(), time.process_time()
 
     total = t4 - t1
     print(f"offset: {res.offset_s:.4f} s (true {TRUE_OFFSET_S}), {res.curve_offset_s.size} grid "
@@ -79,6 +79,7 @@ def main() -> None:
     for name, sec in (("estimate_offset", t2 - t1), ("interpolate+align", t3 - t2),
                       ("interval_metrics", t4 - t3), ("total", total)):
         print(f"{name:>18}: {sec:7.3f} s")
+    print(f"{'total CPU':>18}: {c4 - c1:7.3f} s (all threads; wall > CPU means a busy machine)")
     print(f"total / {TARGET_S:.0f} s target = {total / TARGET_S:.2f}")
 
 
