@@ -230,3 +230,23 @@ def test_gps_gaps_are_reported(fer_bumble, tmp_path):
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert len(m["gps_gaps"]) == 1
     assert m["gps_gaps"][0][1] == pytest.approx(4.0)
+
+
+def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):
+    # The same VO written as TUM with its key-frame times must give the same offset as the
+    # KITTI file + frame-time file: format detected by column count, no --frame-times.
+    from geovo.io.poses import write_tum_trajectory
+
+    cfg = EvaluateConfig(frame_step=3)
+    traj, gps, _ = load_inputs(fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+                               fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt", cfg)
+    tum = tmp_path / "vo.txt"
+    write_tum_trajectory(tum, traj)
+    r = run_geovo("evaluate", "--poses", tum, "--gps", fer_bumble / "gps_track.gpx",
+                  "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    ref = evaluate(traj, gps, cfg).metrics
+    # TUM stores 9 significant digits of time and quaternions: offsets agree far below a frame.
+    assert m["offset_s"] == pytest.approx(ref["offset_s"], abs=1e-3)
+    assert m["mse_trans_m2"] == pytest.approx(ref["mse_trans_m2"], rel=1e-3)

@@ -79,7 +79,9 @@ class EvaluateConfig(_Strict):
         "enu", description="WGS84 -> local metres: ENU tangent plane or the reference sphere."
     )
     frame_step: int = Field(1, ge=1, description="Pose i belongs to frame i*frame_step.")
-    poses_format: Literal["kitti", "tum"] = "kitti"
+    poses_format: Literal["kitti", "tum"] | None = Field(
+        None, description="Pose file format; None: detect by column count (12 KITTI, 8 TUM)."
+    )
     sync: SyncConfig = SyncConfig()
     align: AlignConfig = AlignConfig()
     metrics: MetricsConfig = MetricsConfig()

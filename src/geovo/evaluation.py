@@ -7,6 +7,7 @@ It ties the pure maths modules together on in-memory data and returns one
 
 from __future__ import annotations
 
+import warnings as py_warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from geovo import sync as sync_mod
 from geovo.config import EvaluateConfig
 from geovo.errors import AlignmentError, DataError
 from geovo.geo import track_to_local_m
-from geovo.io.gps import read_gps
+from geovo.io.gps import GpsDataWarning, read_gps
 from geovo.io.poses import read_poses
 from geovo.io.timestamps import read_frame_times
 from geovo.types import GpsTrack, Trajectory
@@ -82,7 +83,10 @@ def load_inputs(
             f"{poses_path}: KITTI poses carry no timestamps; give --frame-times "
             "(one camera timestamp per frame)"
         )
-    gps = read_gps(gps_path)
+    with py_warnings.catch_warnings(record=True) as caught:
+        py_warnings.simplefilter("always", GpsDataWarning)
+        gps = read_gps(gps_path)
+    warnings.extend(str(w.message) for w in caught if issubclass(w.category, GpsDataWarning))
     return traj, gps, warnings
 
 

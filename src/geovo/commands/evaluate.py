@@ -45,9 +45,9 @@ def build_config(
     align_start: int,
     align: AlignMethod,
     low_speed: float,
-    poses: Path,
+    poses: Path | None = None,
 ) -> EvaluateConfig:
-    fmt = poses_format.value if poses_format else _guess_format(poses)
+    fmt = poses_format.value if poses_format else None
     return EvaluateConfig(
         geo=geo.value,
         frame_step=frame_step,
@@ -56,12 +56,6 @@ def build_config(
         align=AlignConfig(method=align.value, n_intervals=align_n, start_interval=align_start),
         metrics=MetricsConfig(low_speed_threshold_m=low_speed),
     )
-
-
-def _guess_format(poses: Path) -> str:
-    # TUM files name themselves; everything else is read as KITTI (the reader
-    # reports a wrong column count with the line number).
-    return "tum" if "tum" in poses.name.lower() else "kitti"
 
 
 FramesOpt = Annotated[
@@ -74,7 +68,7 @@ GpsOpt = Annotated[
 FormatOpt = Annotated[
     PosesFormat | None,
     typer.Option(
-        "--poses-format", help="Pose file format (default: tum if the name says so, else kitti)."
+        "--poses-format", help="Pose file format (default: detect, 12 columns KITTI, 8 TUM)."
     ),
 ]
 StepOpt = Annotated[int, typer.Option("--frame-step", min=1, help="Pose i belongs to frame i*K.")]
