@@ -278,6 +278,12 @@ def calibrate_stereo(
         "rms_px": float(rms),
         "pairs_used": len(used),
         "pairs_total": len(pairs),
+        "skipped": [p.left.name for p, _ in skipped],
+        "board_coverage": [round(c, 4) for c in coverage],
+        "per_view_rms_px": {
+            p.name: [round(float(a), 5), round(float(b), 5)]
+            for p, (a, b) in zip(used, per_view, strict=True)
+        },
     }
     calib = stereo_rectify(K1, D1, K2, D2, R, T, size, alpha=alpha, meta=meta)
     warnings: list[str] = []
