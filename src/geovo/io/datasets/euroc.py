@@ -21,15 +21,11 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from scipy.spatial.transform import Rotation
 
 from geovo.calib.rectify import StereoCalibration, stereo_rectify
 from geovo.errors import DataError
-from geovo.io.datasets.base import (
-    StereoSequence,
-    read_gray_pair,
-    read_number_rows,
-)
+from geovo.io.datasets.base import StereoSequence, read_gray_pair
+from geovo.io.poses import read_tum_trajectory
 from geovo.types import Trajectory
 
 GT_FILES = ("groundtruth_tum.txt", "mav0/state_groundtruth_estimate0/groundtruth_tum.txt")
@@ -124,18 +120,6 @@ def _read_csv(path: Path) -> tuple[np.ndarray, list[str]]:
     return np.asarray(stamps, dtype=np.int64), names
 
 
-def read_tum_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(t_s, (N, 4, 4) poses) from a TUM file `t tx ty tz qx qy qz qw`."""
-    rows = read_number_rows(path, 8, "TUM ground-truth file")
-    q = rows[:, 4:8]
-    if np.any(np.linalg.norm(q, axis=1) < 1e-9):
-        raise DataError(f"{path}: zero quaternion in ground truth")
-    poses = np.tile(np.eye(4), (rows.shape[0], 1, 1))
-    poses[:, :3, :3] = Rotation.from_quat(q).as_matrix()  # scipy order x y z w, like TUM
-    poses[:, :3, 3] = rows[:, 1:4]
-    return rows[:, 0], poses
-
-
 class EurocSequence(StereoSequence):
     """An EuRoC MAV sequence; pairs are rectified with the sensor.yaml calibration."""
 
@@ -166,11 +150,11 @@ class EurocSequence(StereoSequence):
         seq_dir = mav0.parent
         gt_path = next((seq_dir / g for g in GT_FILES if (seq_dir / g).is_file()), None)
         if gt_path is not None:
-            t_gt, t_wb = read_tum_poses(gt_path)
+            body = read_tum_trajectory(gt_path)
             t_cam0_rect = np.eye(4)
             t_cam0_rect[:3, :3] = self.calibration.R1.T
-            poses = t_wb @ t_b_cam0 @ t_cam0_rect
-            ground_truth = Trajectory(poses, t_gt - self.t0_s)
+            poses = body.poses @ t_b_cam0 @ t_cam0_rect
+            ground_truth = Trajectory(poses, body.timestamps_s - self.t0_s)
         name = seq_dir.name if mav0.name == "mav0" else mav0.name
         super().__init__(f"euroc/{name}", self.calibration.camera, timestamps_s, ground_truth)
 
