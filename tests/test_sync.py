@@ -106,12 +106,16 @@ def test_fast_scan_equals_direct_sync_cost_at_grid_points(seed):
     rng_s = (-200.0, 300.0)  # includes offsets without overlap (FFT wrap-around)
     off_f, cost_f, n_f, h = scan_curve(rng_s, 0.06, vo_t, vo_p, g, gp, 1, force="fft")
     off_d, cost_d, n_d, _ = scan_curve(rng_s, 0.06, vo_t, vo_p, g, gp, 1, force="direct")
+    off_l, cost_l, n_l, _ = scan_curve(rng_s, 0.06, vo_t, vo_p, g, gp, 1, force="loop")
     np.testing.assert_array_equal(off_f, off_d)
     np.testing.assert_array_equal(n_f, n_d)
+    np.testing.assert_array_equal(n_l, n_d)
     ok = np.isfinite(cost_d)
     assert np.array_equal(ok, np.isfinite(cost_f)) and ok.sum() > 1000
+    assert not ok.all()  # the range also has offsets without overlap
     # FFT round-off relative to the magnitudes involved is ~1e-13; 1e-9 is the contract.
     np.testing.assert_allclose(cost_f[ok], cost_d[ok], rtol=1e-9, atol=0)
+    np.testing.assert_allclose(cost_l[ok], cost_d[ok], rtol=1e-9, atol=0)
     # and against the public one-offset formula at scattered grid points
     for k in np.linspace(0, off_f.size - 1, 25).astype(int):
         c, n = sync_cost(off_f[k], vo_t, vo_p, g, gp)

@@ -18,21 +18,34 @@ step rounded down to ``median_gps_dt / integer``). Each GPS time is written as
 sampled once at ``m h + r`` for every integer m; the VO position at ``g_j - tau_k``
 is then exactly the sample ``m = n_j - k``, so no approximation is made - the
 samples *are* the linear interpolation sync_cost uses. Intervals with the same
-(start phase, end phase, length in steps) form a group; for a group, the four
-sums ``count``, ``sum d^2``, ``sum a d`` and ``sum a^2`` over overlapping intervals
-are cross-correlations of a GPS-side impulse train with VO-side sequences
-(``a(m)`` = distance between samples m and m + length, validity 0/1), done with
-real FFTs of length ~ (GPS span + VO span) / h and accumulated in the frequency
-domain, so the whole curve costs a few FFTs. GPS logged at whole seconds (the
-normal case) has one phase and one group per distinct gap length. Groups too
-small to pay for an FFT, and phases used by a single interval, are evaluated
-directly (vectorised, same interpolation). The result equals ``sync_cost`` at
-every grid point up to FFT round-off (~1e-12 relative, tested to 1e-9). Irregular
-GPS times (every fix its own phase) fall back to the direct scan, which is exact
-and fine for ordinary logs but slow for 10^5 jittered fixes over a huge range;
-narrow the range (``offset_range_s``) then.
+(start phase, end phase, length in steps, start index mod P) form a group, P being
+the number of steps per median GPS interval. For a group, J's numerator splits
+into ``sum d^2 - 2 sum a d + sum a^2`` over the overlapping intervals, with
+``a(m)`` the distance between VO samples m and m + length (0 where invalid):
+- which intervals overlap at offset k is a contiguous block of start indices
+  (the VO span is an interval), so the count and ``sum d^2`` are range sums over
+  a cumulative histogram, O(K);
+- ``sum a^2`` and ``sum a d`` are cross-correlations of the GPS impulse trains
+  (1 and d at each start index) with ``a^2`` and ``a``. Start indices of a group
+  are P apart, so the correlation is done polyphase: the GPS train at the coarse
+  index n // P against the P sub-sequences ``a[P w + sigma]``, with real FFTs of
+  length ~ (GPS span + VO span) / median GPS interval (P times shorter than on
+  the fine grid), summed in the frequency domain; lags without overlap are
+  masked so the circular FFT cannot alias them.
+GPS logged at whole seconds (the normal case) has one phase and one group per
+distinct gap length. Groups too small to pay for their FFTs (e.g. a few gaps) are
+summed directly by a numba loop over the same samples, and intervals touching a
+phase that only one fix has are evaluated by plain interpolation. Grid values
+equal ``sync_cost`` up to FFT round-off (measured 1e-14..1e-12 relative on 10^6
+poses x 10^5 fixes; tested to 1e-9). Irregular GPS times (every fix its own
+phase) fall back to the direct scan: exact and fine for ordinary logs, but slow
+for 10^5 jittered fixes over a huge range; narrow ``offset_range_s`` then.
 
-The coarse minimum is refined with a bounded scalar search within one grid step.
+Refinement: bounded scalar search within one grid step of the coarse minimum, on
+the intervals that stay inside over that whole bracket. The mean over a set that
+changes with tau jumps wherever an interval enters or leaves the VO span (at
+whole-second offsets for whole-second GPS); such a jump must not pose as the
+minimum. The reported cost is J at the refined tau, by the definition above.
 """
 
 from __future__ import annotations
@@ -283,7 +296,8 @@ def _fast_costs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(sum of squared residuals, count) at tau_k = (k_lo + k) h, k = 0..n_k-1; exact.
 
-    ``force`` = "fft" puts every interval through the FFT path, "direct" none (tests).
+    ``force`` (tests): "fft" puts every interval through the FFT path, "loop" through the
+    per-member loop over the same samples, "direct" through plain interpolation.
     """
     offsets = (k_lo + np.arange(n_k)) * h
     n_int = d_gps.shape[0]
