@@ -104,6 +104,18 @@ def test_times_count_and_missing_p1(tmp_path: Path):
         open_sequence(root2)
 
 
+def test_poses_count_checked(tmp_path: Path):
+    root = make_kitti(tmp_path / "seq")
+    (root / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 2)
+    with pytest.raises(DataError, match="poses.txt: expected 3 poses"):
+        open_sequence(root)
+    (root / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 3)
+    gt = open_sequence(root).ground_truth
+    assert gt is not None
+    np.testing.assert_array_equal(gt.poses, np.tile(np.eye(4), (3, 1, 1)))
+    np.testing.assert_allclose(gt.timestamps_s, [0, 0.1, 0.2])
+
+
 def test_nothing_matches_lists_layouts(tmp_path: Path):
     with pytest.raises(DataError, match="looked for: .*KITTI odometry"):
         open_sequence(tmp_path)

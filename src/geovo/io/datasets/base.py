@@ -208,10 +208,3 @@ def read_times(path: Path, n_expected: int | None = None) -> np.ndarray:
         raise DataError(f"{path}: timestamps must not decrease, entry {k + 1} goes back in time")
     return t
 
-
-def kitti_rows_to_poses(rows: np.ndarray) -> np.ndarray:
-    """(N, 12) row-major 3x4 [R|t] rows -> (N, 4, 4) homogeneous poses."""
-    n = rows.shape[0]
-    poses = np.tile(np.eye(4), (n, 1, 1))
-    poses[:, :3, :4] = rows.reshape(n, 3, 4)
-    return poses

@@ -19,15 +19,14 @@ from geovo.errors import DataError
 from geovo.io.datasets.base import (
     StereoSequence,
     check_size,
-    kitti_rows_to_poses,
     list_images,
     match_right_images,
     read_gray,
     read_gray_pair,
-    read_number_rows,
     read_times,
 )
-from geovo.types import StereoCamera, Trajectory
+from geovo.io.poses import read_kitti_poses
+from geovo.types import StereoCamera
 
 
 def read_kitti_calib(path: Path) -> dict[str, np.ndarray]:
@@ -126,12 +125,12 @@ class KittiOdometrySequence(StereoSequence):
         ground_truth = None
         poses_path = root / "poses.txt"
         if poses_path.is_file():
-            rows = read_number_rows(poses_path, 12, "poses file")
-            if rows.shape[0] != n:
+            poses = read_kitti_poses(poses_path)
+            if len(poses) != n:
                 raise DataError(
-                    f"{poses_path}: expected {n} poses (one per frame), found {rows.shape[0]}"
+                    f"{poses_path}: expected {n} poses (one per frame), found {len(poses)}"
                 )
-            ground_truth = Trajectory(kitti_rows_to_poses(rows), timestamps_s)
+            ground_truth = poses.with_timestamps(timestamps_s)
 
         super().__init__(f"kitti-odometry/{root.name}", camera, timestamps_s, ground_truth)
 
