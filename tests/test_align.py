@@ -53,6 +53,16 @@ def test_first_n_uses_window_start_for_translation():
     np.testing.assert_allclose(a.apply(vo[12:13]), gps[12:13], atol=1e-9)
 
 
+@pytest.mark.parametrize("n", [2, 3, 6])
+def test_first_n_other_window_sizes(n):
+    rng = np.random.default_rng(n)
+    gps = _turning_path()
+    r = Rotation.random(random_state=rng).as_matrix()
+    a = align_first_n(_to_vo(gps, r, np.zeros(3)), gps, n=n)
+    assert np.degrees(Rotation.from_matrix(a.rotation.T @ r).magnitude()) < 0.1
+    assert not a.degenerate
+
+
 def test_straight_start_is_degenerate_and_turning_start_is_not():
     gps = _turning_path()
     straight = np.cumsum(np.tile([[6.0, 2.0, 0.1]], (10, 1)), axis=0)

@@ -150,8 +150,10 @@ def align_first_n(
         def residuals(rv: np.ndarray) -> np.ndarray:
             return _angles_rad(a @ Rotation.from_rotvec(rv).as_matrix().T, b)
 
-        fit = least_squares(residuals, Rotation.from_matrix(r0).as_rotvec(), method="lm",
-                            xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        # Levenberg-Marquardt needs at least as many residuals as the 3 unknowns.
+        fit = least_squares(residuals, Rotation.from_matrix(r0).as_rotvec(),
+                            method="lm" if n >= 3 else "trf", xtol=1e-15, ftol=1e-15,
+                            gtol=1e-15)
         rot = Rotation.from_rotvec(fit.x).as_matrix()
         if np.sum(residuals(fit.x) ** 2) > np.sum(_angles_rad(a @ r0.T, b) ** 2):
             rot = r0
