@@ -34,7 +34,7 @@ into ``sum d^2 - 2 sum a d + sum a^2`` over the overlapping intervals, with
   masked so the circular FFT cannot alias them.
 GPS logged at whole seconds (the normal case) has one phase and one group per
 distinct gap length. Groups too small to pay for their FFTs (e.g. a few gaps) are
-summed directly by a numba loop over the same samples, and intervals touching a
+summed directly (one reversed slice of the same samples per interval), and intervals touching a
 phase that only one fix has are evaluated by plain interpolation. Grid values
 equal ``sync_cost`` up to FFT round-off (measured 1e-14..1e-12 relative on 10^6
 poses x 10^5 fixes; tested to 1e-9). Irregular GPS times (every fix its own
@@ -55,7 +55,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.fft
-from numba import njit
 from scipy.optimize import minimize_scalar
 
 from geovo.config import SyncConfig
@@ -269,19 +268,20 @@ def _range_sums(
     return c_cum[i_b] - c_cum[i_a], w_cum[i_b] - w_cum[i_a]
 
 
-@njit(cache=True)
 def _accumulate_members(a: np.ndarray, base: np.ndarray, d: np.ndarray, out: np.ndarray) -> None:
-    """out[k] += a[i] (a[i] - 2 d_j) with i = base_j - k, for each member j (a = 0 if invalid)."""
-    n_a = a.shape[0]
-    n_k = out.shape[0]
-    for j in range(base.shape[0]):
-        b = base[j]
-        k_a = max(0, b - n_a + 1)
-        k_b = min(n_k, b + 1)
-        two_d = 2.0 * d[j]
-        for k in range(k_a, k_b):
-            x = a[b - k]
-            out[k] += x * (x - two_d)
+    """out[k] += a[i] (a[i] - 2 d_j) with i = base_j - k, for each member j (a = 0 if invalid).
+
+    i falls by one per k, so each member is one reversed slice: O(K) numpy per member,
+    used only for groups too small to pay for FFTs (numba would add seconds of JIT on a
+    first run for no gain here).
+    """
+    n_a, n_k = a.shape[0], out.shape[0]
+    for b, dj in zip(base.tolist(), d.tolist(), strict=True):
+        k_a, k_b = max(0, b - n_a + 1), min(n_k, b + 1)
+        if k_b <= k_a:
+            continue
+        seg = a[b - k_b + 1 : b - k_a + 1][::-1]
+        out[k_a:k_b] += seg * (seg - 2.0 * dj)
 
 
 def _fast_costs(
@@ -371,8 +371,8 @@ def _fast_costs(
         key = (int(s_key[j0]), int(e_key[j0]), int(dn[j0]), int(resid[j0]))
         groups[key] = on[order[bounds[g] : bounds[g + 1]]]
 
-    # Rough costs in element-ops: an FFT group ~ 3 n_fft P log2(n_fft), a member ~ n_k.
-    fft_cost = 3.0 * n_fft * p_steps * np.log2(n_fft)
+    # Rough costs in element-ops: an FFT group ~ n_fft P log2(n_fft), a member ~ 4 n_k.
+    fft_cost = 0.25 * n_fft * p_steps * np.log2(n_fft)
     ks = np.arange(n_k)
     spec_sq: dict[int, np.ndarray] = {}
     workers = os.cpu_count() or 1
