@@ -504,6 +504,7 @@ def scan_curve(
 
 
 def _scan(range_s, step_s, vo_t, vo_c, g_t, d_gps, min_intervals, force=None):
+    """scan_curve on already checked inputs (VO as (3, N) columns)."""
     h = _grid_step(step_s, g_t)
     k_lo = int(np.floor(range_s[0] / h))
     k_hi = int(np.ceil(range_s[1] / h))
