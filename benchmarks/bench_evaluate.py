@@ -81,6 +81,27 @@ def main() -> None:
         print(f"{name:>18}: {sec:7.3f} s")
     print(f"{'total CPU':>18}: {c4 - c1:7.3f} s (all threads; wall > CPU means a busy machine)")
     print(f"total / {TARGET_S:.0f} s target = {total / TARGET_S:.2f}")
+    full_pipeline(vo_t, vo_p, gps_t, gps_p)
+
+
+def full_pipeline(vo_t, vo_p, gps_t, gps_p) -> None:
+    """The same data through geovo.evaluation.evaluate: WGS84 input, ENU conversion included."""
+    from geovo.config import EvaluateConfig
+    from geovo.evaluation import evaluate
+    from geovo.geo import from_local_m
+    from geovo.types import GpsTrack, Trajectory
+
+    poses = np.broadcast_to(np.eye(4), (vo_t.size, 4, 4)).copy()
+    poses[:, :3, 3] = vo_p
+    traj = Trajectory(poses, vo_t)
+    lat, lon, h = from_local_m(gps_p, (45.8, 15.97, 120.0), "enu")
+    track = GpsTrack(gps_t, lat, lon, h)
+    t0 = time.perf_counter()
+    res = evaluate(traj, track, EvaluateConfig())
+    sec = time.perf_counter() - t0
+    print(f"geovo.evaluation.evaluate (WGS84 -> ENU, sync, align, metrics): {sec:.3f} s, "
+          f"offset {res.metrics['offset_s']:.4f} s; / {TARGET_S:.0f} s target = "
+          f"{sec / TARGET_S:.2f}")
 
 
 if __name__ == "__main__":

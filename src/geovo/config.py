@@ -27,7 +27,10 @@ class SyncConfig(_Strict):
         "`min_overlap_fraction` of the VO time span inside the GPS span.",
     )
     coarse_step_s: float | None = Field(
-        None, gt=0, description="Coarse scan step [s]. None: half the median frame interval."
+        None,
+        gt=0,
+        description="Coarse scan step [s]. None: half the median frame interval. Rounded down "
+        "so that it divides the median GPS interval (keeps the fast scan exact).",
     )
     min_overlap_fraction: float = Field(
         0.5, gt=0, le=1, description="Share of the VO time span that must overlap the GPS span."

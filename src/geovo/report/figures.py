@@ -83,6 +83,15 @@ def rotation_figure(res: EvaluationResult) -> Figure:
     return fig
 
 
+def _thin_keep_minima(x: np.ndarray, y: np.ndarray, max_points: int = 20000):
+    """Thin a long curve for plotting by keeping each bin's minimum (the sync minima matter)."""
+    if x.size <= max_points:
+        return x, y
+    bins = np.array_split(np.arange(x.size), max_points)
+    keep = [b[np.nanargmin(y[b])] if np.isfinite(y[b]).any() else b[0] for b in bins]
+    return x[keep], y[keep]
+
+
 def sync_curve_figure(res: EvaluationResult) -> Figure:
     """J(tau) with the chosen minimum."""
     s = res.sync
@@ -91,7 +100,7 @@ def sync_curve_figure(res: EvaluationResult) -> Figure:
     for ax, zoom in ((a1, False), (a2, True)):
         if x.size:
             sel = np.abs(x - s.offset_s) <= 5.0 if zoom else np.ones_like(x, dtype=bool)
-            ax.plot(x[sel], y[sel], "-", lw=1)
+            ax.plot(*_thin_keep_minima(x[sel], y[sel]), "-", lw=1)
         ax.axvline(s.offset_s, color="tab:red", lw=0.8)
         ax.plot([s.offset_s], [s.cost_m2], "o", color="tab:red",
                 label=f"τ = {s.offset_s:.3f} s, J = {s.cost_m2:.4f} m²")
