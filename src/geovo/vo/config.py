@@ -71,7 +71,13 @@ class MatcherConfig(_Strict):
         5.0, ge=0, description="Delaunay neighbours must agree in disparity within this [px]."
     )
     outlier_min_support: int = Field(
-        2, ge=0, description="Consistent Delaunay neighbours a match needs to be kept."
+        1, ge=0, description="Consistent Delaunay neighbours a match needs to be kept "
+        "(bucketed matches are ~35 px apart, so one agreeing neighbour is the useful test)."
+    )
+    outliers_after_bucketing: bool = Field(
+        True,
+        description="Run the Delaunay check on the bucketed matches (~5x fewer points, a few "
+        "ms faster, same accuracy on KITTI 06); False = libviso2's order (before bucketing).",
     )
     bucket_width_px: int = Field(50, ge=1, description="Bucketing cell width [px].")
     bucket_height_px: int = Field(50, ge=1, description="Bucketing cell height [px].")

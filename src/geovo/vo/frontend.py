@@ -8,7 +8,6 @@ frame) plus the milliseconds spent detecting and matching.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from geovo.errors import DataError
 from geovo.types import StereoCamera
-from geovo.vo import matching
+from geovo.vo import matching, timing
 from geovo.vo.config import VOConfig
 from geovo.vo.features import detect
 
@@ -58,10 +57,6 @@ def _empty() -> np.ndarray:
     return np.zeros((0, 8), dtype=np.float64)
 
 
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1e3
-
-
 class VisoFrontEnd:
     """The libviso2-style front end: blob/corner features, quad matching, refinement."""
 
@@ -76,21 +71,23 @@ class VisoFrontEnd:
     def _detect(self, img: np.ndarray) -> matching.BinnedFeatures:
         c = self.camera
         row_bin_px = 2 if self.cfg.detector.half_resolution else 1
-        return matching.bin_features(detect(img, self.cfg.detector), c.height_px, row_bin_px)
+        return matching.bin_features(
+            detect(img, self.cfg.detector), c.height_px, c.width_px, row_bin_px
+        )
 
     def process(
         self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
     ) -> FrontEndOutput:
         _check_pair(left, right, self.camera)
-        t0 = time.perf_counter()
+        t0 = timing.now()
         cur = (self._detect(left), self._detect(right))
-        det_ms = _ms(t0)
+        det_ms = timing.ms_since(t0)
         prev, self._prev = self._prev, cur
         if prev is None:
             return FrontEndOutput(_empty(), det_ms, 0.0)
-        t1 = time.perf_counter()
+        t1 = timing.now()
         matches = self._match(prev, cur, T_prev_cur_pred)
-        return FrontEndOutput(matches, det_ms, _ms(t1))
+        return FrontEndOutput(matches, det_ms, timing.ms_since(t1))
 
     def _match(self, prev, cur, T_prev_cur_pred) -> np.ndarray:
         mc = self.cfg.matcher
@@ -108,10 +105,13 @@ class VisoFrontEnd:
             return _empty()
         F = (lp.feats, rp.feats, lc.feats, rc.feats)
         pos = matching.positions(idx, *F)
-        keep = matching.remove_outliers(pos, mc)
-        pos, idx, cost = pos[keep], idx[keep], cost[keep]
-        sel = matching.bucket(pos, cost, mc)
-        return matching.refine(pos[sel], *F, mc)
+        if not mc.outliers_after_bucketing:
+            keep = matching.remove_outliers(pos, mc)
+            pos, cost = pos[keep], cost[keep]
+        pos = pos[matching.bucket(pos, cost, mc)]
+        if mc.outliers_after_bucketing:
+            pos = pos[matching.remove_outliers(pos, mc)]
+        return matching.refine(pos, *F, mc)
 
 
 class KltFrontEnd:
@@ -148,15 +148,15 @@ class KltFrontEnd:
     ) -> FrontEndOutput:
         _check_pair(left, right, self.camera)
         k = self.cfg.klt
-        t0 = time.perf_counter()
+        t0 = timing.now()
         corners = cv2.goodFeaturesToTrack(
             left, k.max_corners, k.quality_level, k.min_distance_px, blockSize=7
         )
-        det_ms = _ms(t0)
+        det_ms = timing.ms_since(t0)
         prev, self._prev = self._prev, (left, right, corners)
         if prev is None or prev[2] is None:
             return FrontEndOutput(_empty(), det_ms, 0.0)
-        t1 = time.perf_counter()
+        t1 = timing.now()
         lp_img, rp_img, pts = prev
         tol = self.cfg.matcher.stereo_row_tolerance_px
         lp = pts.reshape(-1, 2)
@@ -167,11 +167,13 @@ class KltFrontEnd:
         ok &= (np.abs(rp[:, 1] - lp[:, 1]) <= tol) & (lp[:, 0] - rp[:, 0] >= 0)
         ok &= (np.abs(rc[:, 1] - lc[:, 1]) <= tol) & (lc[:, 0] - rc[:, 0] >= 0)
         pos = np.column_stack([lp, rp, lc, rc]).astype(np.float64)[ok]
-        keep = matching.remove_outliers(pos, self.cfg.matcher)
-        pos = pos[keep]
-        cost = np.zeros(pos.shape[0])
-        pos = pos[matching.bucket(pos, cost, self.cfg.matcher)]
-        return FrontEndOutput(pos, det_ms, _ms(t1))
+        mc = self.cfg.matcher
+        if not mc.outliers_after_bucketing:
+            pos = pos[matching.remove_outliers(pos, mc)]
+        pos = pos[matching.bucket(pos, np.zeros(pos.shape[0]), mc)]
+        if mc.outliers_after_bucketing:
+            pos = pos[matching.remove_outliers(pos, mc)]
+        return FrontEndOutput(pos, det_ms, timing.ms_since(t1))
 
 
 def make_frontend(camera: StereoCamera, cfg: VOConfig) -> FrontEnd:

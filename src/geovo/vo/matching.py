@@ -5,9 +5,8 @@ that closes on its start feature; stereo legs stay on the same row (+- a
 tolerance) with non-negative disparity, temporal legs search a box
 around the position predicted from the previous motion and the feature's
 stereo depth (or, without a prediction, around the feature itself with the
-large radius). Candidates come from a per-class grid of bins one row high with
-columns sorted inside (see BinnedFeatures), so a query only compares
-features inside its search box. libviso2 gets its temporal
+large radius). Candidates come from a per-class grid of small bins (see
+BinnedFeatures), so a query only visits the bins its search box covers. libviso2 gets its temporal
 prior from a sparse first matching pass; the constant-velocity prediction
 plays the same role here and the matcher falls back to the wide search when
 it finds too few cycles.
@@ -24,59 +23,61 @@ from numba import njit, uint64
 from geovo.vo.config import MatcherConfig
 from geovo.vo.features import Features
 
+COL_BIN_PX = 16
+
 
 @dataclass(frozen=True)
 class BinnedFeatures:
-    """Features sorted by (class, row, column) with the start of every (class, row) bin.
+    """Features sorted into a per-class grid of small bins (row_bin_px x 16 px).
 
-    The bins are one image row high, so a stereo query (+-2 rows) or a
-    temporal box touches exactly its rows and, by bisection on the sorted
-    columns, exactly its candidates; no feature outside the box is compared.
+    Bins of one bin row are consecutive in memory, so a search box maps to one
+    contiguous span of features per bin row: no bisection, no per-bin jumps.
+    row_bin_px is 2 when features come from the half-resolution image (even rows).
     """
 
     feats: Features
-    starts: np.ndarray  # int64 (4 * n_rows + 1,): first feature of bin (class, row bin)
+    starts: np.ndarray  # int64 (4 * n_rows * n_cols + 1,): first feature of each bin
     n_rows: int
-    row_bin_px: int  # 2 when features come from the half-resolution image (even rows only)
+    n_cols: int
+    row_bin_px: int
 
 
-def bin_features(feats: Features, height_px: int, row_bin_px: int = 1) -> BinnedFeatures:
-    """Reorder features by (class, row bin, column) and index the (class, row bin) bins."""
+def bin_features(
+    feats: Features, height_px: int, width_px: int, row_bin_px: int = 1
+) -> BinnedFeatures:
+    """Reorder features by (class, bin row, bin column, column) and index the bins."""
     n_rows = -(-height_px // row_bin_px)
-    row_key = feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px
-    o = np.argsort(row_key * 65536 + feats.u_px, kind="stable")
+    n_cols = -(-width_px // COL_BIN_PX)
+    key = (feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px) * n_cols + (
+        feats.u_px // COL_BIN_PX
+    )
+    o = np.argsort(key * 65536 + feats.u_px, kind="stable")
     f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], np.ascontiguousarray(feats.desc[o]),
                  feats.du, feats.dv)
-    starts = np.searchsorted(row_key[o], np.arange(4 * n_rows + 1))
-    return BinnedFeatures(f, starts, n_rows, row_bin_px)
+    counts = np.bincount(key, minlength=4 * n_rows * n_cols)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    return BinnedFeatures(f, starts, n_rows, n_cols, row_bin_px)
 
 
 @njit(cache=True)
-def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, rb, max_cost):
+def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_cost):
     """Index of the lowest-SAD candidate of class c inside the box, or -1."""
-    v_lo = max(v_lo, 0)
-    b_lo = v_lo // rb
-    b_hi = min(v_hi // rb, nr - 1)
     best = -1
     best_cost = max_cost + 1
+    if u_hi < u_lo or v_hi < v_lo:
+        return best, best_cost
+    b_lo = max(v_lo, 0) // rb
+    b_hi = min(v_hi // rb, nr - 1)
+    c_lo = max(u_lo, 0) // 16
+    c_hi = min(u_hi // 16, nc - 1)
+    if c_hi < c_lo:
+        return best, best_cost
     m = D.shape[1]
     uqi = uint64(qi)
     for rbin in range(b_lo, b_hi + 1):
-        k = c * nr + rbin
-        lo = starts[k]
-        hi = starts[k + 1]
-        # first column >= u_lo by bisection
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if U[mid] < u_lo:
-                lo = mid + 1
-            else:
-                hi = mid
-        j = lo
-        end = starts[k + 1]
-        while j < end and U[j] <= u_hi:
-            if V[j] < v_lo or V[j] > v_hi:
-                j += 1
+        base = (c * nr + rbin) * nc
+        for j in range(starts[base + c_lo], starts[base + c_hi + 1]):
+            if U[j] < u_lo or U[j] > u_hi or V[j] < v_lo or V[j] > v_hi:
                 continue
             # int16 lanes and unsigned indices (no wrap-around test) let LLVM vectorise.
             cost = np.int16(0)
@@ -87,7 +88,6 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, rb, max_cost):
             if cost < best_cost:
                 best_cost = cost
                 best = j
-            j += 1
     return best, best_cost
 
 
@@ -97,7 +97,7 @@ def _quad(
     Urp, Vrp, Drp, Srp,
     Urc, Vrc, Drc, Src,
     Ulc, Vlc, Dlc, Slc,
-    nr, rb, T, has_pred, f, cu, cv, b,
+    nr, nc, rb, T, has_pred, f, cu, cv, b,
     radius, row_tol, max_disp, max_cost,
 ):
     n = Ulp.shape[0]
@@ -108,7 +108,7 @@ def _quad(
         c = Clp[i]
         u, v = Ulp[i], Vlp[i]
         j, c1 = _best(Dlp, i, c, u - max_disp, u, v - row_tol, v + row_tol,
-                      Urp, Vrp, Drp, Srp, nr, rb, max_cost)
+                      Urp, Vrp, Drp, Srp, nr, nc, rb, max_cost)
         if j < 0:
             continue
         # Centre of the temporal searches: predicted positions in the current images.
@@ -134,18 +134,18 @@ def _quad(
                     fu = pul - u
                     fv = pv - v
         k, c2 = _best(Drp, j, c, cur - radius, cur + radius, cvr - radius, cvr + radius,
-                      Urc, Vrc, Drc, Src, nr, rb, max_cost)
+                      Urc, Vrc, Drc, Src, nr, nc, rb, max_cost)
         if k < 0:
             continue
         uk, vk = Urc[k], Vrc[k]
         l, c3 = _best(Drc, k, c, uk, uk + max_disp, vk - row_tol, vk + row_tol,
-                      Ulc, Vlc, Dlc, Slc, nr, rb, max_cost)
+                      Ulc, Vlc, Dlc, Slc, nr, nc, rb, max_cost)
         if l < 0:
             continue
         bu = int(np.round(Ulc[l] - fu))
         bv = int(np.round(Vlc[l] - fv))
         i2, c4 = _best(Dlc, l, c, bu - radius, bu + radius, bv - radius, bv + radius,
-                       Ulp, Vlp, Dlp, Slp, nr, rb, max_cost)
+                       Ulp, Vlp, Dlp, Slp, nr, nc, rb, max_cost)
         if i2 != i:
             continue
         out[m, 0] = i
@@ -160,13 +160,17 @@ def _quad(
 @njit(cache=True)
 def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
     """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v)."""
-    cost = 0.0
+    cost = 0
     for dy in range(-r, r + 1):
+        ya = uint64(vr + dy)
+        yb = uint64(v + dy)
         for dx in range(-r, r + 1):
-            a = float(rdu[vr + dy, ur + dx]) - float(du[v + dy, u + dx])
-            b = float(rdv[vr + dy, ur + dx]) - float(dv[v + dy, u + dx])
+            xa = uint64(ur + dx)
+            xb = uint64(u + dx)
+            a = np.int32(rdu[ya, xa]) - np.int32(du[yb, xb])
+            b = np.int32(rdv[ya, xa]) - np.int32(dv[yb, xb])
             cost += a * a + b * b
-    return cost
+    return float(cost)
 
 
 @njit(cache=True)
@@ -244,7 +248,7 @@ def quad_match(
         b_.u_px, b_.v_px, b_.desc, rp.starts,
         c.u_px, c.v_px, c.desc, rc.starts,
         d.u_px, d.v_px, d.desc, lc.starts,
-        lp.n_rows, lp.row_bin_px, T, has_pred,
+        lp.n_rows, lp.n_cols, lp.row_bin_px, T, has_pred,
         float(f_px), float(cx_px), float(cy_px), float(baseline_m),
         int(radius), cfg.stereo_row_tolerance_px, cfg.max_disparity_px, cfg.max_cost,
     )
@@ -274,12 +278,12 @@ def refine(pos: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Featur
                    rc.du, rc.dv, cfg.refine_radius_px)
 
 
-def _delaunay_edges(pts: np.ndarray) -> np.ndarray:
-    """Unique (a, b) index pairs of the Delaunay edges of integer-valued points.
+def _delaunay_triangles(pts: np.ndarray) -> np.ndarray:
+    """(T, 3) point indices of the Delaunay triangles of integer-valued points.
 
     cv2.Subdiv2D is ~3x faster than scipy's qhull here. It returns triangle
-    corners as coordinates, which are mapped back to indices exactly since the
-    points are whole pixels; a point coinciding with another gets no edges.
+    corners as coordinates, which map back to indices exactly since the points
+    are whole pixels; a point coinciding with another gets no triangle.
     """
     n = pts.shape[0]
     pts = np.rint(pts)
@@ -290,20 +294,55 @@ def _delaunay_edges(pts: np.ndarray) -> np.ndarray:
     tri = sd.getTriangleList().reshape(-1, 3, 2)
     inside = np.all((tri >= lo) & (tri <= hi), axis=(1, 2))  # drop the virtual outer corners
     tri = np.rint(tri[inside]).astype(np.int64)
-    key_pts = np.rint(pts[:, 0]).astype(np.int64) * 65536 + np.rint(pts[:, 1]).astype(np.int64)
+    key_pts = pts[:, 0].astype(np.int64) * 65536 + pts[:, 1].astype(np.int64)
     order = np.argsort(key_pts, kind="stable")
     sorted_keys = key_pts[order]
     k = tri[:, :, 0] * 65536 + tri[:, :, 1]
-    pos_in = np.clip(np.searchsorted(sorted_keys, k), 0, n - 1)
-    found = sorted_keys[pos_in] == k
-    idx = order[pos_in]
-    idx = idx[np.all(found, axis=1)]
-    if idx.shape[0] == 0:
-        return np.zeros((0, 2), np.int64)
-    e = np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [0, 2]]])
-    e.sort(axis=1)
-    key = np.unique(e[:, 0] * n + e[:, 1])  # each undirected edge once
-    return np.column_stack([key // n, key % n])
+    at = np.clip(np.searchsorted(sorted_keys, k), 0, n - 1)
+    found = np.all(sorted_keys[at] == k, axis=1)
+    return order[at[found]]
+
+
+@njit(cache=True)
+def _support(tri, pos, n, flow_tol, disp_tol):
+    """Per match, the number of Delaunay neighbours (each edge once) that agree."""
+    m = tri.shape[0]
+    keys = np.empty(3 * m, np.int64)
+    for t in range(m):
+        for e in range(3):
+            a = tri[t, e]
+            b = tri[t, (e + 1) % 3]
+            if a > b:
+                a, b = b, a
+            keys[3 * t + e] = a * n + b
+    keys.sort()
+    support = np.zeros(n, np.int64)
+    prev = -1
+    for q in range(keys.shape[0]):
+        k = keys[q]
+        if k == prev:
+            continue
+        prev = k
+        a = k // n
+        b = k % n
+        ok = True
+        for c in range(2):  # flows of left (cols 4,5 - 0,1) and right (6,7 - 2,3)
+            fa = pos[a, 4 + c] - pos[a, c]
+            fb = pos[b, 4 + c] - pos[b, c]
+            ga = pos[a, 6 + c] - pos[a, 2 + c]
+            gb = pos[b, 6 + c] - pos[b, 2 + c]
+            if abs(fa - fb) > flow_tol or abs(ga - gb) > flow_tol:
+                ok = False
+        dpa = pos[a, 0] - pos[a, 2]
+        dpb = pos[b, 0] - pos[b, 2]
+        dca = pos[a, 4] - pos[a, 6]
+        dcb = pos[b, 4] - pos[b, 6]
+        if abs(dpa - dpb) > disp_tol or abs(dca - dcb) > disp_tol:
+            ok = False
+        if ok:
+            support[a] += 1
+            support[b] += 1
+    return support
 
 
 def remove_outliers(pos: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
@@ -316,19 +355,11 @@ def remove_outliers(pos: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
     n = pos.shape[0]
     if n < 4 or cfg.outlier_min_support == 0:
         return np.ones(n, dtype=bool)
-    e = _delaunay_edges(pos[:, 0:2])
-    if e.shape[0] == 0:
+    tri = _delaunay_triangles(pos[:, 0:2])
+    if tri.shape[0] == 0:
         return np.ones(n, dtype=bool)
-    flow_l = pos[:, 4:6] - pos[:, 0:2]
-    flow_r = pos[:, 6:8] - pos[:, 2:4]
-    disp = np.column_stack([pos[:, 0] - pos[:, 2], pos[:, 4] - pos[:, 6]])
-    a, b = e[:, 0], e[:, 1]
-    ok = (
-        (np.abs(flow_l[a] - flow_l[b]).max(axis=1) <= cfg.outlier_flow_tolerance_px)
-        & (np.abs(flow_r[a] - flow_r[b]).max(axis=1) <= cfg.outlier_flow_tolerance_px)
-        & (np.abs(disp[a] - disp[b]).max(axis=1) <= cfg.outlier_disp_tolerance_px)
-    )
-    support = np.bincount(a[ok], minlength=n) + np.bincount(b[ok], minlength=n)
+    support = _support(np.ascontiguousarray(tri), np.ascontiguousarray(pos), n,
+                       float(cfg.outlier_flow_tolerance_px), float(cfg.outlier_disp_tolerance_px))
     return support >= cfg.outlier_min_support
 
 

@@ -14,7 +14,6 @@ import csv
 import io
 import json
 import os
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from geovo.errors import ConfigError, VOError
 from geovo.io.atomic import atomic_write_text
 from geovo.io.datasets import StereoSequence, open_sequence
 from geovo.types import StereoCamera, Trajectory
+from geovo.vo import timing
 from geovo.vo.config import VOConfig
 from geovo.vo.estimate import make_estimator
 from geovo.vo.frontend import make_frontend
@@ -115,16 +115,16 @@ def run_vo(
     pose = np.eye(4)
     last_motion: np.ndarray | None = None
     for k, fi in enumerate(frames):
-        t0 = time.perf_counter()
+        t0 = timing.now()
         left, right = sequence.load_pair(int(fi))
-        rec["load"][k] = (time.perf_counter() - t0) * 1e3
+        rec["load"][k] = timing.ms_since(t0)
         out = frontend.process(left, right, last_motion)
         rec["det"][k] = out.detection_ms
         rec["mat"][k] = out.matching_ms
         if k > 0:
-            t1 = time.perf_counter()
+            t1 = timing.now()
             est = estimator.estimate(out.matches, camera, rng)
-            rec["est"][k] = (time.perf_counter() - t1) * 1e3
+            rec["est"][k] = timing.ms_since(t1)
             n_matches[k] = est.n_matches
             n_inliers[k] = est.n_inliers
             if est.success:

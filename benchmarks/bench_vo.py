@@ -1,0 +1,150 @@
+"""Speed, memory and accuracy of geovo's VO on KITTI 06 frames 0-50 (issue 4 targets).
+
+Prints ms per frame per stage (median over frames, excluding image decoding),
+the ratio to libviso2's 22 ms, first-call (numba load/compile) time separately,
+peak RSS and RSS growth over the sequence, and RPE / ATE against ground truth
+for every front end / estimator / floor requested. One core by default:
+
+    taskset -c 0 .venv/bin/python benchmarks/bench_vo.py            # default config
+    taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --grid     # 2x2x2 grid
+    .venv/bin/python benchmarks/bench_vo.py --cold                  # numba compile time
+
+Targets (libviso2, -O3 SSE, same machine): 22 ms/frame, RPE 0.9 % and
+0.027 deg/m over all 10-frame windows, ATE after SE(3) 0.13 m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "--cold" in sys.argv:  # a fresh numba cache: the first call really compiles
+    os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="geovo-numba-")
+
+import resource  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from geovo.io.datasets import open_sequence  # noqa: E402
+from geovo.vo import timing  # noqa: E402
+from geovo.vo.config import EstimatorConfig, VOConfig  # noqa: E402
+from geovo.vo.estimate import make_estimator  # noqa: E402
+from geovo.vo.frontend import make_frontend  # noqa: E402
+from geovo.vo.pipeline import evaluate_against, run_vo  # noqa: E402
+
+LIBVISO2_MS = 22.0
+TARGET_RPE_PERCENT = 0.9
+TARGET_RPE_DEG_PER_M = 0.027
+TARGET_ATE_M = 0.13
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def first_call_ms(seq, cfg: VOConfig) -> float:
+    """Time of the first frame pair through front end + estimator (numba load/compile)."""
+    t0 = time.perf_counter()
+    fe = make_frontend(seq.camera, cfg)
+    fe.process(*seq.load_pair(0))
+    out = fe.process(*seq.load_pair(1))
+    make_estimator(cfg.estimator).estimate(out.matches, seq.camera, np.random.default_rng(0))
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _runs(seq, cfg: VOConfig, repeats: int, cpu_clock: bool, rss: list[float]):
+    """The run whose per-frame median is the median over `repeats` runs."""
+
+    def progress(done: int, total: int) -> None:
+        rss.append(_rss_mb())
+
+    timing.use_cpu_clock(cpu_clock)
+    try:
+        medians, results = [], []
+        for _ in range(repeats):
+            rss.clear()
+            res = run_vo(seq, cfg, progress)
+            results.append(res)
+            medians.append(np.median(res.frame_ms[1:]))
+    finally:
+        timing.use_cpu_clock(False)
+    k = int(np.argsort(medians)[len(medians) // 2])
+    return results[k], float(medians[k])
+
+
+def bench(seq, cfg: VOConfig, repeats: int) -> dict:
+    rss: list[float] = []
+    cpu_res, cpu_ms = _runs(seq, cfg, repeats, True, rss)
+    res, wall_ms = _runs(seq, cfg, repeats, False, rss)
+    ev = evaluate_against(seq, res)
+    q = len(rss) // 5
+    return {
+        "ms": wall_ms,
+        "cpu_ms": cpu_ms,
+        "cpu_stage": {n: float(np.median(getattr(cpu_res, n)[1:]))
+                      for n in ("detection_ms", "matching_ms", "estimation_ms")},
+        "stage": {n: float(np.median(getattr(res, n)[1:]))
+                  for n in ("detection_ms", "matching_ms", "estimation_ms", "load_ms")},
+        "p90_ms": float(np.percentile(res.frame_ms[1:], 90)),
+        "failures": res.failures,
+        "inliers": float(np.median(res.n_inliers[1:])),
+        "rss_growth_mb": float(np.median(rss[-q:]) - np.median(rss[q:2 * q])) if q else 0.0,
+        "rpe_pct": ev["rpe_translation_percent"]["mean"],
+        "rpe_pct_rmse": ev["rpe_translation_percent"]["rmse"],
+        "rpe_deg_m": ev["rpe_rotation_deg_per_m"]["mean"],
+        "ate_m": ev["ate_se3_m"]["rmse"],
+        "drift_pct": ev["final_drift_percent"],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, default=Path(os.environ.get(
+        "GEOVO_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data")))
+    ap.add_argument("--grid", action="store_true", help="all front ends x estimators x floors")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per configuration (median)")
+    ap.add_argument("--cold", action="store_true", help="fresh numba cache (compile time)")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    seq = open_sequence(args.data / "kitti-odometry" / "06")
+    affinity = sorted(os.sched_getaffinity(0))
+    print(f"{seq!r}; cores {affinity}; numba/BLAS threads 1; cv2 threads {cv2.getNumThreads()}")
+    print(f"first call (numba {'compile' if args.cold else 'cache load'}, not counted): "
+          f"{first_call_ms(seq, VOConfig()):.0f} ms")
+    combos = [("viso", "gn", 0.01)]
+    if args.grid:
+        combos = [(f, e, fl) for f in ("viso", "klt") for e in ("gn", "pnp") for fl in (0.01, 1.0)]
+    print("wall = elapsed time (includes waiting for the shared core); cpu = this thread's CPU "
+          "time; stages det/match/est are CPU ms; all medians over frames 1-50")
+    hdr = (f"{'frontend':8} {'est':4} {'floor':>5} | {'wall':>5} {'x22':>4} {'cpu':>5} {'x22':>4} "
+           f"{'det':>5} {'match':>5} {'est':>5} {'load':>5} {'p90':>5} | {'fail':>4} {'inl':>4} | "
+           f"{'RPE%':>5} {'deg/m':>6} {'ATE m':>6} {'drift%':>6} | {'dRSS MB':>7}")
+    print(hdr)
+    print("-" * len(hdr))
+    for fe, est, floor in combos:
+        cfg = VOConfig(frontend=fe, estimator=EstimatorConfig(kind=est, disparity_floor_px=floor))
+        first_call_ms(seq, cfg)  # warm this front end/estimator outside the timing
+        r = bench(seq, cfg, args.repeats)
+        s = r["cpu_stage"]
+        print(f"{fe:8} {est:4} {floor:5.2f} | {r['ms']:5.1f} {r['ms'] / LIBVISO2_MS:4.2f} "
+              f"{r['cpu_ms']:5.1f} {r['cpu_ms'] / LIBVISO2_MS:4.2f} "
+              f"{s['detection_ms']:5.1f} {s['matching_ms']:5.1f} {s['estimation_ms']:5.1f} "
+              f"{r['stage']['load_ms']:5.1f} {r['p90_ms']:5.1f} | {r['failures']:4d} "
+              f"{r['inliers']:4.0f} | "
+              f"{r['rpe_pct']:5.2f} {r['rpe_deg_m']:6.4f} {r['ate_m']:6.3f} "
+              f"{r['drift_pct']:6.2f} | {r['rss_growth_mb']:7.1f}")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS {peak_mb:.0f} MB; targets: {LIBVISO2_MS} ms/frame (ratio <= 1), RPE <= "
+          f"{TARGET_RPE_PERCENT} % and {TARGET_RPE_DEG_PER_M} deg/m, ATE <= {TARGET_ATE_M} m")
+
+
+if __name__ == "__main__":
+    main()
