@@ -243,7 +243,8 @@ def truth_document(data: DriveData, files: dict[str, str]) -> dict:
 
 
 def _png(img: np.ndarray, path: Path) -> None:
-    ok, buf = cv2.imencode(".png", img)
+    # fast zlib level: PNG stays lossless, encoding no longer rivals rendering in cost
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise DataError(f"{path}: PNG encoding failed")
     atomic_write_bytes(path, buf.tobytes())

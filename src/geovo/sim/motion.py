@@ -169,16 +169,20 @@ def make_motion(
     pieces = _curvature_segments(cfg, s_hi)
     n_fwd = int(math.ceil(s_hi / _DS_M)) + 1
     s_fwd = np.arange(n_fwd) * _DS_M
-    kappa = np.zeros(n_fwd)
-    start = 0.0
-    for length_piece, k in pieces:
-        kappa[(s_fwd >= start) & (s_fwd < start + length_piece)] = k
-        start += length_piece
     theta0 = math.radians(90.0 - cfg.heading_deg)
-    # heading integrates curvature exactly per step (piecewise constant)
-    theta = theta0 + np.concatenate([[0.0], np.cumsum(kappa[:-1] * _DS_M)])
-    # midpoint heading per step: second-order accurate positions
-    th_mid = theta[:-1] + 0.5 * kappa[:-1] * _DS_M
+
+    def heading(s_m: np.ndarray) -> np.ndarray:
+        # exact integral of the piecewise-constant curvature
+        th = np.full(s_m.shape, theta0)
+        start = 0.0
+        for length_piece, k in pieces:
+            th += k * np.clip(s_m - start, 0.0, length_piece)
+            start += length_piece
+        return th
+
+    theta = heading(s_fwd)
+    # midpoint heading per step: positions second-order accurate (error ~ ds^2 kappa^2)
+    th_mid = heading(s_fwd[:-1] + 0.5 * _DS_M)
     xy = np.zeros((n_fwd, 2))
     xy[1:, 0] = np.cumsum(np.cos(th_mid) * _DS_M)
     xy[1:, 1] = np.cumsum(np.sin(th_mid) * _DS_M)

@@ -6,9 +6,9 @@ panorama at infinity (skyline + sky, indexed by direction, so it carries
 zero-disparity texture exactly like the distant points). Textures:
 - band-limited random noise made periodic by FFT synthesis, plus random
   rectangles (sharp corners for a feature detector);
-- each surface class samples TWO tiles of coprime sizes and adds them, so the
-  sum repeats only after 13 x 1024 texels (~0.5 km): no period within view for
-  a tracker to alias on, at a few MB of memory;
+- one large periodic tile per surface class (2048 texels = 82 m at 4 cm) with a
+  random texture offset per building block, so no pattern repeats within the
+  few hundred pixels a tracker searches;
 - a mip pyramid with trilinear lookup chosen from the pixel footprint, so
   far / grazing surfaces are low-passed instead of shimmering.
 Output: 8-bit rectified stereo pairs (left camera at the pose, right camera
@@ -22,15 +22,13 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from geovo.sim.config import RenderConfig
 from geovo.sim.world import Street
 from geovo.types import StereoCamera
 
-# tile sizes [texels]: their sum repeats every lcm = 13 * 1024 texels (~530 m at 4 cm), and
-# both halve exactly down to 13 / 8 texels, so every pyramid level stays periodic
-_TILE_A, _TILE_B = 1024, 832
+_TILE = 2048  # texels; a power of two keeps every pyramid level exactly periodic
 _SKY_W, _SKY_H = 4096, 1024  # panorama: 360 deg x (_SKY_EL_LO .. _SKY_EL_HI)
 _SKY_EL_LO, _SKY_EL_HI = -10.0, 80.0
 _CULL_RANGE_M = 300.0
@@ -48,8 +46,8 @@ class MipTexture:
 class Scene:
     """Everything the kernel needs that does not change from frame to frame."""
 
-    road: tuple[MipTexture, MipTexture]
-    facade: tuple[MipTexture, MipTexture]
+    road: MipTexture
+    facade: MipTexture
     sky: np.ndarray  # float32 (_SKY_H, _SKY_W)
     texel_m: float
     q_origin: np.ndarray
@@ -104,13 +102,9 @@ def _mip(tile: np.ndarray, sigma: float) -> MipTexture:
 
 
 def _surface(rng: np.random.Generator, sigma: float, n_rect: int, rect_tx: tuple[int, int],
-             beta: float = 1.0) -> tuple[MipTexture, MipTexture]:
-    tiles = []
-    for size in (_TILE_A, _TILE_B):
-        t = _periodic_noise((size, size), rng, beta=beta, kmin=2.0)
-        t = _rectangles(t, rng, int(n_rect * (size / _TILE_A) ** 2), rect_tx)
-        tiles.append(_mip(t / math.sqrt(2.0), sigma))  # sum of two ~ the wanted sigma
-    return tiles[0], tiles[1]
+             beta: float = 1.0) -> MipTexture:
+    t = _periodic_noise((_TILE, _TILE), rng, beta=beta, kmin=2.0)
+    return _mip(_rectangles(t, rng, n_rect, rect_tx), sigma)
 
 
 def _sky(rng: np.random.Generator, sigma: float) -> np.ndarray:
@@ -133,8 +127,8 @@ def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> S
     """Textures and facade quad parameters of a street (one-off, ~1 s)."""
     sig = cfg.contrast
     # asphalt: flatter spectrum (more fine grain) than facades
-    road = _surface(rng, 0.6 * sig, 400, (3, 20), beta=0.6)
-    facade = _surface(rng, sig, 500, (6, 60))
+    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.6)
+    facade = _surface(rng, sig, 2000, (6, 60))
     sky = _sky(rng, sig)
     f = street.facades
     q = len(f)
@@ -207,18 +201,17 @@ def _ray(r_wc, f, cx, cy, r, c):
     return dx, dy, dz
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True)
 def _render_kernel(
     r_wc, o, f, cx, cy, height, width, texel,
-    road_a, road_a_meta, road_b, road_b_meta,
-    fac_a, fac_a_meta, fac_b, fac_b_meta,
+    road, road_meta, fac, fac_meta,
     q_origin, q_u, q_n, q_len, q_h, q_tex_u, q_tex_v, q_gain, q_box,
     sky, sky_el_lo, sky_el_hi,
 ):
     """Ray casting in two passes: nearest hit (road, then each quad over its image box), shade."""
     best = np.full((height, width), 1e30)
     hit = np.full((height, width), -1, np.int64)  # -1 sky, -2 road, >= 0 quad
-    for r in prange(height):
+    for r in range(height):
         for c in range(width):
             dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
             if dz < -1e-12:
@@ -245,7 +238,7 @@ def _render_kernel(
                 hit[r, c] = q
     out = np.empty((height, width), np.float32)
     sky_h, sky_w = sky.shape
-    for r in prange(height):
+    for r in range(height):
         for c in range(width):
             dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
             dn = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -276,20 +269,12 @@ def _render_kernel(
             if h == -2:
                 u0 = hx / texel
                 v0 = hy / texel
-                val = 0.5 * (
-                    _trilinear(road_a, road_a_meta, u0, v0, level)
-                    + _trilinear(road_b, road_b_meta, u0, v0, level)
-                )
-                out[r, c] = 0.8 * val
+                out[r, c] = 0.8 * _trilinear(road, road_meta, u0, v0, level)
             else:
                 a = (hx - q_origin[h, 0]) * q_u[h, 0] + (hy - q_origin[h, 1]) * q_u[h, 1]
                 u0 = (q_tex_u[h] + a) / texel
                 v0 = (q_tex_v[h] + hz) / texel
-                val = 0.5 * (
-                    _trilinear(fac_a, fac_a_meta, u0, v0, level)
-                    + _trilinear(fac_b, fac_b_meta, u0, v0, level)
-                )
-                out[r, c] = q_gain[h] * val
+                out[r, c] = q_gain[h] * _trilinear(fac, fac_meta, u0, v0, level)
     return out
 
 
@@ -355,8 +340,7 @@ def render_view(scene: Scene, pose_wc: np.ndarray, cam: StereoCamera) -> np.ndar
         np.ascontiguousarray(pose_wc[:3, :3]), np.ascontiguousarray(pose_wc[:3, 3]),
         float(cam.f_px), float(cam.cx_px), float(cam.cy_px), int(cam.height_px),
         int(cam.width_px), float(scene.texel_m),
-        scene.road[0].data, scene.road[0].meta, scene.road[1].data, scene.road[1].meta,
-        scene.facade[0].data, scene.facade[0].meta, scene.facade[1].data, scene.facade[1].meta,
+        scene.road.data, scene.road.meta, scene.facade.data, scene.facade.meta,
         np.ascontiguousarray(scene.q_origin[idx]), np.ascontiguousarray(scene.q_u[idx]),
         np.ascontiguousarray(scene.q_n[idx]), scene.q_len[idx], scene.q_h[idx],
         scene.q_tex_u[idx], scene.q_tex_v[idx], scene.q_gain[idx], boxes,
@@ -375,6 +359,6 @@ def render_stereo(
     for pose in (pose_wc, right):
         img = render_view(scene, pose, cam)
         if noise_sigma > 0:
-            img = img + noise_sigma * rng.standard_normal(img.shape).astype(np.float32)
+            img = img + np.float32(noise_sigma) * rng.standard_normal(img.shape, np.float32)
         out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
     return out[0], out[1]
