@@ -60,9 +60,10 @@ def _merge(base: dict, section: str, updates: dict) -> None:
 
 
 def _progress(console: Console) -> Progress:
+    # only on a terminal: piped stderr must stay one line per error
     return Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeElapsedColumn(), console=console, transient=False,
+        TimeElapsedColumn(), console=console, transient=False, disable=not console.is_terminal,
     )
 
 
