@@ -90,7 +90,7 @@ class KltConfig(_Strict):
     max_corners: int = Field(2000, ge=10, description="Corners detected per left image.")
     quality_level: float = Field(0.005, gt=0, lt=1, description="Shi-Tomasi quality level.")
     min_distance_px: float = Field(8.0, ge=1, description="Minimum distance between corners.")
-    window_px: int = Field(21, ge=5, description="LK window size [px].")
+    window_px: int = Field(15, ge=5, description="LK window size [px].")
     pyramid_levels: int = Field(3, ge=0, description="LK pyramid levels above the image.")
     forward_backward_px: float = Field(
         1.0, gt=0, description="Largest forward-backward tracking error kept [px]."

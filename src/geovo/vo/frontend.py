@@ -118,8 +118,8 @@ class KltFrontEnd:
     """OpenCV front end: Shi-Tomasi corners, pyramidal Lucas-Kanade for stereo and time.
 
     Corners of left(t-1) are tracked to right(t-1) and left(t), and left(t) to
-    right(t); each track must pass a forward-backward check, stereo tracks
-    must stay on their row and have non-negative disparity.
+    right(t); the temporal track must pass a forward-backward check, stereo
+    tracks must stay on their row and have non-negative disparity.
     """
 
     def __init__(self, camera: StereoCamera, cfg: VOConfig) -> None:
@@ -130,14 +130,16 @@ class KltFrontEnd:
     def reset(self) -> None:
         self._prev = None
 
-    def _track(self, a, b, pts):
+    def _track(self, a, b, pts, check_back: bool):
         k = self.cfg.klt
         lk = dict(winSize=(k.window_px, k.window_px), maxLevel=k.pyramid_levels,
-                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **lk)
-        p0, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
-        fb = np.linalg.norm(p0.reshape(-1, 2) - pts.reshape(-1, 2), axis=1)
-        ok = (st1.ravel() == 1) & (st0.ravel() == 1) & (fb <= k.forward_backward_px)
+        ok = st1.ravel() == 1
+        if check_back:
+            p0, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
+            fb = np.linalg.norm(p0.reshape(-1, 2) - pts.reshape(-1, 2), axis=1)
+            ok &= (st0.ravel() == 1) & (fb <= k.forward_backward_px)
         h, w = a.shape
         q = p1.reshape(-1, 2)
         ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
@@ -160,9 +162,11 @@ class KltFrontEnd:
         lp_img, rp_img, pts = prev
         tol = self.cfg.matcher.stereo_row_tolerance_px
         lp = pts.reshape(-1, 2)
-        rp, ok_s = self._track(lp_img, rp_img, pts)
-        lc, ok_t = self._track(lp_img, left, pts)
-        rc, ok_c = self._track(left, right, lc.reshape(-1, 1, 2).astype(np.float32))
+        # LK is the cost here: only the temporal track gets a backward check; the stereo
+        # tracks are checked by the row constraint and the sign of the disparity.
+        rp, ok_s = self._track(lp_img, rp_img, pts, False)
+        lc, ok_t = self._track(lp_img, left, pts, True)
+        rc, ok_c = self._track(left, right, lc.reshape(-1, 1, 2).astype(np.float32), False)
         ok = ok_s & ok_t & ok_c
         ok &= (np.abs(rp[:, 1] - lp[:, 1]) <= tol) & (lp[:, 0] - rp[:, 0] >= 0)
         ok &= (np.abs(rc[:, 1] - lc[:, 1]) <= tol) & (lc[:, 0] - rc[:, 0] >= 0)
