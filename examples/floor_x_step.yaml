@@ -13,7 +13,8 @@ datasets:
     # Generated once into <out>/_datasets/simdrive (geovo.sim.drive), reused on --resume.
     synthetic:
       seed: 3
-      motion: {kind: turns, duration_s: 10.0, speed_kmh: 30.0, speed_variation: 0.2}
+      # 100 m starting in a turn (first GPS intervals not collinear), 10 s at 25 Hz.
+      motion: {kind: turns, length_m: 100.0, speed_kmh: 36.0, speed_variation: 0.3}
   - name: kitti06
     path: ${GEOVO_DATA}/kitti-odometry/06
     # ground truth is read from the dataset itself (poses.txt)

@@ -55,6 +55,7 @@ def test_grid_is_datasets_times_axes_product_with_parameter_names(tmp_path, monk
         ("axis: {seed: [1]}", "axis"),  # typo of 'axes'
         ("datasets: [{name: a, path: x, gpss: y}]", "gpss"),
         ("datasets: [{name: a}]", "exactly one of 'path' or 'synthetic'"),
+        ("datasets: [{name: a, path: x, synthetic: {}}]", "found both"),
         ("datasets: [{name: 'a b', path: x}]", "dataset name"),
         ("datasets: [{name: a, path: x}, {name: a, path: y}]", "unique"),
         ("axes: {seed: []}", "no values"),

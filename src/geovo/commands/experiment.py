@@ -57,6 +57,14 @@ def main(
             spec.name, total=total, completed=skipped, state=f"{skipped} skipped"
         )
 
+    prep_ids: dict[str, object] = {}
+
+    def on_prepare(name: str, done: int, total: int) -> None:
+        if name not in prep_ids:
+            progress.start()
+            prep_ids[name] = progress.add_task(f"generating {name}", total=total, state="frames")
+        progress.update(prep_ids[name], completed=done)
+
     def on_progress(name: str, status: str) -> None:
         counts[status] = counts.get(status, 0) + 1
         state = f"ok {counts['ok']}  failed {counts['error']}  last {name}"
@@ -65,7 +73,7 @@ def main(
     try:
         outcome = run_experiment(
             spec, out_dir, workers=n_workers, scheduler=scheduler, resume=resume,
-            on_progress=on_progress, on_start=on_start,
+            on_progress=on_progress, on_start=on_start, on_prepare=on_prepare,
         )
     finally:
         progress.stop()

@@ -29,6 +29,7 @@ from geovo.experiment.tasks import (
     dump_json,
     execute,
     get_kind,
+    one_line,
     record_error,
     validate_params,
 )
@@ -79,12 +80,21 @@ def _check_resumable(runs: list[Run], out_dir: Path) -> None:
                 )
 
 
-def prepare_datasets(spec: ExperimentSpec, out_dir: Path) -> ExperimentSpec:
+# Called with (dataset name, frames done, frames total) while a dataset is generated.
+PrepareFn = Callable[[str, int, int], None]
+
+
+def prepare_datasets(
+    spec: ExperimentSpec, out_dir: Path, on_prepare: PrepareFn | None = None
+) -> ExperimentSpec:
     """Materialise synthetic datasets under out_dir/_datasets (once; reused on --resume)."""
     kind = get_kind(spec.task)
     if kind.prepare is None:
         return spec
-    datasets = [kind.prepare(d, out_dir / "_datasets" / d.name) for d in spec.datasets]
+    datasets = []
+    for d in spec.datasets:
+        cb = None if on_prepare is None else (lambda i, n, name=d.name: on_prepare(name, i, n))
+        datasets.append(kind.prepare(d, out_dir / "_datasets" / d.name, cb))
     return spec.model_copy(update={"datasets": datasets})
 
 
@@ -97,12 +107,13 @@ def run_experiment(
     resume: bool = False,
     on_progress: ProgressFn | None = None,
     on_start: Callable[[int, int], None] | None = None,
+    on_prepare: PrepareFn | None = None,
 ) -> Outcome:
     """Run the grid; workers=0 runs serially in this process (no Dask), for debugging/reference."""
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     plan(spec, out, resume)  # fail early, before any (possibly slow) dataset preparation
-    spec = prepare_datasets(spec, out)
+    spec = prepare_datasets(spec, out, on_prepare)
     runs, todo = plan(spec, out, resume)
     _check_resumable(runs, out)
     atomic_write_text(
@@ -178,7 +189,7 @@ def _run_dask(
                     status = fut.result()
                 except Exception as err:  # the worker died or the task could not run at all
                     record_error(r, out / r.name, err, f"{type(err).__name__}: {err}\n", 0.0)
-                    status = {"status": "error", "message": f"{type(err).__name__}: {err}"}
+                    status = {"status": "error", "message": one_line(err)}
                 done(r.name, status)
         finally:
             client.close()

@@ -52,8 +52,9 @@ class DatasetSpec(_Strict):
         return v
 
     @model_validator(mode="after")
-    def _one_source(self) -> DatasetSpec:
-        if (self.path is None) == (self.synthetic is None):
+    def _has_source(self) -> DatasetSpec:
+        # Both are set only after `prepare` generated the synthetic drive into `path`.
+        if self.path is None and self.synthetic is None:
             raise ValueError(f"dataset {self.name!r}: give exactly one of 'path' or 'synthetic'")
         return self
 
@@ -164,6 +165,11 @@ def load_experiment(path: str | os.PathLike) -> ExperimentSpec:
         raise ConfigError(f"{p}: expected a mapping at the top level, found {type(raw).__name__}")
     if "source" in raw:
         raise ConfigError(f"{p}: 'source' is set by geovo, remove it from the file")
+    for i, d in enumerate(raw.get("datasets") or []):
+        if isinstance(d, dict) and "path" in d and "synthetic" in d:
+            raise ConfigError(
+                f"{p}: datasets[{i}]: give exactly one of 'path' or 'synthetic', found both"
+            )
     try:
         spec = ExperimentSpec.model_validate({**raw, "source": str(p)})
     except ValidationError as err:

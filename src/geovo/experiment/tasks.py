@@ -43,12 +43,16 @@ ERROR = "error.json"
 RUN = "run.json"
 
 
+ProgressCb = Callable[[int, int], None]
+
+
 @dataclass(frozen=True)
 class TaskKind:
     name: str
     params_model: type[BaseModel]
     run: Callable[[Run, Path], dict[str, Any]]
-    prepare: Callable[[DatasetSpec, Path], DatasetSpec] | None = None
+    # (dataset, target folder, progress(done, total)) -> the dataset with its files filled in
+    prepare: Callable[[DatasetSpec, Path, ProgressCb | None], DatasetSpec] | None = None
     # Maps the user's flat parameter names (short aliases allowed) to dotted model paths.
     normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 
@@ -156,7 +160,7 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
         out = kind.run(run, run_dir)
     except Exception as err:  # a crashing run is recorded; the grid goes on
         record_error(run, run_dir, err, traceback.format_exc(), time.perf_counter() - t0)
-        return {"name": run.name, "status": "error", "message": f"{type(err).__name__}: {err}"}
+        return {"name": run.name, "status": "error", "message": one_line(err)}
     result = {
         "name": run.name,
         "status": "ok",
@@ -185,6 +189,12 @@ def _already_finished(run: Run, run_dir: Path) -> bool:
     except (ValueError, KeyError):
         return False
     return old.identity() == run.identity()
+
+
+def one_line(err: BaseException, max_chars: int = 300) -> str:
+    """`Type: message` on one line (pydantic and tracebacks span several)."""
+    text = " ".join(f"{type(err).__name__}: {err}".split())
+    return text if len(text) <= max_chars else text[: max_chars - 3] + "..."
 
 
 def record_error(run: Run, run_dir: Path, err: BaseException, tb: str, elapsed_s: float) -> None:

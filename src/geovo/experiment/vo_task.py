@@ -14,6 +14,7 @@ import hashlib
 import json
 import shutil
 import tempfile
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -233,7 +234,8 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
     return {"metrics": metrics, "better": BETTER, "outputs": outputs, "warnings": warnings}
 
 
-def prepare(ds: DatasetSpec, target: Path) -> DatasetSpec:
+def prepare(ds: DatasetSpec, target: Path,
+            progress: Callable[[int, int], None] | None = None) -> DatasetSpec:
     """Generate a synthetic drive into `target` once (atomically: temp folder, then rename)."""
     if ds.synthetic is None:
         return ds
@@ -251,7 +253,7 @@ def prepare(ds: DatasetSpec, target: Path) -> DatasetSpec:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
         try:
-            generate_drive(tmp, _drive_config(ds))
+            generate_drive(tmp, _drive_config(ds), on_frame=progress)
             (tmp / ".geovo-synthetic").write_text(stamp, encoding="utf-8")
             tmp.rename(target)
         except BaseException:
@@ -265,8 +267,15 @@ def _drive_config(ds: DatasetSpec):
 
     from geovo.sim.config import DriveConfig
 
+    raw = dict(ds.synthetic or {})
+    # Ground truth must cover every frame so any frame step can be scored against it.
+    if raw.setdefault("keyframe_step", 1) != 1:
+        raise ConfigError(
+            f"dataset {ds.name}: synthetic.keyframe_step must be 1 (or left out) in an "
+            f"experiment, found {raw['keyframe_step']}; sweep frame_step instead"
+        )
     try:
-        return DriveConfig.model_validate(ds.synthetic)
+        return DriveConfig.model_validate(raw)
     except ValidationError as err:
         e = err.errors()[0]
         loc = ".".join(str(x) for x in e["loc"])
@@ -284,10 +293,9 @@ def _drive_files(ds: DatasetSpec, folder: Path) -> dict[str, str | None]:
 
     return {
         "path": str(folder),
-        "gps": ds.gps or first("gps.gpx", "gps_track.gpx", "gps.nmea", "gps.csv"),
-        "frame_times": ds.frame_times or first("frame_times.txt", "times.txt"),
-        "ground_truth": ds.ground_truth or first("poses.txt", "ground_truth_kitti.txt",
-                                                 "poses_gt.txt"),
+        "gps": ds.gps or first("gps.gpx"),
+        "frame_times": ds.frame_times or first("frame_times.txt"),
+        "ground_truth": ds.ground_truth or first("poses_true.txt", "poses.txt"),
     }
 
 

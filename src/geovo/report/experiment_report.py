@@ -39,7 +39,7 @@ EXTRA_STYLE = """
 td.best{background:#c8f0c8;font-weight:bold}td.failed{background:#fbe0e0;color:#900}
 table.comparison th{vertical-align:bottom;text-align:center;font-weight:normal}
 table.comparison th b{display:block}details{margin:0.5em 0}
-.runfigs img{max-width:48%;margin:2px}
+.runfigs img{max-width:48%;margin:2px}div.scroll{overflow-x:auto;max-width:100%}
 """
 
 
@@ -262,7 +262,7 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
             "Best value per row in green (arrow: lower/higher is better, or target).</p>"]
     for ds, recs in by_ds.items():
         body.append(f"<h2 id='ds-{html.escape(ds)}'>Dataset {html.escape(ds)}</h2>")
-        body.append(comparison_table(recs))
+        body.append(f"<div class='scroll'>{comparison_table(recs)}</div>")
         for r in recs:
             if r.status != "ok":
                 body.append(f"<div class='warn'>{html.escape(r.name)}: "
