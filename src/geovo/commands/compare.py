@@ -95,9 +95,8 @@ def main(
     out: OutOpt = None,
 ) -> None:
     """Evaluate several VO pose files against one GPS log and tabulate them side by side."""
-    from geovo.evaluation import evaluate, load_inputs
     from geovo.io.atomic import atomic_write_text
-    from geovo.report.evaluation_output import write_evaluation
+    from geovo.report.evaluation_output import evaluate_files
 
     out_dir = out or default_out_dir("compare-")
     names = _unique_names(poses)
@@ -107,12 +106,7 @@ def main(
         cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
                            align_start, align, low_speed, p)
         with err.status(f"evaluating {p}"):
-            traj, track, read_warnings = load_inputs(p, gps, frame_times, cfg)
-            res = evaluate(traj, track, cfg)
-            res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
-            inputs = {"poses": str(p), "gps": str(gps), "frame_times": str(frame_times or "")}
-            write_evaluation(res, out_dir / name, inputs, title=p.name)
-        all_metrics.append(res.metrics)
+            all_metrics.append(evaluate_files(p, gps, frame_times, cfg, out_dir / name))
     atomic_write_text(out_dir / "compare.csv", compare_table_csv(names, all_metrics))
     atomic_write_text(out_dir / "compare.md", compare_table_md(names, all_metrics))
     table = Table(title="geovo compare", header_style="bold")

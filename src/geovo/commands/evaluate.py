@@ -131,21 +131,13 @@ def main(
     out: OutOpt = None,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
-    from geovo.evaluation import evaluate, load_inputs
-    from geovo.report.evaluation_output import write_evaluation
+    from geovo.report.evaluation_output import evaluate_files
 
     cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
                        align_start, align, low_speed, poses)
-    console = Console()
-    err = Console(stderr=True)
-    with err.status("reading inputs"):
-        traj, track, read_warnings = load_inputs(poses, gps, frame_times, cfg)
-    with err.status("synchronising, aligning, scoring"):
-        res = evaluate(traj, track, cfg)
-    res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
     out_dir = out or default_out_dir()
-    inputs = {"poses": str(poses), "gps": str(gps), "frame_times": str(frame_times or "")}
-    with err.status(f"writing {out_dir}"):
-        write_evaluation(res, out_dir, inputs, title=poses.name)
-    print_summary(res.metrics, console, f"geovo evaluate: {poses.name}")
+    with Console(stderr=True).status("reading, synchronising, aligning, scoring, writing"):
+        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir)
+    console = Console()
+    print_summary(metrics, console, f"geovo evaluate: {poses.name}")
     console.print(f"results in {out_dir}/ (report.html, metrics.json, intervals.csv, figures/)")
