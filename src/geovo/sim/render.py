@@ -127,8 +127,8 @@ def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> S
     """Textures and facade quad parameters of a street (one-off, ~1 s)."""
     sig = cfg.contrast
     # asphalt: flatter spectrum (more fine grain) than facades
-    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.6)
-    facade = _surface(rng, sig, 2000, (6, 60))
+    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.5)
+    facade = _surface(rng, sig, 2000, (6, 60), beta=0.7)
     sky = _sky(rng, sig)
     f = street.facades
     q = len(f)
@@ -208,7 +208,10 @@ def _render_kernel(
     q_origin, q_u, q_n, q_len, q_h, q_tex_u, q_tex_v, q_gain, q_box,
     sky, sky_el_lo, sky_el_hi,
 ):
-    """Ray casting in two passes: nearest hit (road, then each quad over its image box), shade."""
+    """Ray casting: nearest hit (road, then each quad over its image box), then shading.
+
+    Returns the image and the hit parameter t, which is the camera z-depth (rays K^-1 (u,v,1)).
+    """
     best = np.full((height, width), 1e30)
     hit = np.full((height, width), -1, np.int64)  # -1 sky, -2 road, >= 0 quad
     for r in range(height):
@@ -275,7 +278,7 @@ def _render_kernel(
                 u0 = (q_tex_u[h] + a) / texel
                 v0 = (q_tex_v[h] + hz) / texel
                 out[r, c] = q_gain[h] * _trilinear(fac, fac_meta, u0, v0, level)
-    return out
+    return out, best
 
 
 def _quad_corners(scene: Scene) -> np.ndarray:
@@ -335,6 +338,16 @@ def _image_boxes(
 
 def render_view(scene: Scene, pose_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
     """Float32 noise-free grey image of one camera with camera-to-world pose `pose_wc`."""
+    return render_view_depth(scene, pose_wc, cam)[0]
+
+
+def render_view_depth(
+    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera
+) -> tuple[np.ndarray, np.ndarray]:
+    """(image float32, z-depth in metres, 1e30 where the sky at infinity is seen).
+
+    The ray parameter is the camera z-depth because rays are cast as K^-1 (u, v, 1).
+    """
     idx, boxes = _image_boxes(scene, pose_wc, cam)
     return _render_kernel(
         np.ascontiguousarray(pose_wc[:3, :3]), np.ascontiguousarray(pose_wc[:3, 3]),

@@ -1,0 +1,123 @@
+"""Renderer: stereo geometry of the images (checked with OpenCV trackers) and texture quality."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from geovo.sim.camera import make_camera
+from geovo.sim.config import DriveConfig, MotionConfig, RenderConfig, RigConfig
+from geovo.sim.drive import simulate_drive
+from geovo.sim.render import make_scene, render_stereo, render_view_depth
+
+
+@pytest.fixture(scope="module")
+def drive():
+    cfg = DriveConfig(motion=MotionConfig(**(DriveConfig().motion.model_dump()
+                                             | {"duration_s": 3.0})))
+    data = simulate_drive(cfg)
+    scene = make_scene(data.street, RenderConfig(), np.random.default_rng(0))
+    return data, scene
+
+
+def _lk(a: np.ndarray, b: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(
+        a, b, pts, None, winSize=(21, 21), maxLevel=3,
+        criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3),
+    )
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, None, winSize=(21, 21), maxLevel=3)
+    ok = (st[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm(back - pts, axis=2)[:, 0] < 0.1)
+    return nxt[:, 0, :], ok
+
+
+def test_stereo_disparity_is_f_b_over_depth(drive):
+    """OpenCV's LK tracker, left -> right, sees the disparity f b / Z of the rendered depth.
+
+    Tolerance 0.25 px: LK on noise-free textures is good to ~0.1 px; depth varies inside the
+    21 px window (road, wall edges), which the median over hundreds of points absorbs.
+    """
+    data, scene = drive
+    cam = data.camera
+    pose = data.poses_world[10]
+    left, depth = render_view_depth(scene, pose, cam)
+    right_pose = pose.copy()
+    right_pose[:3, 3] += cam.baseline_m * pose[:3, 0]
+    right, _ = render_view_depth(scene, right_pose, cam)
+    l8, r8 = (np.clip(np.rint(x), 0, 255).astype(np.uint8) for x in (left, right))
+    pts = cv2.goodFeaturesToTrack(l8, 800, 0.01, 8).astype(np.float32)
+    nxt, ok = _lk(l8, r8, pts)
+    p = pts[:, 0, :]
+    assert ok.sum() > 200
+    d_meas = (p[:, 0] - nxt[:, 0])[ok]
+    z = depth[np.rint(p[ok, 1]).astype(int), np.rint(p[ok, 0]).astype(int)]
+    d_true = np.where(z < 1e29, cam.f_px * cam.baseline_m / z, 0.0)
+    err = np.abs(d_meas - d_true)
+    assert np.median(err) < 0.1
+    assert np.mean(err < 0.25) > 0.85
+    # vertical flow between rectified images is zero
+    assert np.median(np.abs(p[ok, 1] - nxt[ok, 1])) < 0.05
+    # the sky panorama is at infinity: its features have zero disparity
+    sky = z >= 1e29
+    if sky.sum() >= 10:
+        assert np.median(np.abs(d_meas[sky])) < 0.05
+
+
+def test_temporal_flow_matches_the_motion(drive):
+    """Points tracked from frame k to k+3 land where the depth + true motion project them."""
+    data, scene = drive
+    cam = data.camera
+    pa, pb = data.poses_world[20], data.poses_world[23]
+    img_a, depth = render_view_depth(scene, pa, cam)
+    img_b, _ = render_view_depth(scene, pb, cam)
+    a8, b8 = (np.clip(np.rint(x), 0, 255).astype(np.uint8) for x in (img_a, img_b))
+    pts = cv2.goodFeaturesToTrack(a8, 800, 0.01, 8).astype(np.float32)
+    nxt, ok = _lk(a8, b8, pts)
+    p = pts[ok, 0, :]
+    z = depth[np.rint(p[:, 1]).astype(int), np.rint(p[:, 0]).astype(int)]
+    ray = np.column_stack([(p[:, 0] - cam.cx_px) / cam.f_px, (p[:, 1] - cam.cy_px) / cam.f_px,
+                           np.ones(len(p))])
+    finite = z < 1e29
+    xa = np.where(finite[:, None], ray * np.where(finite, z, 1.0)[:, None], ray)
+    w = finite.astype(float)
+    rel = np.linalg.inv(pb) @ pa  # camera a -> camera b
+    xb = xa @ rel[:3, :3].T + w[:, None] * rel[:3, 3]
+    uv = cam.f_px * xb[:, :2] / xb[:, 2:3] + np.array([cam.cx_px, cam.cy_px])
+    err = np.linalg.norm(uv - nxt[ok], axis=1)
+    assert ok.sum() > 200
+    # 0.3 px: LK's window is perspective-warped by 3 frames of forward motion (road close by)
+    assert np.median(err) < 0.3
+
+
+def test_texture_is_locally_unique(drive):
+    """No repeating pattern: at the corners a tracker would pick, a 15x15 patch matches
+    itself clearly better than anything else within a +-50 px search window (OpenCV
+    normalised cross-correlation; shifts overlapping the patch by more than half excluded)."""
+    data, scene = drive
+    left, _ = render_stereo(scene, data.poses_world[0], data.camera, 0.0,
+                            np.random.default_rng(0))
+    corners = cv2.goodFeaturesToTrack(left, 300, 0.01, 10)[:, 0, :]
+    second = []
+    for x, y in np.rint(corners).astype(int):
+        if not (57 <= y < 480 - 58 and 57 <= x < 640 - 58):
+            continue
+        patch = left[y - 7:y + 8, x - 7:x + 8]
+        win = left[y - 57:y + 58, x - 57:x + 58]
+        ncc = cv2.matchTemplate(win, patch, cv2.TM_CCOEFF_NORMED)
+        c = ncc.shape[0] // 2
+        ncc[c - 7:c + 8, c - 7:c + 8] = -1
+        second.append(ncc.max())
+    assert len(second) >= 50
+    # a periodic texture would give second peaks near 1.0 at most corners; a corner of one
+    # rectangle resembles other rectangles' corners (an L on noise), hence ~0.7, not ~0.3
+    assert np.mean(np.array(second) > 0.95) < 0.05
+    assert np.median(second) < 0.8
+
+
+def test_same_inputs_same_pixels(drive):
+    data, scene = drive
+    cam = make_camera(RigConfig())
+    a = render_stereo(scene, data.poses_world[5], cam, 1.0, np.random.default_rng(3))
+    b = render_stereo(scene, data.poses_world[5], cam, 1.0, np.random.default_rng(3))
+    assert a[0].dtype == np.uint8 and a[0].shape == (480, 640)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
