@@ -7,6 +7,7 @@ The clusters are started before the clock starts, so the numbers measure the gri
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 import time
@@ -49,10 +50,14 @@ def main() -> None:
                                      scheduler=cluster.scheduler_address)
                 wall[workers] = time.perf_counter() - t0
             assert len(out.ok) == N_RUNS, out.failed
+            cpu_s = sum(json.loads(f.read_text())["cpu_s"]
+                        for f in (Path(tmp) / f"w{workers}").glob("*/result.json"))
             print(f"{N_RUNS} runs x ~{RUN_CPU_S:.2f} s CPU, {workers} worker(s): "
-                  f"{wall[workers]:.2f} s wall ({N_RUNS / wall[workers]:.1f} runs/s; "
-                  f"machine load before: {load:.1f} on {os.cpu_count()} cores)")
-        print(f"speed-up 1 -> 2 workers: {wall[1] / wall[2]:.2f}x (ideal 2.00x)")
+                  f"{wall[workers]:.2f} s wall ({N_RUNS / wall[workers]:.1f} runs/s), "
+                  f"run CPU / wall = {cpu_s / wall[workers]:.2f} busy cores "
+                  f"(machine load before: {load:.1f} on {os.cpu_count()} cores)")
+        print(f"speed-up 1 -> 2 workers: {wall[1] / wall[2]:.2f}x (ideal 2.00x; other "
+              "processes on the machine lower it)")
 
 
 if __name__ == "__main__":

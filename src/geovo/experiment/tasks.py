@@ -153,7 +153,7 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
         tmp.unlink(missing_ok=True)
     atomic_write_text(run_dir / RUN, dump_json(run.to_json()))
     started = datetime.now(UTC)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         kind = get_kind(run.task)
         validate_params(run)
@@ -174,6 +174,7 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
         "warnings": out.get("warnings", []),
         "started_utc": started.isoformat(timespec="seconds"),
         "elapsed_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - cpu0,
         "host": platform.node(),
         "pid": os.getpid(),
     }
