@@ -305,35 +305,34 @@ def _image_boxes(
     o = pose_wc[:3, 3]
     xc = (_quad_corners(scene) - o) @ pose_wc[:3, :3]  # (Q, 4, 3) camera coordinates
     near_m = 0.05
-    keep, boxes = [], []
-    f, cx, cy = cam.f_px, cam.cx_px, cam.cy_px
-    candidates = np.flatnonzero(
-        (xc[..., 2].max(axis=1) > near_m)
-        & (np.linalg.norm(xc, axis=2).min(axis=1) < _CULL_RANGE_M)
-    )
-    for q in candidates:
-        poly = xc[q]
-        pts = []
-        for i in range(4):  # Sutherland-Hodgman against z = near_m
-            a, b = poly[i], poly[(i + 1) % 4]
-            if a[2] > near_m:
-                pts.append(a)
-            if (a[2] > near_m) != (b[2] > near_m):
-                s = (near_m - a[2]) / (b[2] - a[2])
-                pts.append(a + s * (b - a))
-        p = np.array(pts)
-        u = f * p[:, 0] / p[:, 2] + cx
-        v = f * p[:, 1] / p[:, 2] + cy
-        c0 = max(int(np.floor(u.min())) - 1, 0)
-        c1 = min(int(np.ceil(u.max())) + 2, cam.width_px)
-        r0 = max(int(np.floor(v.min())) - 1, 0)
-        r1 = min(int(np.ceil(v.max())) + 2, cam.height_px)
-        if c0 < c1 and r0 < r1:
-            keep.append(q)
-            boxes.append((r0, r1, c0, c1))
-    if not keep:
-        return np.zeros(0, np.int64), np.zeros((0, 4), np.int64)
-    return np.array(keep, np.int64), np.array(boxes, np.int64)
+    # clip every quad polygon against z = near_m (vectorised Sutherland-Hodgman): keep the
+    # corners in front, add the crossing point of every edge that crosses the plane
+    a, b = xc, np.roll(xc, -1, axis=1)
+    za, zb = a[..., 2], b[..., 2]
+    crosses = (za > near_m) != (zb > near_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(crosses, (near_m - za) / (zb - za), 0.0)
+    cut = a + s[..., None] * (b - a)
+    pts = np.concatenate([a, cut], axis=1)  # (Q, 8, 3)
+    valid = np.concatenate([za > near_m, crosses], axis=1)
+    z = np.where(valid, pts[..., 2], 1.0)
+    u = cam.f_px * pts[..., 0] / z + cam.cx_px
+    v = cam.f_px * pts[..., 1] / z + cam.cy_px
+    inf = np.inf
+    c0 = np.floor(np.where(valid, u, inf).min(axis=1)) - 1
+    c1 = np.ceil(np.where(valid, u, -inf).max(axis=1)) + 2
+    r0 = np.floor(np.where(valid, v, inf).min(axis=1)) - 1
+    r1 = np.ceil(np.where(valid, v, -inf).max(axis=1)) + 2
+    near = np.linalg.norm(xc, axis=2).min(axis=1) < _CULL_RANGE_M
+    keep = valid.any(axis=1) & near
+    c0 = np.clip(c0, 0, cam.width_px)
+    c1 = np.clip(c1, 0, cam.width_px)
+    r0 = np.clip(r0, 0, cam.height_px)
+    r1 = np.clip(r1, 0, cam.height_px)
+    keep &= (c0 < c1) & (r0 < r1)
+    idx = np.flatnonzero(keep)
+    boxes = np.column_stack([r0[idx], r1[idx], c0[idx], c1[idx]]).astype(np.int64)
+    return idx.astype(np.int64), boxes
 
 
 def render_view(scene: Scene, pose_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
