@@ -114,7 +114,9 @@ def _sky(rng: np.random.Generator, sigma: float) -> np.ndarray:
     for k in range(1, 40):  # periodic random skyline, 2..12 deg
         prof += rng.normal(0, 1.0 / k) * np.cos(2 * np.pi * k * az / _SKY_W + rng.uniform(0, 6.3))
     prof = 7.0 + 5.0 * prof / np.abs(prof).max()
-    el = _SKY_EL_LO + (np.arange(_SKY_H)[::-1] + 0.5) * (_SKY_EL_HI - _SKY_EL_LO) / _SKY_H
+    # rows are uniform in sin(elevation): the kernel then needs no asin per pixel
+    s_lo, s_hi = math.sin(math.radians(_SKY_EL_LO)), math.sin(math.radians(_SKY_EL_HI))
+    el = np.degrees(np.arcsin(s_hi - (np.arange(_SKY_H) + 0.5) * (s_hi - s_lo) / _SKY_H))
     noise = _periodic_noise((_SKY_H, _SKY_W), rng, beta=1.0, kmin=4.0)
     noise = _rectangles(noise, rng, 600, (3, 20))
     ground = 95.0 + 0.7 * sigma * noise
@@ -206,7 +208,7 @@ def _render_kernel(
     r_wc, o, f, cx, cy, height, width, texel,
     road, road_meta, fac, fac_meta,
     q_origin, q_u, q_n, q_len, q_h, q_tex_u, q_tex_v, q_gain, q_box,
-    sky, sky_el_lo, sky_el_hi,
+    sky, sky_sin_lo, sky_sin_hi,
 ):
     """Ray casting: nearest hit (road, then each quad over its image box), then shading.
 
@@ -248,9 +250,8 @@ def _render_kernel(
             h = hit[r, c]
             if h == -1:
                 az = math.atan2(dy, dx)
-                el = math.degrees(math.asin(dz / dn))
                 su = (az / (2 * math.pi)) % 1.0 * sky_w
-                sv = (sky_el_hi - el) / (sky_el_hi - sky_el_lo) * sky_h
+                sv = (sky_sin_hi - dz / dn) / (sky_sin_hi - sky_sin_lo) * sky_h
                 sv = min(max(sv, 0.0), sky_h - 1.0)
                 xi = int(su) % sky_w
                 yi = int(sv)
@@ -356,7 +357,7 @@ def render_view_depth(
         np.ascontiguousarray(scene.q_origin[idx]), np.ascontiguousarray(scene.q_u[idx]),
         np.ascontiguousarray(scene.q_n[idx]), scene.q_len[idx], scene.q_h[idx],
         scene.q_tex_u[idx], scene.q_tex_v[idx], scene.q_gain[idx], boxes,
-        scene.sky, _SKY_EL_LO, _SKY_EL_HI,
+        scene.sky, math.sin(math.radians(_SKY_EL_LO)), math.sin(math.radians(_SKY_EL_HI)),
     )
 
 
