@@ -79,6 +79,9 @@ def test_same_seed_gives_byte_identical_files(tmp_path):
     motion = SHORT | {"duration_s": 0.5}
     cfg = DriveConfig(seed=7, motion=MotionConfig(**motion))
     a = generate_drive(tmp_path / "a", cfg)
+    # a longer earlier drive in the same folder: its extra frames must not survive
+    (tmp_path / "b" / "left").mkdir(parents=True)
+    (tmp_path / "b" / "left" / "000099.png").write_bytes(b"stale")
     generate_drive(tmp_path / "b", cfg)
     fa, fb = _files(tmp_path / "a"), _files(tmp_path / "b")
     assert fa.keys() == fb.keys()

@@ -250,6 +250,16 @@ def _png(img: np.ndarray, path: Path) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
+def _remove_stale_frames(folder: Path, n_frames: int) -> None:
+    """Delete frames NNNNNN.png numbered >= n_frames left by an earlier, longer drive here.
+
+    Otherwise the folder would hold more images than frame_times.txt has lines.
+    """
+    for p in folder.glob("[0-9][0-9][0-9][0-9][0-9][0-9].png"):
+        if int(p.stem) >= n_frames:
+            p.unlink()
+
+
 def generate_drive(
     out_dir: str | Path,
     cfg: DriveConfig | None = None,
@@ -272,8 +282,9 @@ def generate_drive(
         from geovo.sim.render import make_scene, render_stereo  # numba compile only if needed
 
         scene = make_scene(data.street, cfg.render, _rng(cfg.seed, STREAM_SCENE))
-        (out / "left").mkdir(exist_ok=True)
-        (out / "right").mkdir(exist_ok=True)
+        for side in ("left", "right"):
+            (out / side).mkdir(exist_ok=True)
+            _remove_stale_frames(out / side, n)
         for i in range(n):
             left, right = render_stereo(
                 scene, data.poses_world[i], cam, cfg.render.image_noise,
