@@ -7,7 +7,8 @@ Non-maximum suppression in (2n+1)^2 windows keeps maxima above +threshold and
 minima below -threshold of both (a plateau of equal values may yield adjacent
 twins; matching keeps at most one per cycle), giving four classes that only match within
 their class. A feature is described by 5x5 Sobel du/dv responses (saturated to
-uint8 around 128) sampled at 16 fixed sparse offsets: 32 bytes compared by SAD.
+uint8 around 128) sampled at 16 fixed sparse offsets: 32 values compared by SAD
+(stored as int16 so the compiled SAD loop vectorises).
 """
 
 from __future__ import annotations

@@ -68,8 +68,8 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
         return best, best_cost
     b_lo = max(v_lo, 0) // rb
     b_hi = min(v_hi // rb, nr - 1)
-    c_lo = max(u_lo, 0) // 16
-    c_hi = min(u_hi // 16, nc - 1)
+    c_lo = max(u_lo, 0) // COL_BIN_PX
+    c_hi = min(u_hi // COL_BIN_PX, nc - 1)
     if c_hi < c_lo:
         return best, best_cost
     m = D.shape[1]
@@ -100,6 +100,7 @@ def _quad(
     nr, nc, rb, T, has_pred, f, cu, cv, b,
     radius, row_tol, max_disp, max_cost,
 ):
+    """Closed cycles lp -> rp -> rc -> lc -> lp as (M, 4) indices [lp, rp, rc, lc] + costs."""
     n = Ulp.shape[0]
     out = np.empty((n, 4), np.int64)
     costs = np.empty(n, np.int64)

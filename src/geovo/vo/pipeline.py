@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from geovo.errors import ConfigError, VOError
+from geovo.errors import ConfigError, DataError, VOError
 from geovo.io.atomic import atomic_write_text
 from geovo.io.datasets import StereoSequence, open_sequence
 from geovo.types import StereoCamera, Trajectory
@@ -195,7 +195,7 @@ def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
             "translation_percent": seg.translation_percent,
             "rotation_deg_per_m": seg.rotation_deg_per_m,
         }
-    except Exception as err:  # noqa: BLE001 - reported, not fatal: segments are optional
+    except DataError as err:  # reported, not fatal: segments are optional
         out["kitti_segments"] = {"error": str(err)}
     return out
 
