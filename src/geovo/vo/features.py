@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 from geovo.vo.config import DetectorConfig
 
@@ -116,8 +116,11 @@ def describe(du, dv, u, v, pattern):
     out = np.empty((n, 2 * m), np.int16)
     for i in range(n):
         for k in range(m):
-            out[i, k] = du[v[i] + pattern[k, 1], u[i] + pattern[k, 0]]
-            out[i, m + k] = dv[v[i] + pattern[k, 1], u[i] + pattern[k, 0]]
+            # unsigned indices: no negative-index wrap-around test per read
+            y = uint64(v[i] + pattern[k, 1])
+            x = uint64(u[i] + pattern[k, 0])
+            out[i, k] = du[y, x]
+            out[i, m + k] = dv[y, x]
     return out
 
 
