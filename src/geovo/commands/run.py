@@ -53,7 +53,7 @@ def main(
         int | None, typer.Option(help="Key-frame step K: use frames 0, K, 2K, ...")
     ] = None,
     disparity_floor: Annotated[
-        float | None, typer.Option(help="Zero-disparity floor [px] (libviso2 original: 1.0).")
+        float | None, typer.Option(help="Zero-disparity floor in px (libviso2 original: 1.0).")
     ] = None,
     floor_policy: Annotated[
         FloorPolicy | None, typer.Option(help="clamp: d = max(d, floor); drop: discard d < floor.")
