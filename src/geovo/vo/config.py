@@ -61,6 +61,10 @@ class MatcherConfig(_Strict):
         10_000, ge=0, description="Largest descriptor SAD accepted for a match (32 bytes)."
     )
     subpixel: bool = Field(True, description="Parabola-fit sub-pixel refinement.")
+    refine_max_steps_px: int = Field(
+        1, ge=1, le=8, description="Integer 1-px hill-climb moves before the parabola fit "
+        "(half-resolution features can sit 1-2 px off the best full-resolution position)."
+    )
     refine_radius_px: int = Field(
         3, ge=1, le=6, description="Half-size of the dense patch compared in refinement [px]."
     )

@@ -184,20 +184,27 @@ def _parabola(cm, c0, cp):
 
 
 @njit(cache=True)
-def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w):
-    """Best integer position within +-1 px, then a parabola fit of the SSD per axis."""
+def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w, steps):
+    """Integer hill-climb on the SSD (<= steps moves of 1 px), then a parabola per axis."""
     lim = r + 2
     if u0 < lim or v0 < lim or u0 >= w - lim or v0 >= h - lim:
         return float(u0), float(v0)
     bu, bv = u0, v0
     bc = _ssd_at(rdu, rdv, ur, vr, du, dv, u0, v0, r)
-    for dy in range(-1, 2):
-        for dx in range(-1, 2):
-            if dx == 0 and dy == 0:
-                continue
-            c = _ssd_at(rdu, rdv, ur, vr, du, dv, u0 + dx, v0 + dy, r)
-            if c < bc:
-                bc, bu, bv = c, u0 + dx, v0 + dy
+    for _ in range(steps):
+        cu, cv = bu, bv
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                if dx == 0 and dy == 0:
+                    continue
+                uu, vv = cu + dx, cv + dy
+                if uu < lim or vv < lim or uu >= w - lim or vv >= h - lim:
+                    continue
+                c = _ssd_at(rdu, rdv, ur, vr, du, dv, uu, vv, r)
+                if c < bc:
+                    bc, bu, bv = c, uu, vv
+        if bu == cu and bv == cv:
+            break
     if bu - 1 < lim or bv - 1 < lim or bu + 1 >= w - lim or bv + 1 >= h - lim:
         return float(bu), float(bv)
     cl = _ssd_at(rdu, rdv, ur, vr, du, dv, bu - 1, bv, r)
@@ -208,7 +215,7 @@ def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w):
 
 
 @njit(cache=True)
-def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r):
+def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, steps):
     """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch."""
     n = pos.shape[0]
     out = pos.copy()
@@ -219,11 +226,11 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r):
         if ur < r or vr < r or ur >= w - r or vr >= h - r:
             continue
         out[i, 2], out[i, 3] = _refine_one(du_lp, dv_lp, ur, vr, du_rp, dv_rp,
-                                           int(pos[i, 2]), int(pos[i, 3]), r, h, w)
+                                           int(pos[i, 2]), int(pos[i, 3]), r, h, w, steps)
         out[i, 4], out[i, 5] = _refine_one(du_lp, dv_lp, ur, vr, du_lc, dv_lc,
-                                           int(pos[i, 4]), int(pos[i, 5]), r, h, w)
+                                           int(pos[i, 4]), int(pos[i, 5]), r, h, w, steps)
         out[i, 6], out[i, 7] = _refine_one(du_lp, dv_lp, ur, vr, du_rc, dv_rc,
-                                           int(pos[i, 6]), int(pos[i, 7]), r, h, w)
+                                           int(pos[i, 6]), int(pos[i, 7]), r, h, w, steps)
     return out
 
 
@@ -266,7 +273,7 @@ def positions(idx: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Fea
 
 def refine(pos: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Features,
            cfg: MatcherConfig) -> np.ndarray:
-    """Sub-pixel positions: +-1 px search, then a parabola through the patch SSD per axis.
+    """Sub-pixel positions: integer hill-climb, then a parabola through the patch SSD per axis.
 
     The cost is the sum of squared Sobel differences over a dense
     (2r+1)^2 patch around the left(t-1) feature: denser than the sparse matching
@@ -276,7 +283,7 @@ def refine(pos: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Featur
     if pos.shape[0] == 0 or not cfg.subpixel:
         return pos
     return _refine(np.ascontiguousarray(pos), lp.du, lp.dv, rp.du, rp.dv, lc.du, lc.dv,
-                   rc.du, rc.dv, cfg.refine_radius_px)
+                   rc.du, rc.dv, cfg.refine_radius_px, cfg.refine_max_steps_px)
 
 
 def _delaunay_triangles(pts: np.ndarray) -> np.ndarray:
