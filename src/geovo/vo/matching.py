@@ -299,7 +299,8 @@ def _delaunay_triangles(pts: np.ndarray) -> np.ndarray:
     hi = pts.max(axis=0) + 2.0
     sd = cv2.Subdiv2D((int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])))
     sd.insert(pts.astype(np.float32))
-    tri = sd.getTriangleList().reshape(-1, 3, 2)
+    # an empty tuple when there is no triangle (collinear points)
+    tri = np.asarray(sd.getTriangleList(), dtype=np.float32).reshape(-1, 3, 2)
     inside = np.all((tri >= lo) & (tri <= hi), axis=(1, 2))  # drop the virtual outer corners
     tri = np.rint(tri[inside]).astype(np.int64)
     key_pts = pts[:, 0].astype(np.int64) * 65536 + pts[:, 1].astype(np.int64)
