@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, uint64
 
 from geovo.vo.config import MatcherConfig
-from geovo.vo.features import Features
+from geovo.vo.features import DESCRIPTOR_BYTES, Features
 
 COL_BIN_PX = 16
 
@@ -72,7 +72,6 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
     c_hi = min(u_hi // COL_BIN_PX, nc - 1)
     if c_hi < c_lo:
         return best, best_cost
-    m = D.shape[1]
     uqi = uint64(qi)
     for rbin in range(b_lo, b_hi + 1):
         base = (c * nr + rbin) * nc
@@ -82,7 +81,7 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
             # int16 lanes and unsigned indices (no wrap-around test) let LLVM vectorise.
             cost = np.int16(0)
             uj = uint64(j)
-            for x in range(m):
+            for x in range(DESCRIPTOR_BYTES):  # a compile-time constant: fully unrolled
                 ux = uint64(x)
                 cost += np.int16(abs(qd[uqi, ux] - D[uj, ux]))
             if cost < best_cost:
