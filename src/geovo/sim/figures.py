@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 
@@ -66,6 +67,9 @@ def error_figure(result: StudyResult) -> Figure:
         ax.errorbar(b[order], m[order], yerr=s[order], marker="o", capsize=3,
                     label=f"floor {floor:g} px")
     ax.set_xscale("log")
+    ax.set_xticks(list(result.config.baselines_m))
+    ax.set_xticklabels([f"{b:g}" for b in result.config.baselines_m])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.set_xlabel("baseline [m]")
     ax.set_ylabel("final position error [% of distance]")
     ax.set_title(f"baseline study, mean ± std over {result.config.seeds} seed(s)")
