@@ -80,6 +80,18 @@ def _solve6(A, b):
 
 
 @njit(cache=True)
+def _left_update(dR, R, t, dx):
+    """(dR R, dR t + dx[3:]) with plain loops: numba's @ on 3x3 goes through BLAS calls."""
+    R2 = np.empty((3, 3))
+    t2 = np.empty(3)
+    for i in range(3):
+        for j in range(3):
+            R2[i, j] = dR[i, 0] * R[0, j] + dR[i, 1] * R[1, j] + dR[i, 2] * R[2, j]
+        t2[i] = dR[i, 0] * t[0] + dR[i, 1] * t[1] + dR[i, 2] * t[2] + dx[3 + i]
+    return R2, t2
+
+
+@njit(cache=True)
 def residual_sq(X, obs, R, t, f, cu, cv, b, out):
     """Squared norm of the 4 stereo residuals per point (inf when behind the camera)."""
     n = X.shape[0]
@@ -179,8 +191,7 @@ def gauss_newton(X, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
         if not ok:
             return R, t, False
         dR = so3_exp(dx[:3])
-        R = dR @ R
-        t = dR @ t + dx[3:]
+        R, t = _left_update(dR, R, t, dx)
         step = 0.0
         for a in range(6):
             step += dx[a] * dx[a]
