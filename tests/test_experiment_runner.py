@@ -118,3 +118,22 @@ def test_external_scheduler_is_used(tmp_path):
     assert sorted(outcome.ok) == ["a__seed=1", "a__seed=2"]
     pids = {json.loads(f.read_text())["pid"] for f in (tmp_path / "out").glob("*/result.json")}
     assert pids <= worker_pids
+
+
+def test_real_vo_grid_on_dask_equals_serial(tmp_path, kitti06):
+    """The VO itself is deterministic across processes: same scores serial and on 2 workers."""
+    spec = spec_from(tmp_path, f"""
+        task: vo
+        datasets: [{{name: k06, path: {kitti06}}}]
+        axes: {{disparity_floor_px: [1.0, 0.01]}}
+        fixed: {{frame_step: 3, max_frames: 6}}
+        evaluation: {{gps: false}}
+    """)
+    run_experiment(spec, tmp_path / "serial", workers=0)
+    run_experiment(spec, tmp_path / "dask", workers=2)
+    a, b = results(tmp_path / "serial"), results(tmp_path / "dask")
+    assert len(a) == 2 and a.keys() == b.keys()
+    for name in a:
+        scores_a = {k: v for k, v in a[name].items() if "_ms" not in k}  # timings differ
+        scores_b = {k: v for k, v in b[name].items() if "_ms" not in k}
+        assert scores_a == scores_b and "gt.ape_rmse_m" in scores_a

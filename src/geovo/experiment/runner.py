@@ -155,8 +155,11 @@ def _run_dask(
 
     if workers < 1 and scheduler is None:
         raise ConfigError(f"--workers: expected >= 1 (or 0 for serial), found {workers}")
-    # A task that kills its worker is marked failed after `retries` extra attempts.
-    with dask.config.set({"distributed.scheduler.allowed-failures": retries}):
+    # A task that kills its worker is marked failed after `retries` extra attempts. One task
+    # per worker thread at a time, so a dying worker takes only the run it was executing
+    # with it (queued runs would otherwise count as suspects too).
+    with dask.config.set({"distributed.scheduler.allowed-failures": retries,
+                          "distributed.scheduler.worker-saturation": 1.0}):
         if scheduler:
             try:
                 client = Client(scheduler, timeout="20s")
