@@ -71,7 +71,7 @@ def test_perfect_vo_on_kitti06_scores_zero(tmp_path, kitti06, fake_vo):
     gt = read_kitti_poses(kitti06 / "poses.txt").positions_m[::2]
     assert m["gt.distance_m"] == pytest.approx(np.sum(np.linalg.norm(np.diff(gt, axis=0),
                                                                      axis=1)), rel=1e-9)
-    ref = np.loadtxt(tmp_path / "out" / r["name"] / "track_reference.csv", delimiter=",",
+    ref = np.loadtxt(tmp_path / "out" / r["name"] / "track_reference_gt.csv", delimiter=",",
                      skiprows=1)
     assert np.allclose(ref[:, 1], gt[:, 2], atol=1e-6)  # plan y = camera z (forward)
 

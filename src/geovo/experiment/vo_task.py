@@ -147,9 +147,9 @@ def _gt_metrics(run_dir: Path, gt_all, est, frame_index: np.ndarray, source: str
     seg = m.kitti_segment_errors(gt.poses, est.poses, lengths, step)
     out["gt.kitti_t_err_percent"] = seg.translation_percent
     out["gt.kitti_r_err_deg_per_m"] = seg.rotation_deg_per_m
-    write_track(run_dir / "track_reference.csv", _gt_frame_plan(gt.positions_m))
+    write_track(run_dir / "track_reference_gt.csv", _gt_frame_plan(gt.positions_m))
     est_o = m.aligned_poses(gt, est, "origin")[:, :3, 3]
-    write_track(run_dir / "track_estimate.csv", _gt_frame_plan(est_o))
+    write_track(run_dir / "track_estimate_gt.csv", _gt_frame_plan(est_o))
     return out, warnings
 
 
@@ -226,8 +226,13 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
         warnings += w
         have_ll = True
     outputs: dict[str, Any] = {"poses_kitti": "vo/poses_kitti.txt", "figures": figures}
-    if (run_dir / "track_estimate.csv").exists():
+    if (run_dir / "track_estimate_gt.csv").exists():
+        outputs.update(track_estimate_gt="track_estimate_gt.csv",
+                       track_reference_gt="track_reference_gt.csv")
+        outputs["reference_label_gt"] = "ground truth"
+    if (run_dir / "track_estimate.csv").exists():  # the GPS frame (aligned VO)
         outputs.update(track_estimate="track_estimate.csv", track_reference="track_reference.csv")
+        outputs["reference_label"] = "GPS"
     if have_ll:
         outputs.update(track_estimate_wgs84="track_estimate_wgs84.csv",
                        track_reference_wgs84="track_reference_wgs84.csv")

@@ -167,25 +167,35 @@ def _track(r: RunRecord, key: str) -> dict[str, np.ndarray] | None:
     return read_track(r.run_dir / rel)
 
 
-def overlay_figure(records: list[RunRecord], dataset: str):
+# Track pairs a run may provide: (output-key suffix, default reference label).
+TRACK_SETS = (("", "reference"), ("_gt", "ground truth"))
+
+
+def _label(records: list[RunRecord], suffix: str, default: str) -> str:
+    return next((str(r.outputs[k]) for r in records if (k := f"reference_label{suffix}")
+                 in r.outputs), default)
+
+
+def overlay_figure(records: list[RunRecord], dataset: str, suffix: str = "",
+                   ref_label: str = "reference"):
     """Plan view of all configurations' estimates over the first available reference."""
     fig, ax = plt.subplots(figsize=(7.5, 6))
     ref_drawn = False
     for i, r in enumerate(records):
-        est = _track(r, "track_estimate")
+        est = _track(r, f"track_estimate{suffix}")
         if est is None:
             continue
         if not ref_drawn:
-            ref = _track(r, "track_reference")
+            ref = _track(r, f"track_reference{suffix}")
             if ref is not None:
-                ax.plot(ref["x_m"], ref["y_m"], "k-", lw=2.5, label="reference")
+                ax.plot(ref["x_m"], ref["y_m"], "k-", lw=2.5, label=ref_label)
                 ref_drawn = True
         ax.plot(est["x_m"], est["y_m"], "-", color=COLORS[i % len(COLORS)], lw=1.2,
                 label=r.label)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{dataset}: all configurations (plan view)")
+    ax.set_title(f"{dataset}: all configurations vs {ref_label} (plan view)")
     ax.grid(alpha=0.3)
     if ax.lines:
         ax.legend(fontsize=7, loc="best")
@@ -193,9 +203,9 @@ def overlay_figure(records: list[RunRecord], dataset: str):
     return fig
 
 
-def run_figure(r: RunRecord):
+def run_figure(r: RunRecord, suffix: str = "", ref_label: str = "reference"):
     """Plan view and position error along the run, when its tracks exist."""
-    est, ref = _track(r, "track_estimate"), _track(r, "track_reference")
+    est, ref = _track(r, f"track_estimate{suffix}"), _track(r, f"track_reference{suffix}")
     if est is None:
         return None
     same_length = ref is not None and len(ref["x_m"]) == len(est["x_m"])
@@ -203,10 +213,10 @@ def run_figure(r: RunRecord):
                              squeeze=False)
     axes = axes[0]
     if ref is not None:
-        axes[0].plot(ref["x_m"], ref["y_m"], "k-", lw=2, label="reference")
+        axes[0].plot(ref["x_m"], ref["y_m"], "k-", lw=2, label=ref_label)
     axes[0].plot(est["x_m"], est["y_m"], "-", color=COLORS[0], label="estimate")
     axes[0].set_aspect("equal", adjustable="datalim")
-    axes[0].set(xlabel="x [m]", ylabel="y [m]", title="plan view")
+    axes[0].set(xlabel="x [m]", ylabel="y [m]", title=f"plan view vs {ref_label}")
     axes[0].legend(fontsize=8)
     if same_length:
         e = np.hypot(est["x_m"] - ref["x_m"], est["y_m"] - ref["y_m"])
@@ -267,9 +277,13 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
             if r.status != "ok":
                 body.append(f"<div class='warn'>{html.escape(r.name)}: "
                             f"{html.escape(r.message)}</div>")
-        if any(_track(r, "track_estimate") is not None for r in recs):
-            body.append("<h3>Trajectories of all configurations</h3>")
-            body.append(h.img_tag(_png(overlay_figure(recs, ds)), f"overlay {ds}"))
+        for suffix, default in TRACK_SETS:
+            if any(_track(r, f"track_estimate{suffix}") is not None for r in recs):
+                label = _label(recs, suffix, default)
+                body.append(f"<h3>Trajectories of all configurations vs {html.escape(label)}"
+                            "</h3>")
+                fig = overlay_figure(recs, ds, suffix, label)
+                body.append(h.img_tag(_png(fig), f"overlay {ds} vs {label}"))
         geo = {r.label: t for r in recs
                if (t := _track(r, "track_estimate_wgs84")) is not None}
         if geo:
@@ -287,8 +301,10 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
         body.append("<h3>Per-run figures</h3>")
         for r in recs:
             imgs = []
-            if r.status == "ok" and (fig := run_figure(r)) is not None:
-                imgs.append(h.img_tag(_png(fig), r.name))
+            for suffix, default in TRACK_SETS:
+                if r.status == "ok" and (fig := run_figure(
+                        r, suffix, _label([r], suffix, default))) is not None:
+                    imgs.append(h.img_tag(_png(fig), r.name))
             imgs += [h.img_tag(p.read_bytes(), p.name) for p in _run_pngs(r)]
             if imgs:
                 is_open = " open" if len(recs) <= 8 else ""
