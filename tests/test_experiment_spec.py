@@ -124,3 +124,13 @@ def test_example_experiment_is_valid():
         cfg = validate_params(r)
         assert cfg.estimator.disparity_floor_px == r.swept["disparity_floor_px"]
         assert cfg.frame_step == r.swept["frame_step"]
+
+
+def test_toy_example_is_valid():
+    from pathlib import Path
+
+    spec = load_experiment(Path(__file__).resolve().parents[1] / "examples" / "toy_grid.yaml")
+    runs = expand(spec)
+    assert len(runs) == 6
+    for r in runs:
+        validate_params(r)
