@@ -28,7 +28,9 @@ from geovo.sim.config import RenderConfig
 from geovo.sim.world import Street
 from geovo.types import StereoCamera
 
-_TILE = 2048  # texels; a power of two keeps every pyramid level exactly periodic
+# texels; a power of two keeps every pyramid level exactly periodic and lets the lookup
+# wrap with a bit mask
+_TILE = 2048
 _SKY_W, _SKY_H = 4096, 1024  # panorama: 360 deg x (_SKY_EL_LO .. _SKY_EL_HI)
 _SKY_EL_LO, _SKY_EL_HI = -10.0, 80.0
 _CULL_RANGE_M = 300.0
@@ -152,18 +154,17 @@ def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> S
 @njit(cache=True, inline="always", error_model="numpy", fastmath=True)
 def _bilinear(data, meta, lvl, u, v):
     off, w, h = meta[lvl, 0], meta[lvl, 1], meta[lvl, 2]
-    # wrap with float floor instead of integer modulo (a division per lookup is the
-    # renderer's hottest cost otherwise)
+    # power-of-two tiles: wrap with a bit mask (no division or modulo in the hot loop)
     x = u - 0.5
     y = v - 0.5
-    x -= w * math.floor(x / w)
-    y -= h * math.floor(y / h)
-    xi0 = min(int(x), w - 1)
-    yi0 = min(int(y), h - 1)
-    fx = x - xi0
-    fy = y - yi0
-    xi1 = xi0 + 1 if xi0 + 1 < w else 0
-    yi1 = yi0 + 1 if yi0 + 1 < h else 0
+    x0 = math.floor(x)
+    y0 = math.floor(y)
+    fx = x - x0
+    fy = y - y0
+    xi0 = int(x0) & (w - 1)
+    yi0 = int(y0) & (h - 1)
+    xi1 = (xi0 + 1) & (w - 1)
+    yi1 = (yi0 + 1) & (h - 1)
     r0 = off + yi0 * w
     r1 = off + yi1 * w
     a = data[r0 + xi0]
