@@ -113,10 +113,10 @@ def observe(
 
 
 def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
-    """(K, N) visibility by occlusion only, per pose, for points in front of the left camera.
+    """(K, N) occlusion-free flags per pose, tested for the points inside the left image.
 
-    Tested only for points inside a slightly widened left image so that any
-    baseline up to the image width still finds its right-image points tested.
+    A match needs the point in both images, so the left image bounds the set to
+    test whatever the baseline; the study computes this once per seed.
     """
     out = np.zeros((poses_wc.shape[0], street.points_h.shape[0]), dtype=bool)
     p = street.points_h
