@@ -136,13 +136,13 @@ def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> S
     sky = _sky(rng, sig)
     f = street.facades
     q = len(f)
-    block_u = rng.uniform(0, 1000.0, size=q)  # each quad its own texture offset
-    # quads of one block share texture continuity along the side via tex_u0; the random
-    # offset is drawn per block of equal height (same building) to keep blocks distinct
-    _, block_id = np.unique(np.round(f.height_m * 1000) + 1e6 * (f.side > 0), return_inverse=True)
-    tex_u = f.tex_u0_m + block_u[block_id] if q else np.zeros(0)
-    tex_v = rng.uniform(0, 1000.0, size=q)[block_id] if q else np.zeros(0)
-    gain = rng.uniform(0.75, 1.15, size=q)[block_id] if q else np.zeros(0)
+    # one random texture offset and brightness per building block (its quads stay continuous
+    # along the side through tex_u0), so neighbouring buildings never look alike
+    block = np.arange(q) if f.block is None else f.block
+    n_b = int(block.max()) + 1 if q else 0
+    tex_u = f.tex_u0_m + rng.uniform(0, 1000.0, size=n_b)[block] if q else np.zeros(0)
+    tex_v = rng.uniform(0, 1000.0, size=n_b)[block] if q else np.zeros(0)
+    gain = rng.uniform(0.75, 1.15, size=n_b)[block] if q else np.zeros(0)
     return Scene(
         road=road, facade=facade, sky=sky, texel_m=cfg.texel_m,
         q_origin=f.origin_m, q_u=f.u_axis, q_n=f.normal, q_len=f.length_m, q_h=f.height_m,

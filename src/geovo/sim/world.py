@@ -34,6 +34,7 @@ class Facades:
     height_m: np.ndarray  # (Q,)
     tex_u0_m: np.ndarray  # (Q,) texture coordinate of the start corner along the side
     side: np.ndarray  # (Q,) +1 left of travel, -1 right
+    block: np.ndarray | None = None  # (Q,) building block id (quads of one facade share it)
 
     def __len__(self) -> int:
         return self.origin_m.shape[0]
@@ -60,7 +61,9 @@ def _path_at(motion: Motion, s_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def build_facades(cfg: StreetConfig, motion: Motion, rng: np.random.Generator) -> Facades:
     s0, s1 = float(motion.s_grid_m[0]), float(motion.s_grid_m[-1])
     n_blocks = int(math.ceil((s1 - s0) / cfg.block_length_m))
-    parts: dict[str, list] = {k: [] for k in ("o", "u", "n", "len", "h", "tex", "side")}
+    parts: dict[str, list] = {
+        k: [] for k in ("o", "u", "n", "len", "h", "tex", "side", "block")
+    }
     for side in (1.0, -1.0):
         dist = rng.uniform(*cfg.facade_distance_m, size=n_blocks)
         height = rng.uniform(*cfg.facade_height_m, size=n_blocks)
@@ -99,10 +102,11 @@ def build_facades(cfg: StreetConfig, motion: Motion, rng: np.random.Generator) -
                 parts["h"].append(np.full(q, height[b]))
                 parts["tex"].append(tex + np.concatenate([[0.0], np.cumsum(seg_len[ok])[:-1]]))
                 parts["side"].append(np.full(q, side))
+                parts["block"].append(np.full(q, b if side > 0 else n_blocks + b))
             tex += float(seg_len.sum())
     if not parts["o"]:
         z3, z1 = np.zeros((0, 3)), np.zeros(0)
-        return Facades(z3, z3, z3, z1, z1, z1, z1)
+        return Facades(z3, z3, z3, z1, z1, z1, z1, np.zeros(0, np.int64))
     return Facades(
         origin_m=np.vstack(parts["o"]),
         u_axis=np.vstack(parts["u"]),
@@ -111,6 +115,7 @@ def build_facades(cfg: StreetConfig, motion: Motion, rng: np.random.Generator) -
         height_m=np.concatenate(parts["h"]),
         tex_u0_m=np.concatenate(parts["tex"]),
         side=np.concatenate(parts["side"]),
+        block=np.concatenate(parts["block"]).astype(np.int64),
     )
 
 
