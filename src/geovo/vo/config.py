@@ -53,6 +53,17 @@ class MatcherConfig(_Strict):
     min_predicted_matches: int = Field(
         30, ge=0, description="Fewer matches with prediction -> redo with match_radius_px."
     )
+    retry_min_inlier_ratio: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="A motion from predicted matches that failed or has fewer inliers than "
+        "this fraction of its matches is redone from the wide search (match_radius_px) and "
+        "the estimate with more inliers is kept. A wrong prediction (e.g. a turn starting "
+        "between key-frames) leaves only wrong features in the small window, which still "
+        "close many cycles: ~5 percent inliers against >= 65 percent on good frames. "
+        "0 = only on failure.",
+    )
     stereo_row_tolerance_px: int = Field(
         2, ge=0, description="Stereo matches lie on the same row +- this [px]."
     )

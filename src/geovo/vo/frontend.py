@@ -3,7 +3,10 @@
 Both implementations keep only the previous frame's features (never the whole
 sequence), so memory stays flat. `process(left, right, T_prev_cur_pred)`
 returns the matches between the previous and this frame (none for the first
-frame) plus the milliseconds spent detecting and matching.
+frame) plus the milliseconds spent detecting and matching. `rematch()` redoes
+the last matching without the motion prediction (the frame loop calls it when
+the predicted matches give no trustworthy motion); it returns None when the
+last matching used no prediction, so there is nothing different to try.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ class FrontEnd(Protocol):
     def process(
         self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
     ) -> FrontEndOutput: ...
+
+    def rematch(self) -> FrontEndOutput | None: ...
 
     def reset(self) -> None: ...
 
@@ -64,9 +69,12 @@ class VisoFrontEnd:
         self.camera = camera
         self.cfg = cfg
         self._prev: tuple[matching.BinnedFeatures, matching.BinnedFeatures] | None = None
+        # the last matched (prev, cur) pair while its matching used a prediction
+        self._predicted_pair = None
 
     def reset(self) -> None:
         self._prev = None
+        self._predicted_pair = None
 
     def _detect(self, img: np.ndarray) -> matching.BinnedFeatures:
         c = self.camera
@@ -83,13 +91,27 @@ class VisoFrontEnd:
         cur = (self._detect(left), self._detect(right))
         det_ms = timing.ms_since(t0)
         prev, self._prev = self._prev, cur
+        self._predicted_pair = None
         if prev is None:
             return FrontEndOutput(_empty(), det_ms, 0.0)
         t1 = timing.now()
-        matches = self._match(prev, cur, T_prev_cur_pred)
+        matches, predicted = self._match(prev, cur, T_prev_cur_pred)
+        if predicted:
+            self._predicted_pair = (prev, cur)
         return FrontEndOutput(matches, det_ms, timing.ms_since(t1))
 
-    def _match(self, prev, cur, T_prev_cur_pred) -> np.ndarray:
+    def rematch(self) -> FrontEndOutput | None:
+        """The last pair matched again with the wide (match_radius_px) search, no prediction."""
+        if self._predicted_pair is None:
+            return None
+        prev, cur = self._predicted_pair
+        self._predicted_pair = None
+        t1 = timing.now()
+        matches, _ = self._match(prev, cur, None)
+        return FrontEndOutput(matches, 0.0, timing.ms_since(t1))
+
+    def _match(self, prev, cur, T_prev_cur_pred) -> tuple[np.ndarray, bool]:
+        """Refined quad matches and whether the prediction-centred search produced them."""
         mc = self.cfg.matcher
         c = self.camera
         lp, rp = prev
@@ -99,8 +121,17 @@ class VisoFrontEnd:
             T_cur_prev = np.linalg.inv(T_prev_cur_pred)
         args = (c.f_px, c.cx_px, c.cy_px, c.baseline_m)
         idx, cost = matching.quad_match(lp, rp, lc, rc, mc, T_cur_prev, *args)
-        if T_cur_prev is not None and idx.shape[0] < mc.min_predicted_matches:
+        predicted = T_cur_prev is not None
+        if predicted and idx.shape[0] < mc.min_predicted_matches:
             idx, cost = matching.quad_match(lp, rp, lc, rc, mc, None, *args)
+            predicted = False
+        return self._finish(prev, cur, idx, cost), predicted
+
+    def _finish(self, prev, cur, idx, cost) -> np.ndarray:
+        """Outlier removal, bucketing and sub-pixel refinement of index cycles."""
+        mc = self.cfg.matcher
+        lp, rp = prev
+        lc, rc = cur
         if idx.shape[0] == 0:
             return _empty()
         F = (lp.feats, rp.feats, lc.feats, rc.feats)
@@ -129,6 +160,10 @@ class KltFrontEnd:
 
     def reset(self) -> None:
         self._prev = None
+
+    def rematch(self) -> FrontEndOutput | None:
+        """LK tracking uses no motion prediction: nothing different to try."""
+        return None
 
     def _track(self, a, b, pts, check_back: bool):
         k = self.cfg.klt

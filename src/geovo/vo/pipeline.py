@@ -2,7 +2,10 @@
 
 `run_vo` walks key-frames 0, K, 2K, ..., asks the front end for quad matches
 against the previous key-frame (predicting with the last motion), asks the
-estimator for the motion, chains it, and records timings and counts. A failed
+estimator for the motion, chains it, and records timings and counts. When the
+predicted matches give no trustworthy motion (failure, or a low inlier ratio:
+the prediction was wrong, e.g. a turn began between key-frames) the frame is
+matched again without prediction and the better estimate kept. A failed
 frame takes the previous motion (constant velocity) or the identity and the
 run goes on. Only the previous key-frame's features are kept, so memory is
 flat. `run_to_dir` adds opening the dataset and writing the result files.
@@ -50,6 +53,11 @@ class VOResult:
     failed: np.ndarray  # bool; frame 0 is never failed
     reasons: tuple[str, ...]
     camera: StereoCamera
+    rematched: np.ndarray | None = None  # bool: matched again without the prediction
+
+    @property
+    def rematches(self) -> int:
+        return 0 if self.rematched is None else int(self.rematched.sum())
 
     @property
     def failures(self) -> int:
@@ -70,6 +78,7 @@ class VOResult:
         return {
             "frames": int(len(self.frame_index)),
             "failures": self.failures,
+            "rematched_frames": self.rematches,
             "median_ms_per_frame": float(np.median(ms)),
             "mean_ms_per_frame": float(np.mean(ms)),
             "first_frame_ms": float(self.frame_ms[0]),
@@ -111,6 +120,7 @@ def run_vo(
     n_matches = np.zeros(n, dtype=np.int64)
     n_inliers = np.zeros(n, dtype=np.int64)
     failed = np.zeros(n, dtype=bool)
+    rematched = np.zeros(n, dtype=bool)
     reasons = [""] * n
     pose = np.eye(4)
     last_motion: np.ndarray | None = None
@@ -125,6 +135,16 @@ def run_vo(
             t1 = timing.now()
             est = estimator.estimate(out.matches, camera, rng)
             rec["est"][k] = timing.ms_since(t1)
+            if _untrustworthy(est, cfg):
+                again = frontend.rematch()
+                if again is not None:
+                    rematched[k] = True
+                    rec["mat"][k] += again.matching_ms
+                    t1 = timing.now()
+                    est2 = estimator.estimate(again.matches, camera, rng)
+                    rec["est"][k] += timing.ms_since(t1)
+                    if _better(est2, est):
+                        est = est2
             n_matches[k] = est.n_matches
             n_inliers[k] = est.n_inliers
             if est.success:
@@ -142,8 +162,20 @@ def run_vo(
     times = np.asarray(sequence.timestamps_s, dtype=np.float64)[frames]
     return VOResult(
         Trajectory(poses, times), frames, rec["det"], rec["mat"], rec["est"], rec["load"],
-        n_matches, n_inliers, failed, tuple(reasons), camera,
+        n_matches, n_inliers, failed, tuple(reasons), camera, rematched,
     )
+
+
+def _untrustworthy(est, cfg: VOConfig) -> bool:
+    """A failed estimate, or one that explains too few of its matches (wrong prediction)."""
+    if not est.success:
+        return True
+    return est.n_inliers < cfg.matcher.retry_min_inlier_ratio * est.n_matches
+
+
+def _better(a, b) -> bool:
+    """Is estimate a preferable to b: success first, then more inliers."""
+    return (a.success, a.n_inliers) > (b.success, b.n_inliers)
 
 
 def frames_csv(result: VOResult) -> str:
