@@ -82,3 +82,21 @@ def test_turn_onset_between_key_frames_is_recovered(drive):
     assert np.degrees(np.linalg.norm(Rotation.from_matrix(E[:3, :3]).as_rotvec())) < 0.1
     # most matches of the turning step agree with the motion
     assert res.n_inliers[2] >= 0.5 * res.n_matches[2]
+
+
+def test_rematch_only_offered_after_a_predicted_search(drive):
+    from geovo.vo.frontend import make_frontend
+
+    fe = make_frontend(CAM, VOConfig())
+    fe.process(*drive.load_pair(0))
+    fe.process(*drive.load_pair(1))  # no prediction: the wide search already ran
+    assert fe.rematch() is None
+    step1 = np.linalg.inv(drive.T_k0[1])  # T_prev_cur of the straight step
+    fe.process(*drive.load_pair(2), step1)  # constant velocity: wrong by the 3 deg yaw
+    again = fe.rematch()
+    assert again is not None and again.matches.shape[0] > 0
+    assert fe.rematch() is None  # once per frame
+    klt = make_frontend(CAM, VOConfig(frontend="klt"))
+    klt.process(*drive.load_pair(0))
+    klt.process(*drive.load_pair(1))
+    assert klt.rematch() is None
