@@ -94,24 +94,29 @@ def test_texture_is_locally_unique(drive):
     itself clearly better than anything else within a +-50 px search window (OpenCV
     normalised cross-correlation; shifts overlapping the patch by more than half excluded)."""
     data, scene = drive
-    left, _ = render_stereo(scene, data.poses_world[0], data.camera, 0.0,
-                            np.random.default_rng(0))
-    corners = cv2.goodFeaturesToTrack(left, 300, 0.01, 10)[:, 0, :]
     second = []
-    for x, y in np.rint(corners).astype(int):
-        if not (57 <= y < 480 - 58 and 57 <= x < 640 - 58):
-            continue
-        patch = left[y - 7:y + 8, x - 7:x + 8]
-        win = left[y - 57:y + 58, x - 57:x + 58]
-        ncc = cv2.matchTemplate(win, patch, cv2.TM_CCOEFF_NORMED)
-        c = ncc.shape[0] // 2
-        ncc[c - 7:c + 8, c - 7:c + 8] = -1
-        second.append(ncc.max())
-    assert len(second) >= 50
-    # a periodic texture would give second peaks near 1.0 at most corners; a corner of one
-    # rectangle resembles other rectangles' corners (an L on noise), hence ~0.7, not ~0.3
-    assert np.mean(np.array(second) > 0.95) < 0.05
-    assert np.median(second) < 0.8
+    for k in (0, 40, 70):
+        left, _ = render_stereo(scene, data.poses_world[k], data.camera, 0.0,
+                                np.random.default_rng(0))
+        corners = cv2.goodFeaturesToTrack(left, 300, 0.01, 10)[:, 0, :]
+        for x, y in np.rint(corners).astype(int):
+            if not (57 <= y < 480 - 58 and 57 <= x < 640 - 58):
+                continue
+            patch = left[y - 7:y + 8, x - 7:x + 8]
+            win = left[y - 57:y + 58, x - 57:x + 58]
+            ncc = cv2.matchTemplate(win, patch, cv2.TM_CCOEFF_NORMED)
+            c = ncc.shape[0] // 2
+            ncc[c - 7:c + 8, c - 7:c + 8] = -1
+            second.append(ncc.max())
+    second = np.array(second)
+    assert second.size >= 300
+    # A periodic texture repeats whole patches: second peaks ~1.0 at nearly every corner.
+    # Here only corners on a long straight edge (rectangle side, skyline) find a near copy
+    # (shifted along the edge): a few percent.
+    assert np.mean(second > 0.95) < 0.05
+    # typical corners: the best other match is far from a copy (1/f noise is smooth, and
+    # rectangle corners all share an L shape, so ~0.75 rather than ~0.3)
+    assert np.median(second) < 0.85
 
 
 def test_same_inputs_same_pixels(drive):

@@ -130,9 +130,11 @@ def _sky(rng: np.random.Generator, sigma: float) -> np.ndarray:
 def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> Scene:
     """Textures and facade quad parameters of a street (one-off, ~1 s)."""
     sig = cfg.contrast
-    # asphalt: flatter spectrum (more fine grain) than facades
-    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.5)
-    facade = _surface(rng, sig, 2000, (6, 60), beta=0.7)
+    # asphalt: flatter spectrum (more fine grain) than facades. Facades keep a 1/f spectrum:
+    # finer grain changes look too much with scale, and geovo's VO then lost the road at
+    # 15 m/s with key-frame step 3 (64 of 334 key-frames failed vs 0 with 1/f)
+    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.6)
+    facade = _surface(rng, sig, 2000, (6, 60), beta=1.0)
     sky = _sky(rng, sig)
     f = street.facades
     q = len(f)
