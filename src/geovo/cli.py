@@ -28,25 +28,31 @@ def _root() -> None:
 
 
 def _register() -> None:
-    # Imported here so `geovo --help` stays the single place listing commands.
-    from geovo.commands import compare, evaluate
+    # Imported here so `geovo --help` stays the single place listing commands, in the
+    # order of the data flow: datasets -> VO -> evaluation -> experiments.
+    from geovo.commands import (
+        calibrate,
+        compare,
+        evaluate,
+        experiment,
+        extract,
+        rectify,
+        report,
+        run,
+        simulate,
+    )
 
-    app.command("evaluate", help=evaluate.__doc__)(evaluate.main)
-    app.command("compare", help=compare.__doc__)(compare.main)
-    from geovo.commands import experiment, report
-
-    app.command("experiment", help=experiment.__doc__)(experiment.main)
-    app.command("report", help=report.__doc__)(report.main)
-    from geovo.commands import calibrate, extract, rectify
-
-    app.command("extract", help=extract.__doc__)(extract.main)
-    app.command("calibrate", help=calibrate.__doc__)(calibrate.main)
-    app.command("rectify", help=rectify.__doc__)(rectify.main)
-    from geovo.commands import run
-
-    app.command("run", help=run.__doc__)(run.main)
-    from geovo.commands import simulate
-
+    for name, module in (
+        ("extract", extract),
+        ("calibrate", calibrate),
+        ("rectify", rectify),
+        ("run", run),
+        ("evaluate", evaluate),
+        ("compare", compare),
+        ("experiment", experiment),
+        ("report", report),
+    ):
+        app.command(name, help=module.__doc__)(module.main)
     app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
 
 
