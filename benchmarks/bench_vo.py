@@ -95,6 +95,7 @@ def bench(seq, cfg: VOConfig, repeats: int) -> dict:
                   for n in ("detection_ms", "matching_ms", "estimation_ms", "load_ms")},
         "p90_ms": float(np.percentile(res.frame_ms[1:], 90)),
         "failures": res.failures,
+        "rematches": res.rematches,
         "inliers": float(np.median(res.n_inliers[1:])),
         "rss_growth_mb": float(np.median(rss[-q:]) - np.median(rss[q:2 * q])) if q else 0.0,
         "rpe_pct": ev["rpe_translation_percent"]["mean"],
@@ -123,9 +124,11 @@ def main() -> None:
     if args.grid:
         combos = [(f, e, fl) for f in ("viso", "klt") for e in ("gn", "pnp") for fl in (0.01, 1.0)]
     print("wall = elapsed time (includes waiting for the shared core); cpu = this thread's CPU "
-          "time; stages det/match/est are CPU ms; all medians over frames 1-50")
+          "time; stages det/match/est are CPU ms; all medians over frames 1-50; rem = frames "
+          "matched again without the motion prediction")
     hdr = (f"{'frontend':8} {'est':4} {'floor':>5} | {'wall':>5} {'x22':>4} {'cpu':>5} {'x22':>4} "
-           f"{'det':>5} {'match':>5} {'est':>5} {'load':>5} {'p90':>5} | {'fail':>4} {'inl':>4} | "
+           f"{'det':>5} {'match':>5} {'est':>5} {'load':>5} {'p90':>5} | "
+           f"{'fail':>4} {'rem':>3} {'inl':>4} | "
            f"{'RPE%':>5} {'deg/m':>6} {'ATE m':>6} {'drift%':>6} | {'dRSS MB':>7}")
     print(hdr)
     print("-" * len(hdr))
@@ -138,7 +141,7 @@ def main() -> None:
               f"{r['cpu_ms']:5.1f} {r['cpu_ms'] / LIBVISO2_MS:4.2f} "
               f"{s['detection_ms']:5.1f} {s['matching_ms']:5.1f} {s['estimation_ms']:5.1f} "
               f"{r['stage']['load_ms']:5.1f} {r['p90_ms']:5.1f} | {r['failures']:4d} "
-              f"{r['inliers']:4.0f} | "
+              f"{r['rematches']:3d} {r['inliers']:4.0f} | "
               f"{r['rpe_pct']:5.2f} {r['rpe_deg_m']:6.4f} {r['ate_m']:6.3f} "
               f"{r['drift_pct']:6.2f} | {r['rss_growth_mb']:7.1f}")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
