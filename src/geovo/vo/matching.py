@@ -9,7 +9,10 @@ large radius). Candidates come from a per-class grid of small bins (see
 BinnedFeatures), so a query only visits the bins its search box covers. libviso2 gets its temporal
 prior from a sparse first matching pass; the constant-velocity prediction
 plays the same role here and the matcher falls back to the wide search when
-it finds too few cycles.
+it finds too few cycles. Too few is not enough: a prediction off by more than
+the radius (a turn starting between key-frames) still closes ~100 wrong
+cycles, so the frame loop also re-matches wide when the motion explains few
+of the matches (VisoFrontEnd.rematch, MatcherConfig.retry_min_inlier_ratio).
 """
 
 from __future__ import annotations
