@@ -139,44 +139,41 @@ def test_missing_file(small_inputs):
     assert_one_line_error(r, "nope.txt")
 
 
-def test_wrong_column_count_names_line(small_inputs):
+BAD_POSE_LINE = {
+    # (line index replaced, replacement, line number the message must name)
+    "wrong_column_count": (3, "1 0 0 0 0 1 0 0 0 0 1", "4"),
+    "nan_pose": (2, "1 0 0 nan 0 1 0 0 0 0 1 0", "3"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_POSE_LINE))
+def test_bad_pose_line_is_named(small_inputs, case):
     gps, times, tmp = small_inputs
-    p = tmp / "poses.txt"
+    index, text, line_no = BAD_POSE_LINE[case]
     lines = _kitti_lines(5).splitlines()
-    lines[3] = "1 0 0 0 0 1 0 0 0 0 1"
+    lines[index] = text
+    p = tmp / "poses.txt"
     p.write_text("\n".join(lines) + "\n")
     r = run_geovo("evaluate", "--poses", p, "--frame-times", times, "--gps", gps)
-    assert_one_line_error(r, "poses.txt", "4")
+    assert_one_line_error(r, "poses.txt", line_no)
 
 
-def test_nan_pose(small_inputs):
-    gps, times, tmp = small_inputs
-    p = tmp / "poses.txt"
-    lines = _kitti_lines(5).splitlines()
-    lines[2] = "1 0 0 nan 0 1 0 0 0 0 1 0"
-    p.write_text("\n".join(lines) + "\n")
-    r = run_geovo("evaluate", "--poses", p, "--frame-times", times, "--gps", gps)
-    assert_one_line_error(r, "poses.txt", "3")
+BAD_TIMES = {
+    "non_monotonic": ("0.0\n0.04\n0.08\n0.06\n0.16\n", "4"),
+    "duplicated": ("0.0\n0.04\n0.04\n0.12\n0.16\n", "3"),
+}
 
 
-def test_non_monotonic_frame_times(small_inputs):
+@pytest.mark.parametrize("case", sorted(BAD_TIMES))
+def test_bad_frame_times_name_the_line(small_inputs, case):
     gps, _, tmp = small_inputs
+    text, line_no = BAD_TIMES[case]
     p = tmp / "poses.txt"
     p.write_text(_kitti_lines(5))
     t = tmp / "times.txt"
-    t.write_text("0.0\n0.04\n0.08\n0.06\n0.16\n")
+    t.write_text(text)
     r = run_geovo("evaluate", "--poses", p, "--frame-times", t, "--gps", gps)
-    assert_one_line_error(r, "times.txt", "4")
-
-
-def test_duplicated_frame_times(small_inputs):
-    gps, _, tmp = small_inputs
-    p = tmp / "poses.txt"
-    p.write_text(_kitti_lines(5))
-    t = tmp / "times.txt"
-    t.write_text("0.0\n0.04\n0.04\n0.12\n0.16\n")
-    r = run_geovo("evaluate", "--poses", p, "--frame-times", t, "--gps", gps)
-    assert_one_line_error(r, "times.txt", "3")
+    assert_one_line_error(r, "times.txt", line_no)
 
 
 def test_pose_count_does_not_fit_times(small_inputs):
