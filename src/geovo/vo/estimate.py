@@ -153,6 +153,17 @@ class _StereoBase:
         gn_kernels.residual_sq(X, obs, R, t, f, cu, cv, b, res)
         return R, t, res < thr_sq, ok
 
+    def _usable(self, matches: np.ndarray, camera: StereoCamera):
+        """Triangulated usable matches (X, current observations) or a failure when too few."""
+        m, X_all, keep_idx = self._prepare(matches, camera)
+        n = m.shape[0]
+        if keep_idx.size < self.cfg.min_matches:
+            reason = f"too few matches: {keep_idx.size} usable < {self.cfg.min_matches}"
+            return m, keep_idx, None, None, _failure(n, n, reason)
+        X = np.ascontiguousarray(X_all[keep_idx])
+        obs = np.ascontiguousarray(m[keep_idx, 4:8])
+        return m, keep_idx, X, obs, None
+
     def _finish(self, m, keep_idx, X, obs, R, t, camera, idx0=None) -> MotionEstimate:
         n = m.shape[0]
         R, t, inl, ok = self._refine(X, obs, R, t, camera, idx0)
@@ -177,13 +188,11 @@ class GaussNewtonEstimator(_StereoBase):
         self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
     ) -> MotionEstimate:
         cfg = self.cfg
-        m, X_all, keep_idx = self._prepare(matches, camera)
+        m, keep_idx, X, obs, failure = self._usable(matches, camera)
+        if failure is not None:
+            return failure
         n = m.shape[0]
-        if keep_idx.size < cfg.min_matches:
-            return _failure(n, n, f"too few matches: {keep_idx.size} usable < {cfg.min_matches}")
         rng = rng if rng is not None else np.random.default_rng(cfg.seed)
-        X = np.ascontiguousarray(X_all[keep_idx])
-        obs = np.ascontiguousarray(m[keep_idx, 4:8])
         samples = rng.integers(0, keep_idx.size, size=(cfg.ransac_iterations, cfg.sample_size))
         R, t, n_best = gn_kernels.ransac(
             X, obs, samples, camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m,
@@ -204,14 +213,12 @@ class PnPEstimator(_StereoBase):
         self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
     ) -> MotionEstimate:
         cfg = self.cfg
-        m, X_all, keep_idx = self._prepare(matches, camera)
+        m, keep_idx, X, obs, failure = self._usable(matches, camera)
+        if failure is not None:
+            return failure
         n = m.shape[0]
-        if keep_idx.size < cfg.min_matches:
-            return _failure(n, n, f"too few matches: {keep_idx.size} usable < {cfg.min_matches}")
         rng = rng if rng is not None else np.random.default_rng(cfg.seed)
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-        X = np.ascontiguousarray(X_all[keep_idx])
-        obs = np.ascontiguousarray(m[keep_idx, 4:8])
         K = np.array(
             [[camera.f_px, 0, camera.cx_px], [0, camera.f_px, camera.cy_px], [0, 0, 1]], float
         )
