@@ -1,0 +1,75 @@
+"""GPS logs -> GpsTrack: GPX 1.0/1.1, NMEA 0183 (GGA + RMC) and a plain CSV `t,lat,lon,h`.
+
+Every reader returns times as seconds after the first fix (`t_s`), the UTC time
+of that fix when the format has absolute time (`t0_utc`), WGS84 lat/lon in
+degrees, height in metres, and the quality fields HDOP and satellite count
+(NaN where absent). Errors are one-line DataErrors naming the file and line.
+Times must strictly increase (a repeated or backwards fix is an error naming
+both fixes); gaps are fine, they are the evaluation's business.
+
+Heights: GPX `ele` is taken as written (loggers usually write MSL). NMEA GGA
+gives altitude above MSL plus the geoid separation; when every GGA fix carries
+the separation the height is ellipsoidal (MSL + separation, what the WGS84
+`enu` frame expects), otherwise MSL for all fixes, never a mix, so a log never
+jumps by the geoid height. Only height differences matter for a drive.
+
+Layout: `common` (reading bytes, final checks), one module per format (`gpx`,
+`nmea`, `csvfile`); new sources get a module of their own and a branch in
+`read_gps`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+from geovo.errors import ConfigError, DataError
+from geovo.io.gps.common import _BOM, GpsDataWarning
+from geovo.io.gps.csvfile import read_gps_csv
+from geovo.io.gps.gpx import read_gpx, write_gpx
+from geovo.io.gps.nmea import NmeaStats, nmea_checksum, parse_nmea, read_nmea
+from geovo.types import GpsTrack
+
+__all__ = [
+    "GPS_FORMATS", "GpsDataWarning", "GpsFormat", "NmeaStats", "detect_gps_format",
+    "nmea_checksum", "parse_nmea", "read_gps", "read_gps_csv", "read_gpx", "read_nmea",
+    "write_gpx",
+]
+
+GpsFormat = Literal["gpx", "nmea", "csv"]
+GPS_FORMATS: tuple[str, ...] = ("gpx", "nmea", "csv")
+_EXTENSIONS = {".gpx": "gpx", ".nmea": "nmea", ".nma": "nmea", ".csv": "csv"}
+
+
+def detect_gps_format(path: str | os.PathLike) -> GpsFormat:
+    """Format from the file extension, else from the first non-blank character."""
+    p = Path(path)
+    ext = _EXTENSIONS.get(p.suffix.lower())
+    if ext is not None:
+        return ext  # type: ignore[return-value]
+    if not p.is_file():
+        raise DataError(f"{p}: GPS file not found")
+    with open(p, "rb") as fh:
+        head = fh.read(4096)
+    if head.startswith(_BOM):
+        head = head[len(_BOM):]
+    head = head.lstrip()
+    if head.startswith(b"<"):
+        return "gpx"
+    if head.startswith(b"$"):
+        return "nmea"
+    return "csv"
+
+
+def read_gps(path: str | os.PathLike, fmt: GpsFormat | None = None) -> GpsTrack:
+    """Read a GPS log as GpsTrack; `fmt=None` detects gpx/nmea/csv (extension, then content)."""
+    if fmt is not None and fmt not in GPS_FORMATS:
+        raise ConfigError(f"GPS format must be one of {', '.join(GPS_FORMATS)} or None "
+                          f"(detect), got {fmt!r}")
+    fmt = fmt or detect_gps_format(path)
+    if fmt == "gpx":
+        return read_gpx(path)
+    if fmt == "nmea":
+        return read_nmea(path)
+    return read_gps_csv(path)

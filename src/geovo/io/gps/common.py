@@ -1,0 +1,84 @@
+"""What every GPS reader shares: reading the bytes, the one-line number parser, and the final
+validation of fixes (ranges, strictly increasing time) that builds the GpsTrack.
+"""
+
+from __future__ import annotations
+
+import os
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from geovo.errors import DataError
+from geovo.types import GpsTrack
+
+_BOM = b"\xef\xbb\xbf"
+_DEFAULT_T0 = datetime(2000, 1, 1, tzinfo=UTC)
+
+
+class GpsDataWarning(UserWarning):
+    """Input problems that were handled (skipped NMEA sentences): worth telling the user."""
+
+
+def _read(path: str | os.PathLike) -> tuple[Path, bytes]:
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: GPS file not found")
+    data = p.read_bytes()
+    if data.startswith(_BOM):
+        data = data[len(_BOM):]
+    return p, data
+
+
+def _finish(
+    path: Path,
+    kind: str,
+    t_rel_s: np.ndarray,
+    lat: np.ndarray,
+    lon: np.ndarray,
+    h: np.ndarray,
+    hdop: np.ndarray,
+    sats: np.ndarray,
+    line_no: np.ndarray,
+    t0_utc: datetime | None,
+) -> GpsTrack:
+    """Validate the fixes (ranges, strictly increasing time) and build the track."""
+    if t_rel_s.size == 0:
+        raise DataError(f"{path}: no GPS fixes found ({kind})")
+    bad = ~(np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise DataError(
+            f"{path}: line {int(line_no[i])}: fix {i} has lat={lat[i]!r}, lon={lon[i]!r}; "
+            "expected finite latitude within [-90, 90] and longitude within [-180, 180] deg"
+        )
+    step = np.nonzero(np.diff(t_rel_s) <= 0)[0]
+    if step.size:
+        i = int(step[0])
+        what = "duplicated" if t_rel_s[i + 1] == t_rel_s[i] else "decreasing"
+        raise DataError(
+            f"{path}: {what} GPS time: fix {i + 1} (line {int(line_no[i + 1])}) at "
+            f"t={t_rel_s[i + 1]:.6g} s after fix {i} (line {int(line_no[i])}) at "
+            f"t={t_rel_s[i]:.6g} s; fix times must strictly increase"
+        )
+    return GpsTrack(
+        t_s=t_rel_s - t_rel_s[0], lat_deg=lat, lon_deg=lon, height_m=h, hdop=hdop, sats=sats,
+        t0_utc=t0_utc, source=f"{path} ({kind})",
+    )
+
+
+def _number(text: str | None, path: Path, line: int, field: str, optional: bool) -> float:
+    if text is None or text.strip() == "":
+        if optional:
+            return np.nan
+        raise DataError(f"{path}: line {line}: missing {field}")
+    try:
+        return float(text)
+    except ValueError:
+        raise DataError(
+            f"{path}: line {line}: {field}: expected a number, found {text!r}"
+        ) from None
+
+
+# ----------------------------------------------------------------------------- GPX
