@@ -35,6 +35,7 @@ from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 from geovo.io.timestamps import write_frame_times
 from geovo.sim.camera import make_camera, rectified_calibration
 from geovo.sim.config import DriveConfig, GpsConfig, TimingConfig
+from geovo.sim.gps_noise import gauss_markov
 from geovo.sim.motion import Motion, frame_count, make_motion
 from geovo.sim.project import iter_matches
 from geovo.sim.study import chain
@@ -122,15 +123,8 @@ def frame_times(n: int, rate_hz: float, cfg: TimingConfig, rng: np.random.Genera
 
 def _gauss_markov(n: int, dt_s: float, tau_s: float, sigma: float,
                   rng: np.random.Generator) -> np.ndarray:
-    """Stationary first-order Gauss-Markov samples (variance sigma^2, correlation time tau)."""
-    phi = math.exp(-dt_s / tau_s)
-    w = rng.standard_normal(n)
-    out = np.empty(n)
-    out[0] = sigma * w[0]
-    q = sigma * math.sqrt(1 - phi * phi)
-    for i in range(1, n):  # n ~ 100 fixes: a plain loop is clearer than a filter call
-        out[i] = phi * out[i - 1] + q * w[i]
-    return out
+    """Stationary first-order Gauss-Markov samples at a regular step (sim.gps_noise)."""
+    return gauss_markov(np.arange(n) * dt_s, tau_s, sigma, rng)
 
 
 def synthetic_gps(
