@@ -35,6 +35,7 @@ def _one_line_error(r: subprocess.CompletedProcess, *words: str) -> None:
         (["baseline-study", "--frame-rate-hz", "0"], ["frame_rate_hz"]),
         (["drive", "--frame-rate-hz", "0"], ["frame_rate_hz"]),
         (["drive", "--baseline-m=-0.2"], ["baseline_m"]),
+        (["drive", "--workers", "0"], ["--workers", "0"]),
     ],
 )
 def test_bad_parameters_are_one_line_and_exit_1(tmp_path, args, words):

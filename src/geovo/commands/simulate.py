@@ -165,10 +165,17 @@ def drive(
     config: Annotated[
         Path | None, typer.Option(help="YAML/JSON file with DriveConfig fields (options win).")
     ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="Render threads (default: every core); the images are the same "
+                     "for any number."),
+    ] = None,
 ) -> None:
     """A synthetic recording: stereo images, frame times, 1 Hz GPS (GPX), truth.json."""
     from geovo.sim.config import DriveConfig
 
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers: expected at least 1 render thread, found {workers}")
     data = _load_config(config)
     if seed is not None:
         data["seed"] = seed
@@ -193,7 +200,7 @@ def drive(
         def on_frame(i: int, n: int) -> None:
             bar.update(task, completed=i, total=n)
 
-        info = generate_drive(out, cfg, on_frame=on_frame)
+        info = generate_drive(out, cfg, on_frame=on_frame, workers=workers)
         bar.update(task, completed=info.n_frames, total=info.n_frames)
     Console().print(
         f"wrote {info.n_frames} frames to {out} (gps.gpx, frame_times.txt, calib.yaml, "

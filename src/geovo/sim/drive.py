@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -254,40 +255,96 @@ def _remove_stale_frames(folder: Path, n_frames: int) -> None:
             p.unlink()
 
 
+def scene_of(data: DriveData):
+    """The render scene of a drive (textures, quads): the same for the same config."""
+    from geovo.sim.render import make_scene  # numba compile only if needed
+
+    return make_scene(data.street, data.config.render, _rng(data.config.seed, STREAM_SCENE))
+
+
+def render_frames(
+    out_dir: str | Path,
+    data: DriveData,
+    scene,
+    frames: range,
+    on_frame: Callable[[int, int], None] | None = None,
+) -> None:
+    """Render and write left/right PNGs of `frames`; any split into chunks gives the same files.
+
+    Frame i's pixel noise comes from its own random stream, so chunks may be rendered
+    in any order, by any process.
+    """
+    from geovo.sim.render import render_stereo
+
+    out = Path(out_dir)
+    cfg = data.config
+    for side in ("left", "right"):
+        (out / side).mkdir(parents=True, exist_ok=True)
+
+    def write(i: int, left: np.ndarray, right: np.ndarray) -> None:
+        _png(left, out / "left" / f"{i:06d}.png")
+        _png(right, out / "right" / f"{i:06d}.png")
+
+    # PNG encoding (cv2 releases the GIL) of frame i overlaps the rendering of frame i+1
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pending = None
+        for k, i in enumerate(frames):
+            left, right = render_stereo(
+                scene, data.poses_world[i], data.camera, cfg.render.image_noise,
+                _rng(cfg.seed, STREAM_PIXELS, i),
+            )
+            if pending is not None:
+                pending.result()  # re-raises a failed write here
+                if on_frame is not None:
+                    on_frame(k, len(frames))
+            pending = pool.submit(write, i, left, right)
+        if pending is not None:
+            pending.result()
+            if on_frame is not None:
+                on_frame(len(frames), len(frames))
+
+
 def generate_drive(
     out_dir: str | Path,
     cfg: DriveConfig | None = None,
     on_frame: Callable[[int, int], None] | None = None,
+    workers: int | None = None,
 ) -> DriveInfo:
     """Write the synthetic recording of `cfg` into `out_dir`; returns the truth and the paths.
 
-    `on_frame(i, n)` is called after each rendered frame (progress bars).
+    `on_frame(i, n)` is called after each rendered frame (progress bars). `workers`:
+    render threads (None = every core); the files are the same for any number.
     """
     cfg = DriveConfig() if cfg is None else cfg
     out = Path(out_dir)
     data = simulate_drive(cfg)
-    cam = data.camera
     n = int(data.frame_times_s.shape[0])
-    files: dict[str, Path] = {}
     # the feature-track VO first: a camera that sees nothing fails here, before any rendering
     vo_sim = simulated_vo(data)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.render.enabled:
-        from geovo.sim.render import make_scene, render_stereo  # numba compile only if needed
+        from geovo.sim.render import render_threads
 
-        scene = make_scene(data.street, cfg.render, _rng(cfg.seed, STREAM_SCENE))
         for side in ("left", "right"):
             (out / side).mkdir(exist_ok=True)
             _remove_stale_frames(out / side, n)
-        for i in range(n):
-            left, right = render_stereo(
-                scene, data.poses_world[i], cam, cfg.render.image_noise,
-                _rng(cfg.seed, STREAM_PIXELS, i),
-            )
-            _png(left, out / "left" / f"{i:06d}.png")
-            _png(right, out / "right" / f"{i:06d}.png")
-            if on_frame is not None:
-                on_frame(i + 1, n)
+        with render_threads(workers):
+            render_frames(out, data, scene_of(data), range(n), on_frame)
+    return write_drive_files(out, data, vo_sim)
+
+
+def write_drive_files(out_dir: str | Path, data: DriveData,
+                      vo_sim: np.ndarray | None = None) -> DriveInfo:
+    """Everything of a drive but the images: frame times, calib, GPS, truth, config."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = data.config
+    cam = data.camera
+    n = int(data.frame_times_s.shape[0])
+    if vo_sim is None:
+        vo_sim = simulated_vo(data)
+    files: dict[str, Path] = {}
+    if cfg.render.enabled:
         files["left"] = out / "left"
         files["right"] = out / "right"
     files["frame_times"] = out / "frame_times.txt"

@@ -17,13 +17,17 @@ Output: 8-bit rectified stereo pairs (left camera at the pose, right camera
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from geovo.errors import ConfigError
 from geovo.sim.config import RenderConfig
 from geovo.sim.world import Street
 from geovo.types import StereoCamera
@@ -206,7 +210,7 @@ def _ray(r_wc, f, cx, cy, r, c):
     return dx, dy, dz
 
 
-@njit(cache=True, error_model="numpy", fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True, parallel=True)
 def _render_kernel(
     r_wc, o, f, cx, cy, height, width, texel,
     road, road_meta, fac, fac_meta,
@@ -215,19 +219,28 @@ def _render_kernel(
 ):
     """Ray casting: nearest hit (road, then each quad over its image box), then shading.
 
-    Returns the image and the hit parameter t, which is the camera z-depth (rays K^-1 (u,v,1)).
+    Rows are independent (prange): each row does the road, then every quad whose box
+    covers it in quad order, then shading, so the image is the same bit for bit on any
+    number of threads. Returns the image and the hit parameter t, which is the camera
+    z-depth (rays K^-1 (u,v,1)).
     """
-    best = np.full((height, width), 1e30)
-    hit = np.full((height, width), -1, np.int64)  # -1 sky, -2 road, >= 0 quad
-    for r in range(height):
+    best = np.empty((height, width))
+    out = np.empty((height, width), np.float32)
+    sky_h, sky_w = sky.shape
+    n_q = q_origin.shape[0]
+    for r in prange(height):
+        hit = np.empty(width, np.int64)  # -1 sky, -2 road, >= 0 quad
         for c in range(width):
+            best[r, c] = 1e30
+            hit[c] = -1
             dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
             if dz < -1e-12:
                 best[r, c] = -o[2] / dz
-                hit[r, c] = -2
-    for q in range(q_origin.shape[0]):
-        num = q_n[q, 0] * (q_origin[q, 0] - o[0]) + q_n[q, 1] * (q_origin[q, 1] - o[1])
-        for r in range(q_box[q, 0], q_box[q, 1]):
+                hit[c] = -2
+        for q in range(n_q):
+            if r < q_box[q, 0] or r >= q_box[q, 1]:
+                continue
+            num = q_n[q, 0] * (q_origin[q, 0] - o[0]) + q_n[q, 1] * (q_origin[q, 1] - o[1])
             for c in range(q_box[q, 2], q_box[q, 3]):
                 dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
                 den = q_n[q, 0] * dx + q_n[q, 1] * dy
@@ -243,14 +256,11 @@ def _render_kernel(
                 if a < 0.0 or a > q_len[q] or hz < 0.0 or hz > q_h[q]:
                     continue
                 best[r, c] = t
-                hit[r, c] = q
-    out = np.empty((height, width), np.float32)
-    sky_h, sky_w = sky.shape
-    for r in range(height):
+                hit[c] = q
         for c in range(width):
             dx, dy, dz = _ray(r_wc, f, cx, cy, r, c)
             dn = math.sqrt(dx * dx + dy * dy + dz * dz)
-            h = hit[r, c]
+            h = hit[c]
             if h == -1:
                 az = math.atan2(dy, dx)
                 su = (az / (2 * math.pi)) % 1.0 * sky_w
@@ -283,6 +293,26 @@ def _render_kernel(
                 v0 = (q_tex_v[h] + hz) / texel
                 out[r, c] = q_gain[h] * _trilinear(fac, fac_meta, u0, v0, level)
     return out, best
+
+
+def max_threads() -> int:
+    """Threads numba may use here (NUMBA_NUM_THREADS, default the number of cores)."""
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+@contextlib.contextmanager
+def render_threads(n: int | None) -> Iterator[int]:
+    """Render with `n` threads (None: all) inside the block; the images do not depend on n."""
+    top = max_threads()
+    if n is not None and n < 1:
+        raise ConfigError(f"workers: expected at least 1 render thread, found {n}")
+    use = top if n is None else min(n, top)
+    before = numba.get_num_threads()
+    numba.set_num_threads(use)
+    try:
+        yield use
+    finally:
+        numba.set_num_threads(before)
 
 
 def _quad_corners(scene: Scene) -> np.ndarray:
