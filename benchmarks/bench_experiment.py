@@ -15,7 +15,7 @@ from pathlib import Path
 
 from geovo.experiment.runner import run_experiment
 from geovo.experiment.spec import load_experiment
-from geovo.experiment.tasks import _cpu_work
+from geovo.experiment.toy_task import _cpu_work
 
 N_RUNS = 64
 RUN_CPU_S = 0.25  # target CPU time of one run

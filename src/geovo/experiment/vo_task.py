@@ -24,8 +24,9 @@ from pydantic import BaseModel
 
 from geovo.errors import ConfigError, DataError
 from geovo.experiment.grid import Run
+from geovo.experiment.records import write_track
+from geovo.experiment.registry import TaskKind, register
 from geovo.experiment.spec import DatasetSpec
-from geovo.experiment.tasks import TaskKind, register, write_track
 
 # Directions of the metrics in the comparison table ("lower" is the default).
 BETTER: dict[str, Any] = {
