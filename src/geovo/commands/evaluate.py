@@ -96,6 +96,11 @@ LowSpeedOpt = Annotated[
     float,
     typer.Option("--low-speed", min=0.0, help="Δs_gps below this [m] flags a low-speed interval."),
 ]
+CrsOpt = Annotated[
+    str | None,
+    typer.Option("--crs", help="Projected CRS (e.g. EPSG:3765 HTRS96/TM, EPSG:32633 UTM 33N): "
+                 "adds easting/northing [m] to frames_georef.csv."),
+]
 OutOpt = Annotated[
     Path | None, typer.Option("--out", help="Output folder (default results/<timestamp>/).")
 ]
@@ -128,6 +133,7 @@ def main(
     align_start: AlignStartOpt = 0,
     align: AlignOpt = AlignMethod.first_n,
     low_speed: LowSpeedOpt = 1.0,
+    crs: CrsOpt = None,
     out: OutOpt = None,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
@@ -137,7 +143,8 @@ def main(
                        align_start, align, low_speed, poses)
     out_dir = out or default_out_dir()
     with Console(stderr=True).status("reading, synchronising, aligning, scoring, writing"):
-        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir)
+        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir, crs=crs)
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
-    console.print(f"results in {out_dir}/ (report.html, metrics.json, intervals.csv, figures/)")
+    console.print(f"results in {out_dir}/ (report.html with map, metrics.json, intervals.csv, "
+                  "frames_georef.csv, tracks.geojson/.kml, vo.gpx, figures/)")

@@ -12,7 +12,9 @@ import typer
 def main(
     directory: Annotated[Path, typer.Argument(help="Experiment output folder.")],
     web_map: Annotated[
-        bool, typer.Option("--map/--no-map", help="Also write map_<dataset>.html (folium).")
+        bool,
+        typer.Option("--map/--no-map",
+                     help="Also write map_<dataset>.html (Leaflet inlined, works offline)."),
     ] = True,
 ) -> None:
     from geovo.report.experiment_report import write_report

@@ -83,7 +83,8 @@ def sync_curve_csv(res: EvaluationResult) -> str:
                 zip(res.sync.curve_offset_s, res.sync.curve_cost_m2, strict=True))
 
 
-def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str]) -> str:
+def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str],
+                map_html: str = "") -> str:
     m = res.metrics
     body = [
         "<h2>Inputs</h2>",
@@ -93,6 +94,9 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
         "<h2>Warnings</h2>",
         html.warnings_block(m.get("warnings", [])),
     ]
+    if map_html:
+        body += ["<h2>Map: GPS coloured by HDOP, aligned VO, start, alignment window</h2>",
+                 map_html]
     captions = {
         "trajectory": "Trajectory from above: GPS vs aligned VO",
         "distance": "Travelled distance per GPS interval and scale error",
@@ -108,8 +112,12 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
 
 
 def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str],
-                     title: str = "") -> None:
-    """Write metrics.json, intervals.csv, aligned_vo.csv, sync_curve.csv, figures, report."""
+                     title: str = "", georef=None) -> None:
+    """Write metrics.json, intervals.csv, aligned_vo.csv, sync_curve.csv, figures, report.
+
+    With `georef` (report.georef_output.GeorefProducts) also the georeferenced files and
+    the report's map.
+    """
     out_dir = Path(out_dir)
     (out_dir / "figures").mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "metrics.json", json.dumps(res.metrics, indent=2) + "\n")
@@ -124,7 +132,13 @@ def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str
         pngs[name] = html.figure_to_png(fig)
         plt.close(fig)
         atomic_write_bytes(out_dir / "figures" / f"{name}.png", pngs[name])
-    atomic_write_text(out_dir / "report.html", report_html(res, pngs, inputs))
+    map_html = ""
+    if georef is not None:
+        from geovo.report.georef_output import evaluation_map, write_georef
+
+        write_georef(out_dir, res, georef)
+        map_html = evaluation_map(res, georef)
+    atomic_write_text(out_dir / "report.html", report_html(res, pngs, inputs, map_html))
 
 
 def evaluate_files(
@@ -133,13 +147,18 @@ def evaluate_files(
     frame_times_path: str | Path | None,
     cfg,
     out_dir: str | Path,
+    crs: str | None = None,
 ) -> dict:
     """Read inputs, evaluate and write the full output folder; returns metrics.json's dict.
 
     The library-level equivalent of `geovo evaluate`, for experiment grids and the demo.
+    `crs` (e.g. "EPSG:3765") adds projected coordinates to frames_georef.csv.
     """
     from geovo.evaluation import evaluate, load_inputs
+    from geovo.georef import projector
 
+    if crs:
+        projector(crs)  # a bad --crs fails before the work, not after
     traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
     res = evaluate(traj, track, cfg)
     res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
@@ -148,5 +167,15 @@ def evaluate_files(
         "gps": str(gps_path),
         "frame_times": str(frame_times_path or ""),
     }
-    write_evaluation(res, Path(out_dir), inputs, title=Path(poses_path).name)
+    write_evaluation(res, Path(out_dir), inputs, title=Path(poses_path).name,
+                     georef=georef_for(res, frame_times_path, crs))
     return res.metrics
+
+
+def georef_for(res: EvaluationResult, frame_times_path: str | Path | None, crs: str | None):
+    """Georeferenced products of an evaluation: every frame of the frame-time file."""
+    from geovo.io.timestamps import read_frame_times
+    from geovo.report.georef_output import georef_products
+
+    frame_times = None if frame_times_path is None else read_frame_times(frame_times_path)
+    return georef_products(res, frame_times, crs)

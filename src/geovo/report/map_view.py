@@ -1,9 +1,10 @@
-"""The map view: GPS track and aligned VO trajectories on a Leaflet web map (folium).
+"""The map view: GPS track and aligned VO trajectories on a Leaflet web map.
 
-Map tiles and Leaflet itself are loaded by the viewer's browser. So that the
-page stays readable offline, it also carries an inline SVG drawing of the same
-tracks (equirectangular metres around the track centre, north up); with tiles
-missing the Leaflet lines still show, with Leaflet missing the SVG does.
+Leaflet is vendored and inlined into the page (report/leaflet_map.py); only the
+map tiles come from the network, so offline the tracks still draw, without a
+basemap. The page also carries an inline SVG drawing of the same tracks
+(equirectangular metres around the track centre, north up) that the
+experiment report embeds too.
 """
 
 from __future__ import annotations
@@ -86,32 +87,23 @@ def write_map(
     title: str = "Trajectories",
     reference_label: str = "GPS",
 ) -> Path:
-    """A folium map page (OpenStreetMap tiles) plus the offline SVG of the same tracks."""
-    import folium
+    """A Leaflet map page (OpenStreetMap tiles when online) plus the SVG of the same tracks.
 
-    tracks = ([(reference_label, reference_ll, REFERENCE_COLOR)] if reference_ll is not None
-              else [])
-    tracks += [(n, ll, COLORS[i % len(COLORS)]) for i, (n, ll) in enumerate(estimates_ll.items())]
-    allpts = np.vstack([np.asarray(ll, float) for _, ll, _ in tracks])
-    fmap = folium.Map(location=[float(np.nanmean(allpts[:, 0])), float(np.nanmean(allpts[:, 1]))],
-                      zoom_start=16, tiles="OpenStreetMap", control_scale=True)
-    for name, ll, color in tracks:
-        ll = np.asarray(ll, float)
-        ll = ll[np.all(np.isfinite(ll), axis=1)]
-        folium.PolyLine(ll.tolist(), color=color, weight=4 if color == REFERENCE_COLOR else 3,
-                        opacity=0.9, tooltip=name).add_to(fmap)
-    fmap.fit_bounds([np.nanmin(allpts, axis=0).tolist(), np.nanmax(allpts, axis=0).tolist()])
-    root = fmap.get_root()
-    root.header.add_child(folium.Element(f"<title>{html.escape(title)}</title>"))
+    Leaflet itself is inlined (report/leaflet_map.py), so offline the lines still draw.
+    """
+    from geovo.report.html import page
+    from geovo.report.leaflet_map import MapLayers, map_fragment
+
+    layers = MapLayers()
+    if reference_ll is not None:
+        layers.add_line(reference_label, reference_ll, REFERENCE_COLOR, weight=4)
+    for i, (name, ll) in enumerate(estimates_ll.items()):
+        layers.add_line(name, ll, COLORS[i % len(COLORS)], weight=3)
     fallback = (
         '<div id="offline-tracks" style="font-family:sans-serif;margin:8px">'
-        f"<h3>{html.escape(title)} (offline drawing, no map tiles needed)</h3>"
+        "<h3>The same tracks as a drawing (north up)</h3>"
         f"{tracks_svg(reference_ll, estimates_ll, reference_label=reference_label)}</div>"
     )
-    root.html.add_child(folium.Element(fallback))
-    # The map keeps a fixed height so the offline drawing below stays reachable.
-    root.header.add_child(folium.Element(
-        "<style>.folium-map{height:70vh!important;position:relative!important}</style>"))
     out = Path(path)
-    atomic_write_text(out, root.render())
+    atomic_write_text(out, page(title, map_fragment(layers) + fallback))
     return out

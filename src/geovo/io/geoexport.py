@@ -1,0 +1,178 @@
+"""Writers of the georeferenced outputs: frames_georef.csv, tracks.geojson, tracks.kml, vo.gpx.
+
+Formats GIS users open directly: GeoJSON per RFC 7946 ([lon, lat, h], WGS84,
+a FeatureCollection), KML 2.2 (Google Earth; styled LineStrings) and GPX 1.1
+(the aligned VO as a track with times). All are built with the standard
+library and written atomically. Missing values: an empty CSV cell, a JSON
+null, a 2-element position without height.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from geovo.georef import FrameGeoref, iso_utc_ms, utc_times
+from geovo.io.atomic import atomic_write_text
+from geovo.types import GpsTrack
+
+KML_NS = "http://www.opengis.net/kml/2.2"
+GPX_NS = "http://www.topografix.com/GPX/1/1"
+Projector = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+FRAME_COLUMNS = ("frame", "t_camera_s", "t_gps_utc", "lat_deg", "lon_deg", "h_m", "hdop",
+                 "vo_lat_deg", "vo_lon_deg", "vo_h_m")
+CRS_COLUMNS = ("easting_m", "northing_m", "vo_easting_m", "vo_northing_m")
+
+
+def _num(x) -> str:
+    x = float(x)
+    return repr(x) if np.isfinite(x) else ""
+
+
+def frames_csv(fr: FrameGeoref, t0_utc: datetime | None, project: Projector | None = None) -> str:
+    """frames_georef.csv: one row per georeferenced frame; CRS columns when `project` is given."""
+    utc = utc_times(t0_utc, fr.t_gps_s)
+    cols = [fr.t_camera_s, fr.lat_deg, fr.lon_deg, fr.h_m, fr.hdop,
+            fr.vo_lat_deg, fr.vo_lon_deg, fr.vo_h_m]
+    header = list(FRAME_COLUMNS)
+    if project is not None:
+        e, n = project(fr.lat_deg, fr.lon_deg)
+        ve, vn = project(fr.vo_lat_deg, fr.vo_lon_deg)
+        cols += [e, n, ve, vn]
+        header += CRS_COLUMNS
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for i in range(len(fr)):
+        vals = [_num(c[i]) for c in cols]
+        stamp = iso_utc_ms(utc[i]) if utc is not None else ""
+        w.writerow([int(fr.frame[i]), vals[0], stamp, *vals[1:]])
+    return buf.getvalue()
+
+
+def _position(lat: float, lon: float, h: float) -> list[float]:
+    # RFC 7946 §3.1.1: longitude, latitude[, altitude]; 8 decimals ≈ 1 mm.
+    pos = [round(float(lon), 8), round(float(lat), 8)]
+    if np.isfinite(h):
+        pos.append(round(float(h), 3))
+    return pos
+
+
+def _line(lat, lon, h) -> list[list[float]]:
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    return [_position(a, b, c) for a, b, c in zip(lat[ok], lon[ok], h[ok], strict=True)]
+
+
+def _opt(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (aligned)") -> str:
+    """A FeatureCollection: GPS and aligned VO LineStrings, every fix a Point (time, hdop)."""
+    utc = utc_times(gps.t0_utc, gps.t_s)
+    features = [
+        {"type": "Feature", "properties": {"name": "GPS", "kind": "gps_track"},
+         "geometry": {"type": "LineString",
+                      "coordinates": _line(gps.lat_deg, gps.lon_deg, gps.height_m)}},
+        {"type": "Feature", "properties": {"name": vo_name, "kind": "vo_track"},
+         "geometry": {"type": "LineString",
+                      "coordinates": _line(np.asarray(vo_lat), np.asarray(vo_lon),
+                                           np.asarray(vo_h))}},
+    ]
+    for i in range(len(gps)):
+        if not (np.isfinite(gps.lat_deg[i]) and np.isfinite(gps.lon_deg[i])):
+            continue
+        props = {"kind": "gps_fix", "index": i, "t_s": float(gps.t_s[i]),
+                 "time": iso_utc_ms(utc[i]) if utc is not None else None,
+                 "hdop": _opt(gps.hdop[i]), "sats": _opt(gps.sats[i])}
+        features.append({"type": "Feature", "properties": props, "geometry": {
+            "type": "Point",
+            "coordinates": _position(gps.lat_deg[i], gps.lon_deg[i], gps.height_m[i])}})
+    return json.dumps({"type": "FeatureCollection", "features": features}) + "\n"
+
+
+def _kml_coords(lat, lon, h) -> str:
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    hh = np.where(np.isfinite(h), h, 0.0)
+    return " ".join(f"{b:.8f},{a:.8f},{c:.2f}"
+                    for a, b, c in zip(lat[ok], lon[ok], hh[ok], strict=True))
+
+
+def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
+               vo_name: str = "VO (aligned)") -> str:
+    """KML 2.2 document with the GPS (black) and the VO (red) as styled, ground-clamped lines."""
+    ET.register_namespace("", KML_NS)
+
+    def sub(parent, tag, text=None, **attrib):
+        el = ET.SubElement(parent, f"{{{KML_NS}}}{tag}", attrib)
+        if text is not None:
+            el.text = text
+        return el
+
+    root = ET.Element(f"{{{KML_NS}}}kml")
+    doc = sub(root, "Document")
+    sub(doc, "name", title)
+    # KML colours are aabbggrr.
+    for sid, color, width in (("gps", "ff000000", "4"), ("vo", "ff2827d6", "3")):
+        ls = sub(sub(doc, "Style", id=sid), "LineStyle")
+        sub(ls, "color", color)
+        sub(ls, "width", width)
+    for name, sid, lat, lon, h in (
+        ("GPS", "gps", gps.lat_deg, gps.lon_deg, gps.height_m),
+        (vo_name, "vo", np.asarray(vo_lat), np.asarray(vo_lon), np.asarray(vo_h)),
+    ):
+        pm = sub(doc, "Placemark")
+        sub(pm, "name", name)
+        sub(pm, "styleUrl", f"#{sid}")
+        line = sub(pm, "LineString")
+        sub(line, "tessellate", "1")
+        # Heights are the receiver's (MSL or ellipsoidal): draw on the ground instead.
+        sub(line, "altitudeMode", "clampToGround")
+        sub(line, "coordinates", _kml_coords(lat, lon, h))
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+
+
+def vo_gpx(lat, lon, h, times_utc: list[datetime] | None, name: str = "VO (aligned)") -> str:
+    """GPX 1.1 track of the aligned VO; <time> per point when absolute times are known."""
+    ET.register_namespace("", GPX_NS)
+    q = f"{{{GPX_NS}}}"
+    root = ET.Element(f"{q}gpx", {"version": "1.1", "creator": "geovo"})
+    trk = ET.SubElement(root, f"{q}trk")
+    ET.SubElement(trk, f"{q}name").text = name
+    seg = ET.SubElement(trk, f"{q}trkseg")
+    for i, (a, b, c) in enumerate(zip(lat, lon, h, strict=True)):
+        if not (np.isfinite(a) and np.isfinite(b)):
+            continue
+        pt = ET.SubElement(seg, f"{q}trkpt", {"lat": f"{a:.9f}", "lon": f"{b:.9f}"})
+        if np.isfinite(c):
+            ET.SubElement(pt, f"{q}ele").text = f"{c:.3f}"
+        if times_utc is not None:
+            ET.SubElement(pt, f"{q}time").text = iso_utc_ms(times_utc[i])
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
+
+
+def write_georef_files(out_dir: str | Path, fr: FrameGeoref, gps: GpsTrack,
+                       vo_wgs84: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       vo_times_utc: list[datetime] | None,
+                       project: Projector | None = None) -> list[Path]:
+    """Write frames_georef.csv, tracks.geojson, tracks.kml and vo.gpx; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    lat, lon, h = vo_wgs84
+    files = {
+        "frames_georef.csv": frames_csv(fr, gps.t0_utc, project),
+        "tracks.geojson": tracks_geojson(gps, lat, lon, h),
+        "tracks.kml": tracks_kml(gps, lat, lon, h),
+        "vo.gpx": vo_gpx(lat, lon, h, vo_times_utc),
+    }
+    for name, text in files.items():
+        atomic_write_text(out / name, text)
+    return [out / n for n in files]
