@@ -143,7 +143,8 @@ def utc_times(t0_utc: datetime | None, t_gps_s: np.ndarray) -> list[datetime] | 
 
 
 def iso_utc_ms(t: datetime) -> str:
-    """ISO 8601 with milliseconds and Z, e.g. 2012-10-31T09:03:02.345Z."""
+    """ISO 8601 rounded to the millisecond, with Z, e.g. 2012-10-31T09:03:02.345Z."""
+    t = t + timedelta(microseconds=500)  # round half up, carrying into the seconds
     return t.strftime("%Y-%m-%dT%H:%M:%S.") + f"{t.microsecond // 1000:03d}Z"
 
 

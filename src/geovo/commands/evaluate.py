@@ -99,7 +99,7 @@ LowSpeedOpt = Annotated[
 CrsOpt = Annotated[
     str | None,
     typer.Option("--crs", help="Projected CRS (e.g. EPSG:3765 HTRS96/TM, EPSG:32633 UTM 33N): "
-                 "adds easting/northing [m] to frames_georef.csv."),
+                 "adds easting/northing in metres to frames_georef.csv."),
 ]
 OutOpt = Annotated[
     Path | None, typer.Option("--out", help="Output folder (default results/<timestamp>/).")

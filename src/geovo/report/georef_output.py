@@ -51,10 +51,13 @@ def evaluation_timing(res: EvaluationResult) -> Timing:
 
 
 def georef_products(res: EvaluationResult, frame_times_s: np.ndarray | None,
-                    crs: str | None = None) -> GeorefProducts:
-    """Georeference every frame (or every pose when there is no frame-time file)."""
+                    crs: str | None = None, timing: Timing | None = None) -> GeorefProducts:
+    """Georeference every frame (or every pose when there is no frame-time file).
+
+    `timing` defaults to the evaluation's own (its offset, clock rate and window).
+    """
     project = projector(crs) if crs else None  # fail on a bad CRS before any work
-    timing = evaluation_timing(res)
+    timing = timing or evaluation_timing(res)
     t_frames = res.vo_times_s if frame_times_s is None else np.asarray(frame_times_s, float)
     frames = georeference_frames(t_frames, timing, res.gps, res.gps_local_m, res.vo_times_s,
                                  res.vo_aligned_m, res.config.geo)
@@ -94,3 +97,83 @@ def evaluation_map(res: EvaluationResult, prod: GeorefProducts) -> str:
     layers.add_line("VO (aligned)", np.column_stack([lat, lon]), VO_COLOR, weight=3)
     layers.add_point("start (camera frame 0)", lat[0], lon[0], START_COLOR)
     return map_fragment(layers)
+
+
+def write_map_page(path: str | Path, res: EvaluationResult, prod: GeorefProducts,
+                   title: str) -> Path:
+    """The evaluation map as a page of its own (for `geovo georef`)."""
+    from geovo.io.atomic import atomic_write_text
+    from geovo.report.html import page
+
+    out = Path(path)
+    atomic_write_text(out, page(title, evaluation_map(res, prod)))
+    return out
+
+
+def read_evaluate_folder(folder: str | Path) -> tuple[dict, dict, dict]:
+    """(inputs, evaluate config dict, metrics) of a `geovo evaluate` output folder."""
+    import json
+
+    from geovo.errors import DataError
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(f"{folder}: not a folder (expected a `geovo evaluate` output folder)")
+    loaded = {}
+    for name in ("config.json", "metrics.json"):
+        p = folder / name
+        if not p.is_file():
+            raise DataError(f"{p}: missing; expected a `geovo evaluate` output folder")
+        try:
+            loaded[name] = json.loads(p.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise DataError(f"{p}: not valid JSON ({err})") from None
+    cfg, metrics = loaded["config.json"], loaded["metrics.json"]
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("evaluate"), dict):
+        raise DataError(f"{folder / 'config.json'}: expected an object with key 'evaluate'")
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("offset_s"), (int, float)):
+        raise DataError(f"{folder / 'metrics.json'}: expected a number under 'offset_s'")
+    return cfg.get("inputs") or {}, cfg["evaluate"], metrics
+
+
+def georef_files(poses_path: str | Path, gps_path: str | Path,
+                 frame_times_path: str | Path | None, cfg, timing: Timing, out_dir: str | Path,
+                 crs: str | None = None) -> tuple[GeorefProducts, list[Path]]:
+    """`geovo georef`: align at the given offset (no search) and write the georeferenced files.
+
+    The spatial alignment is recomputed at `timing.offset_s` with `cfg.align`
+    (cheap and deterministic); the time offset search is not run.
+    """
+    import json
+
+    from geovo.evaluation import evaluate, load_inputs
+    from geovo.io.atomic import atomic_write_text
+    from geovo.io.timestamps import read_frame_times
+
+    if crs:
+        projector(crs)  # a bad --crs fails before the work
+    cfg = cfg.model_copy(update={"sync": cfg.sync.model_copy(
+        update={"offset_s": timing.offset_s})})
+    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
+    res = evaluate(traj, track, cfg)
+    frame_times = None if frame_times_path is None else read_frame_times(frame_times_path)
+    prod = georef_products(res, frame_times, crs, timing)
+    out = Path(out_dir)
+    files = write_georef(out, res, prod)
+    files.append(write_map_page(out / "map.html", res, prod,
+                                f"geovo georef: {Path(poses_path).name}"))
+    summary = {
+        "inputs": {"poses": str(poses_path), "gps": str(gps_path),
+                   "frame_times": str(frame_times_path or "")},
+        "offset_s": timing.offset_s, "clock_rate": timing.clock_rate,
+        "align_window": list(timing.align_window) if timing.align_window else None,
+        "crs": crs, "n_frames_georeferenced": len(prod.frames),
+        "align_method": res.alignment.method,
+        "align_rotation_deg": float(res.alignment.rotation_deg),
+        "ape_rmse_m": res.metrics["ape_rmse_m"],
+        "evaluate": cfg.model_dump(mode="json"),
+        "warnings": read_warnings + res.metrics["warnings"],
+    }
+    atomic_write_text(out / "georef.json", json.dumps(summary, indent=2) + "\n")
+    files.append(out / "georef.json")
+    return prod, files
