@@ -11,7 +11,6 @@ A missing or malformed field is a DataError naming the file and the field.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -20,7 +19,8 @@ import yaml
 
 from geovo.calib.rectify import StereoCalibration
 from geovo.errors import DataError
-from geovo.io.atomic import atomic_write_text
+from geovo.io.atomic import atomic_write_text, json_text
+from geovo.io.text import read_text
 
 MATRIX_FIELDS: dict[str, tuple[int, ...] | None] = {
     "K1": (3, 3), "D1": None, "K2": (3, 3), "D2": None, "R": (3, 3), "T": (3,),
@@ -61,7 +61,7 @@ def write_calibration(
     p = Path(path)
     d = calibration_to_dict(calib, images_rectified)
     if p.suffix.lower() == ".json":
-        text = json.dumps(d, indent=2) + "\n"
+        text = json_text(d)
     else:
         text = "# geovo stereo calibration (x_right = R x_left + T; rectified = what VO uses)\n"
         text += yaml.safe_dump(d, sort_keys=False, default_flow_style=None, width=100)
@@ -88,8 +88,8 @@ def _load(p: Path) -> dict:
     if not p.is_file():
         raise DataError(f"{p}: calibration file not found")
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        data = yaml.safe_load(read_text(p, "calibration"))
+    except yaml.YAMLError as err:
         line = getattr(getattr(err, "problem_mark", None), "line", None)
         where = f":{line + 1}" if line is not None else ""
         raise DataError(f"{p}{where}: not a readable YAML/JSON calibration file") from None

@@ -54,6 +54,15 @@ class StereoCalibration:
                     f"coefficients, got {v.size}"
                 )
             object.__setattr__(self, name, v)
+        for name in (*shapes, "D1", "D2"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise DataError(f"calibration field {name}: holds NaN or inf; expected numbers")
+        size = np.asarray(self.image_size, dtype=np.float64)
+        if size.shape != (2,) or not np.isfinite(size).all() or np.any(size > 1e6):
+            raise DataError(
+                f"calibration field image_size: expected [width, height] in pixels, found "
+                f"{list(np.atleast_1d(size).tolist())}"
+            )
         w, h = (int(x) for x in self.image_size)
         if w <= 0 or h <= 0:
             raise DataError(f"calibration field image_size: expected positive, got {w}x{h}")

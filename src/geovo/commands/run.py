@@ -36,7 +36,9 @@ def _load_config(path: Path | None) -> dict:
         return {}
     import yaml
 
-    text = path.read_text(encoding="utf-8")
+    from geovo.io.text import read_text
+
+    text = read_text(path, "VO configuration")
     try:
         is_yaml = path.suffix.lower() in (".yaml", ".yml")
         data = yaml.safe_load(text) if is_yaml else json.loads(text)

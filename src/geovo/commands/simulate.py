@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -13,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from geovo.errors import ConfigError
+from geovo.io.text import read_text
 
 app = typer.Typer(
     name="simulate",
@@ -40,7 +40,7 @@ def _load_config(path: Path | None) -> dict:
     if path is None:
         return {}
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.safe_load(read_text(path, "simulation config"))
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f":{mark.line + 1}" if mark is not None else ""
@@ -91,7 +91,7 @@ def baseline_study(
     ] = None,
 ) -> None:
     """Every baseline x disparity floor over N seeds: results.csv, results.json, two figures."""
-    from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+    from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
     from geovo.sim.config import StudyConfig
 
     data = _load_config(config)
@@ -120,7 +120,7 @@ def baseline_study(
         ("error_vs_baseline.png", figures.error_figure(result)),
     ):
         atomic_write_bytes(out / name, figures.png_bytes(fig))
-    atomic_write_text(out / "config.json", json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
+    atomic_write_text(out / "config.json", json_text(cfg.model_dump(mode="json")))
 
     agg = aggregate(result)
     table = Table(title=f"baseline study: final position error, {cfg.seeds} seed(s)")

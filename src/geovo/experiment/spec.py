@@ -18,6 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from geovo.errors import ConfigError
+from geovo.io.text import read_text
 
 Scalar = bool | int | float | str
 
@@ -154,7 +155,7 @@ def resolve_paths(spec: ExperimentSpec, base: Path) -> ExperimentSpec:
 def load_experiment(path: str | os.PathLike) -> ExperimentSpec:
     """Read, validate and resolve an experiment YAML file; errors name the file and field."""
     p = Path(path)
-    text = p.read_text(encoding="utf-8")
+    text = read_text(p, "experiment YAML")
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as err:

@@ -3,7 +3,8 @@
 evo (`evo.tools.file_interface`) is the reference tool users compare against, so
 the files geovo writes are byte-identical to evo's (`numpy.savetxt` defaults:
 `%.18e`, one space, `\\n`) and every file evo reads is read to the same numbers.
-Reading rules taken from evo: a UTF-8 BOM is skipped; a line whose first
+Reading rules taken from evo: a UTF-8 BOM is skipped (UTF-16 with a BOM is read
+too, via geovo.io.text); a line whose first
 character is `#` is a comment; any other line is data, so a blank line or an
 indented `#` is an error (evo refuses those files too); `\\r\\n` and `\\r` end
 lines like `\\n`. Deliberately more lenient than evo in one way: numbers may be
@@ -27,11 +28,11 @@ import numpy as np
 
 from geovo.errors import ConfigError, DataError
 from geovo.io.atomic import atomic_write_bytes
+from geovo.io.text import read_text, strip_bom
 from geovo.types import Trajectory
 
 KITTI_COLUMNS = 12
 TUM_COLUMNS = 8
-_BOM = b"\xef\xbb\xbf"
 _EPS_QUAT = np.finfo(float).eps * 4.0  # evo's transformations._EPS
 PoseFormat = Literal["kitti", "tum"]
 
@@ -57,18 +58,6 @@ class TumTrajectory(Trajectory):
 
 
 # ----------------------------------------------------------------------------- text tables
-
-
-def _read_bytes(path: str | os.PathLike, what: str) -> bytes:
-    p = Path(path)
-    if not p.is_file():
-        raise DataError(f"{p}: {what} file not found")
-    data = p.read_bytes()
-    if data.startswith(_BOM):
-        data = data[len(_BOM):]
-    if b"\r" in data:
-        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-    return data
 
 
 def _diagnose(
@@ -107,12 +96,7 @@ def read_number_table(
     per-line parse finds the offending line for the message.
     """
     p = Path(path)
-    data = _read_bytes(p, what)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as err:
-        line = data[: err.start].count(b"\n") + 1
-        raise DataError(f"{p}: line {line}: not UTF-8 text ({what})") from None
+    text = read_text(p, what)
     lines = text.split("\n")
     if lines[-1] == "":
         lines.pop()  # the newline that ends the last line
@@ -313,9 +297,8 @@ def _first_data_line(path: Path) -> tuple[int, str]:
         raise DataError(f"{path}: pose file not found")
     with open(path, "rb") as fh:
         head = fh.read(1 << 16)
-    if head.startswith(_BOM):
-        head = head[len(_BOM):]
-    text = head.replace(b"\r\n", b"\n").replace(b"\r", b"\n").decode("utf-8", "replace")
+    body, enc = strip_bom(head)
+    text = body.decode(enc, "replace").replace("\r\n", "\n").replace("\r", "\n")
     for i, line in enumerate(text.split("\n")):
         if not line.startswith("#"):
             return i + 1, line

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from geovo.evaluation import EvaluationResult
-from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
 from geovo.report import figures, html
 
 SUMMARY_KEYS = (
@@ -112,12 +112,12 @@ def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str
     """Write metrics.json, intervals.csv, aligned_vo.csv, sync_curve.csv, figures, report."""
     out_dir = Path(out_dir)
     (out_dir / "figures").mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out_dir / "metrics.json", json.dumps(res.metrics, indent=2) + "\n")
+    atomic_write_text(out_dir / "metrics.json", json_text(res.metrics))
     atomic_write_text(out_dir / "intervals.csv", intervals_csv(res))
     atomic_write_text(out_dir / "aligned_vo.csv", aligned_vo_csv(res))
     atomic_write_text(out_dir / "sync_curve.csv", sync_curve_csv(res))
     config = {"inputs": inputs, "evaluate": res.config.model_dump(mode="json")}
-    atomic_write_text(out_dir / "config.json", json.dumps(config, indent=2) + "\n")
+    atomic_write_text(out_dir / "config.json", json_text(config))
     pngs: dict[str, bytes] = {}
     for name, make in figures.ALL_FIGURES.items():
         fig = make(res, title) if name == "trajectory" else make(res)

@@ -15,7 +15,6 @@ offset, the true VO -> ENU rotation, the rig, the seed) and `config.json`.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +28,7 @@ from geovo.calib.calibfile import write_calibration
 from geovo.calib.rectify import StereoCalibration
 from geovo.errors import ConfigError, DataError
 from geovo.geo import from_local_m
-from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
 from geovo.io.gps import write_gpx
 from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 from geovo.io.timestamps import write_frame_times
@@ -311,10 +310,10 @@ def generate_drive(
     files["vo_sim"] = out / "vo_sim.txt"
     write_kitti_poses(files["vo_sim"], Trajectory(vo_sim, key_t))
     files["config"] = out / "config.json"
-    atomic_write_text(files["config"], json.dumps(cfg.model_dump(mode="json"), indent=2) + "\n")
+    atomic_write_text(files["config"], json_text(cfg.model_dump(mode="json")))
     files["truth"] = out / "truth.json"
     doc = truth_document(data, {k: p.name for k, p in files.items() if k != "truth"})
-    atomic_write_text(files["truth"], json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(files["truth"], json_text(doc))
     return DriveInfo(
         out_dir=out, n_frames=n, keyframe_step=data.keyframe_step, offset_s=data.offset_s,
         rotation_vo_to_enu=data.rotation_vo_to_enu, rotation_angle_deg=data.rotation_angle_deg,

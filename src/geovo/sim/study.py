@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from geovo.errors import DataError
+from geovo.io.atomic import json_text
 from geovo.sim.camera import make_camera
 from geovo.sim.config import StudyConfig
 from geovo.sim.motion import frame_count, make_motion
@@ -188,4 +188,4 @@ def results_csv(result: StudyResult) -> str:
 
 def results_json(result: StudyResult) -> str:
     doc = {"config": result.config.model_dump(mode="json"), **aggregate(result)}
-    return json.dumps(doc, indent=2, sort_keys=False) + "\n"
+    return json_text(doc)

@@ -15,16 +15,14 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from geovo.errors import ConfigError, DataError, VOError
-from geovo.io.atomic import atomic_write_text
+from geovo.io.atomic import atomic_write_text, check_out_dir, json_text, replace_dir
 from geovo.io.datasets import StereoSequence, open_sequence
 from geovo.types import StereoCamera, Trajectory
 from geovo.vo import timing
@@ -32,6 +30,7 @@ from geovo.vo.config import VOConfig
 from geovo.vo.estimate import make_estimator
 from geovo.vo.frontend import make_frontend
 
+RUN_FILES = ("poses_kitti.txt", "poses_tum.txt", "frames.csv", "config.json", "summary.json")
 FRAME_COLUMNS = (
     "index", "t_s", "detection_ms", "matching_ms", "estimation_ms", "load_ms",
     "matches", "inliers", "failed", "reason",
@@ -248,21 +247,22 @@ def run_to_dir(
     from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 
     cfg = cfg or VOConfig()
+    check_out_dir(out_dir, RUN_FILES)
     seq = open_sequence(dataset_dir)
     if evaluate and seq.ground_truth is None:
         raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none")
     if on_start is not None:
         on_start(int(key_frames(len(seq), cfg).size))
     result = run_vo(seq, cfg, progress)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
-    write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
-    atomic_write_text(out / "frames.csv", frames_csv(result))
     summary = {"dataset": str(dataset_dir), "camera": result.camera.to_dict(),
                "frontend": cfg.frontend, "estimator": cfg.estimator.kind, **result.summary()}
     if evaluate:
         summary["evaluation"] = evaluate_against(seq, result)
-    atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    # All files go into a fresh sibling folder that replaces out_dir whole at the end.
+    with replace_dir(out_dir, "geovo run") as out:
+        write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
+        write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
+        atomic_write_text(out / "frames.csv", frames_csv(result))
+        atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json_text(summary))
     return summary

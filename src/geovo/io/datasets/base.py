@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from geovo.errors import DataError
+from geovo.io.text import read_text
 from geovo.types import GpsTrack, StereoCamera, Trajectory
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
@@ -54,8 +55,8 @@ class StereoSequence(abc.ABC):
         gps: GpsTrack | None = None,
     ) -> None:
         self.name = name
-        self.camera = camera
-        self.timestamps_s = np.asarray(timestamps_s, dtype=np.float64)
+        self.camera = check_camera(camera, name)
+        self.timestamps_s = check_timestamps(np.asarray(timestamps_s, dtype=np.float64), name)
         self.ground_truth = ground_truth
         self.gps = gps
 
@@ -77,11 +78,14 @@ class StereoSequence(abc.ABC):
 
     def load_pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Rectified uint8 grayscale (left, right) images of frame i (negative i counts back)."""
-        return self._load_pair(self._check_index(i))
+        i = self._check_index(i)
+        left, right = self._load_pair(i)
+        check_not_identical(left, right, f"{self.name}: frame {i}")
+        return left, right
 
     def __getitem__(self, i: int) -> StereoFrame:
         i = self._check_index(i)
-        left, right = self._load_pair(i)
+        left, right = self.load_pair(i)
         return StereoFrame(i, float(self.timestamps_s[i]), left, right)
 
     def __iter__(self) -> Iterator[StereoFrame]:
@@ -97,6 +101,53 @@ class StereoSequence(abc.ABC):
 
 
 # ----------------------------------------------------------------------------- helpers
+
+
+def check_camera(camera: StereoCamera, where: str) -> StereoCamera:
+    """Refuse a camera the VO cannot use: NaN/inf, f or baseline <= 0, an empty image.
+
+    Every reader's camera passes here, so a NaN cx from any file stops at the
+    reader instead of flowing into poses and invalid JSON.
+    """
+    for key, value in camera.to_dict().items():
+        v = float(value)
+        if not np.isfinite(v):
+            raise DataError(f"{where}: camera parameter {key} is {v}; expected a finite number")
+        if key in ("f_px", "baseline_m", "width_px", "height_px") and v <= 0:
+            raise DataError(f"{where}: camera parameter {key} is {v:g}; expected > 0")
+    return camera
+
+
+def check_timestamps(t_s: np.ndarray, where: str) -> np.ndarray:
+    """Frame times must be finite and strictly increase (a duplicate gives a zero time step)."""
+    if t_s.ndim != 1:
+        raise DataError(f"{where}: timestamps must be one number per frame, found {t_s.shape}")
+    bad = ~np.isfinite(t_s)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise DataError(f"{where}: timestamp of frame {k} is {float(t_s[k])}; expected finite")
+    step = np.flatnonzero(np.diff(t_s) <= 0)
+    if step.size:
+        k = int(step[0]) + 1
+        kind = "duplicates" if t_s[k] == t_s[k - 1] else "goes back from"
+        raise DataError(
+            f"{where}: timestamp of frame {k} ({float(t_s[k])!r} s) {kind} frame {k - 1} "
+            f"({float(t_s[k - 1])!r} s); frame times must strictly increase"
+        )
+    return t_s
+
+
+def check_not_identical(left: np.ndarray, right: np.ndarray, where: str) -> None:
+    """Left equal to right (a copied folder) means zero disparity everywhere: no depth at all.
+
+    A uniform frame (lens cap, black start-up frame) is equal on both sides for a real
+    rig too, so only a textured pair is refused.
+    """
+    if left.shape == right.shape and np.array_equal(left, right) and left.min() != left.max():
+        raise DataError(
+            f"{where}: left and right images are identical (zero disparity everywhere, so "
+            "no depth); is the right folder a copy of the left one?"
+        )
 
 
 def to_gray_u8(img: np.ndarray, path: str | os.PathLike) -> np.ndarray:
@@ -170,8 +221,7 @@ def read_number_rows(path: Path, n_cols: int | None = None, what: str = "") -> n
     if not path.is_file():
         raise DataError(f"{path}: {what or 'file'} not found")
     rows: list[list[float]] = []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
+    for lineno, line in enumerate(read_text(path, what or "text").split("\n"), 1):
             s = line.split("#", 1)[0].replace(",", " ").strip()
             if not s:
                 continue
@@ -181,6 +231,8 @@ def read_number_rows(path: Path, n_cols: int | None = None, what: str = "") -> n
                 raise DataError(
                     f"{path}:{lineno}: expected numbers, found {line.strip()[:60]!r}"
                 ) from None
+            if not all(np.isfinite(vals)):
+                raise DataError(f"{path}:{lineno}: NaN or inf value; expected finite numbers")
             if n_cols is not None and len(vals) != n_cols:
                 raise DataError(
                     f"{path}:{lineno}: expected {n_cols} numbers, found {len(vals)}"
@@ -203,8 +255,14 @@ def read_times(path: Path, n_expected: int | None = None) -> np.ndarray:
         raise DataError(
             f"{path}: expected {n_expected} timestamps (one per frame), found {t.shape[0]}"
         )
-    if t.shape[0] > 1 and np.any(np.diff(t) < 0):
-        k = int(np.argmax(np.diff(t) < 0)) + 1
-        raise DataError(f"{path}: timestamps must not decrease, entry {k + 1} goes back in time")
+    step = np.flatnonzero(np.diff(t) <= 0)
+    if step.size:
+        k = int(step[0]) + 1
+        kind = "repeats" if t[k] == t[k - 1] else "goes back from"
+        raise DataError(
+            f"{path}: timestamp {k + 1} ({float(t[k])!r} s) {kind} timestamp {k} "
+            f"({float(t[k - 1])!r} s); "
+            "times must strictly increase"
+        )
     return t
 

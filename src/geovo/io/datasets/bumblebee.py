@@ -19,7 +19,9 @@ written late by the bus buffer) keeps its true, earlier time instead of
 jumping 128 s ahead. Such frames are put back in stamp order (`stamp_order`)
 and reported: the camera clock, not the file order, says when a frame was taken.
 A gap of more than 64 s between consecutive frames cannot be told from a
-roll-over and is not supported (at ~25 Hz it does not happen).
+roll-over: it looks like a frame that is 128 s - gap early. Frames more than
+1 s early, and frames with equal stamps, are therefore refused naming the file
+rather than silently reordered (gaps of a whole multiple of 128 s stay undetectable).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from geovo.io.datasets.base import StereoSequence
 ROLLOVER_S = 128.0
 CYCLES_PER_S = 8000.0
 OFFSETS_PER_CYCLE = 3072.0
+MAX_LATE_S = 1.0  # a late bus write is a few frames (40 ms each) behind, never a second
 _HEADER_RE = re.compile(rb"P5(?:\s|#[^\n]*\n)+(\d+)(?:\s|#[^\n]*\n)+(\d+)(?:\s|#[^\n]*\n)+(\d+)\s")
 
 
@@ -161,6 +164,32 @@ def read_stamps(frames: list[Path]) -> np.ndarray:
     return words
 
 
+def check_stamp_steps(frames: list[Path], t_s: np.ndarray) -> None:
+    """Refuse stamps that cannot be put in order honestly (module doc).
+
+    Two frames with the same stamp leave their order unknown; a frame more than
+    MAX_LATE_S earlier than the one before it is not a late bus write but either a
+    gap of more than 64 s (indistinguishable from the roll-over) or a mixed-up folder.
+    """
+    d = np.diff(t_s)
+    same = np.flatnonzero(d == 0)
+    if same.size:
+        k = int(same[0])
+        raise DataError(
+            f"{frames[k + 1]}: same camera stamp as {frames[k].name}; duplicated frame? "
+            "(stamps must differ so the frame order is known)"
+        )
+    back = np.flatnonzero(d < -MAX_LATE_S)
+    if back.size:
+        k = int(back[0])
+        raise DataError(
+            f"{frames[k + 1]}: camera stamp {-d[k]:.3f} s before {frames[k].name}'s: either a gap "
+            f"of {ROLLOVER_S + d[k]:.3f} s (over 64 s cannot be told from the 128 s clock "
+            f"roll-over) or frames out of order by more than {MAX_LATE_S:g} s; split the folder "
+            "at the gap"
+        )
+
+
 def scan_raw_folder(folder: Path) -> tuple[list[Path], np.ndarray, list[Path]]:
     """Frames in camera-time order, their times [s] (first frame 0), out-of-order files.
 
@@ -169,6 +198,7 @@ def scan_raw_folder(folder: Path) -> tuple[list[Path], np.ndarray, list[Path]]:
     """
     frames = list_raw_frames(folder)
     t_file = unwrap_times(cycle_time_to_seconds(read_stamps(frames)))
+    check_stamp_steps(frames, t_file)
     late = [frames[k + 1] for k in np.flatnonzero(np.diff(t_file) < 0)]
     order = stamp_order(t_file)
     t = t_file[order]

@@ -26,6 +26,7 @@ from geovo.calib.rectify import StereoCalibration, stereo_rectify
 from geovo.errors import DataError
 from geovo.io.datasets.base import StereoSequence, read_gray_pair
 from geovo.io.poses import read_tum_trajectory
+from geovo.io.text import read_text
 from geovo.types import Trajectory
 
 GT_FILES = ("groundtruth_tum.txt", "mav0/state_groundtruth_estimate0/groundtruth_tum.txt")
@@ -43,7 +44,7 @@ def read_sensor_yaml(path: Path) -> dict:
     """Camera `sensor.yaml`: intrinsics, radtan distortion, resolution, T_BS (4x4)."""
     if not path.is_file():
         raise DataError(f"{path}: EuRoC camera sensor.yaml not found")
-    text = path.read_text(encoding="utf-8")
+    text = read_text(path, "EuRoC sensor.yaml")
     # OpenCV-style "%YAML:1.0" is not a valid YAML directive for PyYAML.
     lines = [ln for ln in text.splitlines() if not ln.startswith("%YAML")]
     try:
@@ -105,8 +106,7 @@ def _read_csv(path: Path) -> tuple[np.ndarray, list[str]]:
     if not path.is_file():
         raise DataError(f"{path}: EuRoC data.csv not found")
     stamps, names = [], []
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
+    for lineno, line in enumerate(read_text(path, "EuRoC data.csv").split("\n"), 1):
             s = line.strip()
             if not s or s.startswith("#"):
                 continue

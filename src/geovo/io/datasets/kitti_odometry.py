@@ -26,6 +26,7 @@ from geovo.io.datasets.base import (
     read_times,
 )
 from geovo.io.poses import read_kitti_poses
+from geovo.io.text import read_text
 from geovo.types import StereoCamera
 
 
@@ -34,8 +35,7 @@ def read_kitti_calib(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise DataError(f"{path}: KITTI calibration file not found")
     out: dict[str, np.ndarray] = {}
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
+    for lineno, line in enumerate(read_text(path, "KITTI calibration").split("\n"), 1):
             if not line.strip():
                 continue
             key, sep, rest = line.partition(":")
@@ -46,6 +46,10 @@ def read_kitti_calib(path: Path) -> dict[str, np.ndarray]:
             except ValueError:
                 # KITTI raw files carry text fields (calib_time: 09-Jan-2012 13:57:47)
                 continue
+            if not np.isfinite(vals).all():
+                raise DataError(
+                    f"{path}:{lineno}: {key.strip()}: NaN or inf value; expected finite numbers"
+                )
             out[key.strip()] = vals
     return out
 

@@ -25,10 +25,11 @@ from pathlib import Path
 from typing import Literal
 
 from geovo.errors import ConfigError, DataError
-from geovo.io.gps.common import _BOM, GpsDataWarning
+from geovo.io.gps.common import GpsDataWarning
 from geovo.io.gps.csvfile import read_gps_csv
 from geovo.io.gps.gpx import read_gpx, write_gpx
 from geovo.io.gps.nmea import NmeaStats, nmea_checksum, parse_nmea, read_nmea
+from geovo.io.text import strip_bom
 from geovo.types import GpsTrack
 
 __all__ = [
@@ -52,12 +53,11 @@ def detect_gps_format(path: str | os.PathLike) -> GpsFormat:
         raise DataError(f"{p}: GPS file not found")
     with open(p, "rb") as fh:
         head = fh.read(4096)
-    if head.startswith(_BOM):
-        head = head[len(_BOM):]
-    head = head.lstrip()
-    if head.startswith(b"<"):
+    body, enc = strip_bom(head)
+    text = body.decode(enc, "replace").lstrip()
+    if text.startswith("<"):
         return "gpx"
-    if head.startswith(b"$"):
+    if text.startswith("$"):
         return "nmea"
     return "csv"
 

@@ -5,15 +5,17 @@ validation of fixes (ranges, strictly increasing time) that builds the GpsTrack.
 from __future__ import annotations
 
 import os
+import re
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from geovo.errors import DataError
+from geovo.io.text import strip_bom, to_utf8_bytes
 from geovo.types import GpsTrack
 
-_BOM = b"\xef\xbb\xbf"
+_XML_ENCODING = re.compile(rb"(<\?xml[^>]*?encoding\s*=\s*)(?:\"[^\"]*\"|'[^']*')")
 _DEFAULT_T0 = datetime(2000, 1, 1, tzinfo=UTC)
 
 
@@ -22,12 +24,15 @@ class GpsDataWarning(UserWarning):
 
 
 def _read(path: str | os.PathLike) -> tuple[Path, bytes]:
+    """The file as BOM-less UTF-8 bytes with newline line ends (UTF-16 with a BOM converted)."""
     p = Path(path)
     if not p.is_file():
         raise DataError(f"{p}: GPS file not found")
-    data = p.read_bytes()
-    if data.startswith(_BOM):
-        data = data[len(_BOM):]
+    raw = p.read_bytes()
+    data = to_utf8_bytes(raw, p, "GPS log")
+    if strip_bom(raw)[1] != "utf-8":
+        # The bytes are UTF-8 now, so an XML declaration must no longer claim UTF-16.
+        data = _XML_ENCODING.sub(rb'\1"UTF-8"', data, count=1)
     return p, data
 
 
