@@ -47,3 +47,9 @@ def euroc_v101() -> Path:
 @pytest.fixture
 def calib_data() -> Path:
     return require_data("calibration")
+
+
+@pytest.fixture
+def kitti_raw() -> Path:
+    """The KITTI raw date folder 2011_09_26 (drive 0001 sync, OXTS, three calibration files)."""
+    return require_data("kitti-raw", "2011_09_26")

@@ -74,7 +74,9 @@ class Trajectory:
 class GpsTrack:
     """GPS fixes: time in seconds since the first fix, WGS84 lat/lon in degrees, height in m.
 
-    Quality fields are NaN where the source does not give them.
+    Quality fields are NaN where the source does not give them. `accuracy_m` is
+    the receiver's own 1-sigma horizontal position accuracy in metres (OXTS
+    pos_accuracy, NavSatFix covariance), a unit HDOP does not have.
     """
 
     t_s: np.ndarray  # (M,) seconds after the first fix, strictly increasing
@@ -85,10 +87,11 @@ class GpsTrack:
     sats: np.ndarray = field(default=None)  # type: ignore[assignment]
     t0_utc: datetime | None = None
     source: str = ""
+    accuracy_m: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         n = np.asarray(self.t_s).shape[0]
-        for name in ("t_s", "lat_deg", "lon_deg", "height_m", "hdop", "sats"):
+        for name in ("t_s", "lat_deg", "lon_deg", "height_m", "hdop", "sats", "accuracy_m"):
             v = getattr(self, name)
             v = np.full(n, np.nan) if v is None else np.asarray(v, dtype=np.float64)
             if v.shape != (n,):
@@ -102,5 +105,5 @@ class GpsTrack:
         """A new track with only the fixes where mask is true (times keep their origin)."""
         return GpsTrack(
             self.t_s[mask], self.lat_deg[mask], self.lon_deg[mask], self.height_m[mask],
-            self.hdop[mask], self.sats[mask], self.t0_utc, self.source,
+            self.hdop[mask], self.sats[mask], self.t0_utc, self.source, self.accuracy_m[mask],
         )

@@ -1,40 +1,62 @@
-"""Reader for KITTI raw `*_sync` drives (rectified grayscale cameras 00 and 01).
+"""Reader for KITTI raw drives, both forms: `*_sync` (rectified) and `*_extract` (as recorded).
 
-Layout (KITTI raw devkit): `<date>/<date>_drive_XXXX_sync/` holds
-`image_00/data/*.png` (left), `image_01/data/*.png` (right), each with a
-`timestamps.txt` of date-time lines (`2011-09-26 13:02:25.964389445`), and
-optionally `oxts/data/*.txt` + `oxts/timestamps.txt` (GPS/IMU, 10 Hz, 30 fields: first
-fields lat lon alt in degrees/metres, field 27 the number of satellites).
-`calib_cam_to_cam.txt` lives in the date folder (the drive's parent) and gives
-the rectified projections `P_rect_00` / `P_rect_01`; it is also looked for in
-the drive folder itself. Times are seconds from the first image, computed in
-integer nanoseconds so the 9-digit stamps keep their precision.
+Layout (KITTI raw devkit): `<date>/<date>_drive_XXXX_{sync,extract}/` holds
+`image_00/data/*.png` (left grey), `image_01/data/*.png` (right grey), each with
+a `timestamps.txt` of date-time lines, and optionally `oxts/` (GPS/INS, see
+geovo.io.gps.oxts). `calib_cam_to_cam.txt`, `calib_imu_to_velo.txt` and
+`calib_velo_to_cam.txt` live in the date folder (also looked for in the drive).
+
+The form is told by the first left image's size, not by the folder name: the
+rectified size `S_rect_00` means sync (images used as they are, paired by file
+name), the raw size `S_00` means extract: each camera is rectified on the fly
+with OpenCV from `K_0x, D_0x, R_rect_0x, P_rect_0x` to `S_rect_0x` (maps
+computed once), and left/right are paired by their own timestamps within half
+a frame period; unpaired frames are dropped with one warning listing them.
+Any other size is an error naming the file (calibration and images disagree).
+A calibration without S_* fields cannot be checked and is read as sync.
+
+Frame times are the left stamps, seconds from the first used left frame, in
+integer nanoseconds first so the 9-digit stamps keep their precision. With
+OXTS and the two rigid calibrations the drive has ground truth: the pose of
+rectified camera 0 at every frame time (METHOD §8).
 """
 
 from __future__ import annotations
 
 import os
-import re
-from datetime import UTC, datetime
+import warnings
+from datetime import datetime
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from geovo.errors import DataError
 from geovo.io.datasets.base import (
     StereoSequence,
-    check_size,
     list_images,
     match_right_images,
     read_gray,
-    read_gray_pair,
-    read_number_rows,
 )
 from geovo.io.datasets.kitti_odometry import camera_from_projections, projection, read_kitti_calib
-from geovo.types import GpsTrack
+from geovo.io.datasets.pairing import pair_by_time
+from geovo.io.gps.oxts import (
+    cam0_ground_truth,
+    ns_to_datetime,
+    oxts_dir,
+    read_oxts,
+    read_oxts_log,
+    read_stamps_ns,
+    rigid,
+)
+from geovo.types import Trajectory
 
-_STAMP_RE = re.compile(r"(\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?")
-OXTS_SATS_COLUMN = 26  # 0-based (devkit: ..., pos_accuracy, vel_accuracy, navstat, numsats)
+__all__ = ["KittiRawSequence", "UnpairedFramesWarning", "cam0_from_imu", "is_kitti_raw",
+           "kitti_raw_ground_truth", "read_datetime_stamps", "read_oxts"]
+
+
+class UnpairedFramesWarning(UserWarning):
+    """Left or right frames without a partner within half a frame period were dropped."""
 
 
 def is_kitti_raw(path: Path) -> bool:
@@ -43,68 +65,60 @@ def is_kitti_raw(path: Path) -> bool:
 
 def read_datetime_stamps(path: Path) -> tuple[np.ndarray, datetime]:
     """Integer nanoseconds since the first stamp, and the first stamp as UTC datetime."""
-    if not path.is_file():
-        raise DataError(f"{path}: timestamps file not found")
-    ns: list[int] = []
-    first: datetime | None = None
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
-            s = line.strip()
-            if not s:
-                continue
-            m = _STAMP_RE.fullmatch(s)
-            if m is None:
-                raise DataError(
-                    f"{path}:{lineno}: expected 'YYYY-MM-DD HH:MM:SS.fffffffff', found {s!r}"
-                )
-            dt = datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S").replace(tzinfo=UTC)
-            frac = (m.group(2) or "").ljust(9, "0")
-            ns.append(int(dt.timestamp()) * 1_000_000_000 + int(frac or 0))
-            if first is None:
-                first = dt.replace(microsecond=int(frac[:6] or 0))
-    if not ns or first is None:
-        raise DataError(f"{path}: no timestamps")
-    arr = np.asarray(ns, dtype=np.int64)
-    return arr - arr[0], first
+    ns = read_stamps_ns(path)
+    return ns - ns[0], ns_to_datetime(ns[0])
 
 
-def _find_calib(drive: Path) -> Path:
-    for cand in (drive / "calib_cam_to_cam.txt", drive.parent / "calib_cam_to_cam.txt"):
+def _find(drive: Path, name: str, required: bool = True) -> Path | None:
+    for cand in (drive / name, drive.parent / name):
         if cand.is_file():
             return cand
-    raise DataError(
-        f"{drive}: calib_cam_to_cam.txt not found (looked in the drive folder and its parent)"
-    )
+    if required:
+        raise DataError(f"{drive}: {name} not found (looked in the drive folder and its parent)")
+    return None
 
 
-def read_oxts(oxts_dir: Path) -> GpsTrack:
-    """oxts/data/*.txt + oxts/timestamps.txt -> GpsTrack (time from the first fix)."""
-    files = sorted((oxts_dir / "data").glob("*.txt"))
-    if not files:
-        raise DataError(f"{oxts_dir / 'data'}: no oxts files found")
-    t_ns, t0 = read_datetime_stamps(oxts_dir / "timestamps.txt")
-    if t_ns.shape[0] != len(files):
-        raise DataError(
-            f"{oxts_dir / 'timestamps.txt'}: expected {len(files)} timestamps (one per oxts "
-            f"file), found {t_ns.shape[0]}"
-        )
-    rows = np.empty((len(files), 4))
-    for k, f in enumerate(files):
-        v = read_number_rows(f, what="oxts file")[0]
-        if v.size <= OXTS_SATS_COLUMN:
-            raise DataError(f"{f}: expected 30 oxts fields, found {v.size}")
-        rows[k] = v[0], v[1], v[2], v[OXTS_SATS_COLUMN]
-    t_s = t_ns.astype(np.float64) * 1e-9
-    if np.any(np.diff(t_s) <= 0):
-        k = int(np.argmax(np.diff(t_s) <= 0)) + 1
-        raise DataError(f"{oxts_dir / 'timestamps.txt'}: line {k + 1} does not increase")
-    return GpsTrack(
-        t_s, rows[:, 0], rows[:, 1], rows[:, 2], None, rows[:, 3], t0, str(oxts_dir)
-    )
+def _field(calib: dict[str, np.ndarray], key: str, size: int, path: Path) -> np.ndarray:
+    if key not in calib:
+        raise DataError(f"{path}: missing field {key!r} (needed to rectify an extract drive)")
+    v = calib[key]
+    if v.size != size:
+        raise DataError(f"{path}: field {key!r} must hold {size} numbers, found {v.size}")
+    return v
+
+
+def _size(calib: dict[str, np.ndarray], key: str) -> tuple[int, int] | None:
+    v = calib.get(key)
+    return (int(round(v[0])), int(round(v[1]))) if v is not None and v.size == 2 else None
+
+
+def _rigid_file(path: Path) -> np.ndarray:
+    calib = read_kitti_calib(path)
+    return rigid(_field(calib, "R", 9, path), _field(calib, "T", 3, path))
+
+
+def cam0_from_imu(drive: str | os.PathLike) -> np.ndarray:
+    """T_cam0_imu = R_rect_00 T_velo_cam T_imu_velo (4x4: IMU coordinates -> rectified cam 0)."""
+    d = Path(drive)
+    cam_path = _find(d, "calib_cam_to_cam.txt")
+    assert cam_path is not None
+    r_rect = rigid(_field(read_kitti_calib(cam_path), "R_rect_00", 9, cam_path), np.zeros(3))
+    velo_cam = _rigid_file(_find(d, "calib_velo_to_cam.txt"))  # type: ignore[arg-type]
+    imu_velo = _rigid_file(_find(d, "calib_imu_to_velo.txt"))  # type: ignore[arg-type]
+    return r_rect @ velo_cam @ imu_velo
+
+
+def kitti_raw_ground_truth(drive: str | os.PathLike,
+                           frame_t_ns: np.ndarray | None = None) -> np.ndarray:
+    """(N, 4, 4) rectified camera-0 poses at the frame times (default: image_00 stamps)."""
+    d = Path(drive)
+    if frame_t_ns is None:
+        frame_t_ns = read_stamps_ns(d / "image_00" / "timestamps.txt")
+    return cam0_ground_truth(read_oxts_log(d), cam0_from_imu(d), frame_t_ns)
 
 
 class KittiRawSequence(StereoSequence):
-    """A KITTI raw synced+rectified drive (grayscale cameras 00 = left, 01 = right)."""
+    """A KITTI raw drive, sync or extract form (grey cameras 00 = left, 01 = right)."""
 
     def __init__(self, path: str | os.PathLike) -> None:
         drive = Path(path)
@@ -113,34 +127,102 @@ class KittiRawSequence(StereoSequence):
                 f"{drive}: not a KITTI raw drive (expected image_00/data/, image_01/data/)"
             )
         self.root = drive
-        self.left_paths = list_images(drive / "image_00" / "data")
-        if not self.left_paths:
-            raise DataError(f"{drive / 'image_00' / 'data'}: no images found")
-        self.right_paths = match_right_images(self.left_paths, drive / "image_01" / "data")
-        n = len(self.left_paths)
-
-        calib_path = _find_calib(drive)
+        left_dir, right_dir = drive / "image_00" / "data", drive / "image_01" / "data"
+        left_paths = list_images(left_dir)
+        if not left_paths:
+            raise DataError(f"{left_dir}: no images found")
+        calib_path = _find(drive, "calib_cam_to_cam.txt")
+        assert calib_path is not None
         calib = read_kitti_calib(calib_path)
         p0 = projection(calib, "P_rect_00", calib_path)
         p1 = projection(calib, "P_rect_01", calib_path)
-        first = read_gray(self.left_paths[0])
-        camera = camera_from_projections(p0, p1, first.shape[1], first.shape[0], calib_path)
+        first = read_gray(left_paths[0])
+        size = (first.shape[1], first.shape[0])
+        self.form = self._form(size, calib, calib_path, left_paths[0])
+        out_size = _size(calib, "S_rect_00") or size
+        camera = camera_from_projections(p0, p1, out_size[0], out_size[1], calib_path)
 
-        stamps_path = drive / "image_00" / "timestamps.txt"
-        t_ns, self.t0_utc = read_datetime_stamps(stamps_path)
-        if t_ns.shape[0] != n:
-            raise DataError(
-                f"{stamps_path}: expected {n} timestamps (one per image), found {t_ns.shape[0]}"
-            )
-        timestamps_s = t_ns.astype(np.float64) * 1e-9
-        if np.any(np.diff(timestamps_s) < 0):
-            k = int(np.argmax(np.diff(timestamps_s) < 0)) + 1
-            raise DataError(f"{stamps_path}: line {k + 1} goes back in time")
+        left_ns = self._stamps(drive / "image_00" / "timestamps.txt", len(left_paths))
+        self._maps: list[tuple[np.ndarray, np.ndarray]] | None = None
+        if self.form == "sync":
+            self.left_paths = left_paths
+            self.right_paths = match_right_images(left_paths, right_dir)
+            frame_ns = left_ns
+        else:
+            right_paths = list_images(right_dir)
+            right_ns = self._stamps(drive / "image_01" / "timestamps.txt", len(right_paths))
+            pairing = pair_by_time(left_ns, right_ns)
+            if pairing.left.size == 0:
+                raise DataError(f"{drive}: no left/right frames within half a frame period of "
+                                "each other (check image_00/01 timestamps.txt)")
+            if pairing.unpaired_left.size or pairing.unpaired_right.size:
+                warnings.warn(f"{drive}: dropped unpaired "
+                              f"{pairing.describe('left (image_00)', 'right (image_01)')}",
+                              UnpairedFramesWarning, stacklevel=2)
+            self.left_paths = [left_paths[i] for i in pairing.left]
+            self.right_paths = [right_paths[i] for i in pairing.right]
+            frame_ns = left_ns[pairing.left]
+            self._maps = [self._rect_map(calib, calib_path, cam) for cam in ("00", "01")]
+            self._raw_sizes = [_size(calib, "S_00"), _size(calib, "S_01")]
+        self.frame_t_ns = frame_ns
+        self.t0_utc = ns_to_datetime(frame_ns[0])
+        timestamps_s = (frame_ns - frame_ns[0]).astype(np.float64) * 1e-9
 
-        gps = read_oxts(drive / "oxts") if (drive / "oxts" / "data").is_dir() else None
-        super().__init__(f"kitti-raw/{drive.name}", camera, timestamps_s, None, gps)
+        gps = gt = None
+        self.ground_truth_error = ""
+        if oxts_dir(drive / "oxts") is not None:
+            gps = read_oxts(drive / "oxts")
+            try:
+                gt = Trajectory(kitti_raw_ground_truth(drive, frame_ns), timestamps_s)
+            except DataError as err:  # GPS stays usable; --evaluate reports why
+                self.ground_truth_error = str(err)
+        super().__init__(f"kitti-raw/{drive.name}", camera, timestamps_s, gt, gps)
+
+    @staticmethod
+    def _form(size: tuple[int, int], calib: dict, calib_path: Path, image: Path) -> str:
+        s_rect, s_raw = _size(calib, "S_rect_00"), _size(calib, "S_00")
+        if s_rect is None and s_raw is None:
+            return "sync"
+        if size == s_rect:
+            return "sync"
+        if size == s_raw:
+            return "extract"
+        fits = " or ".join(f"{k} {v[0]}x{v[1]}" for k, v in (("S_rect_00 (sync)", s_rect),
+                                                           ("S_00 (extract)", s_raw)) if v)
+        raise DataError(f"{image}: image is {size[0]}x{size[1]}, but {calib_path.name} expects "
+                        f"{fits}; images and calibration disagree (resized images?)")
+
+    @staticmethod
+    def _stamps(path: Path, n: int) -> np.ndarray:
+        ns = read_stamps_ns(path)
+        if ns.shape[0] != n:
+            raise DataError(f"{path}: expected {n} timestamps (one per image), found {ns.shape[0]}")
+        back = np.nonzero(np.diff(ns) < 0)[0]
+        if back.size:
+            raise DataError(f"{path}: line {int(back[0]) + 2} goes back in time")
+        return ns
+
+    @staticmethod
+    def _rect_map(calib: dict, path: Path, cam: str) -> tuple[np.ndarray, np.ndarray]:
+        k = _field(calib, f"K_{cam}", 9, path).reshape(3, 3)
+        d = _field(calib, f"D_{cam}", 5, path)
+        r = _field(calib, f"R_rect_{cam}", 9, path).reshape(3, 3)
+        p = projection(calib, f"P_rect_{cam}", path)
+        size = _size(calib, f"S_rect_{cam}")
+        if size is None:
+            raise DataError(f"{path}: missing field 'S_rect_{cam}' (rectified image size)")
+        return cv2.initUndistortRectifyMap(k, d, r, p[:3, :3], size, cv2.CV_16SC2)
 
     def _load_pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        left, right = read_gray_pair(self.left_paths[i], self.right_paths[i])
-        check_size(left, self.left_paths[i], self.camera)
-        return left, right
+        out = []
+        for k, p in enumerate((self.left_paths[i], self.right_paths[i])):
+            img = read_gray(p)
+            want = (self.camera.width_px, self.camera.height_px) if self._maps is None \
+                else self._raw_sizes[k]
+            if want is not None and (img.shape[1], img.shape[0]) != want:
+                raise DataError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, expected "
+                                f"{want[0]}x{want[1]} like the rest of the drive")
+            if self._maps is not None:
+                img = cv2.remap(img, self._maps[k][0], self._maps[k][1], cv2.INTER_LINEAR)
+            out.append(img)
+        return out[0], out[1]

@@ -1,4 +1,5 @@
-"""GPS logs -> GpsTrack: GPX 1.0/1.1, NMEA 0183 (GGA + RMC) and a plain CSV `t,lat,lon,h`.
+"""GPS logs -> GpsTrack: GPX 1.0/1.1, NMEA 0183 (GGA + RMC), a plain CSV `t,lat,lon,h`,
+KITTI OXTS folders and ROS bags (NavSatFix or nmea_msgs/Sentence topics).
 
 Every reader returns times as seconds after the first fix (`t_s`), the UTC time
 of that fix when the format has absolute time (`t0_utc`), WGS84 lat/lon in
@@ -37,14 +38,24 @@ __all__ = [
     "write_gpx",
 ]
 
-GpsFormat = Literal["gpx", "nmea", "csv"]
-GPS_FORMATS: tuple[str, ...] = ("gpx", "nmea", "csv")
+GpsFormat = Literal["gpx", "nmea", "csv", "oxts", "bag"]
+GPS_FORMATS: tuple[str, ...] = ("gpx", "nmea", "csv", "oxts", "bag")
 _EXTENSIONS = {".gpx": "gpx", ".nmea": "nmea", ".nma": "nmea", ".csv": "csv"}
 
 
 def detect_gps_format(path: str | os.PathLike) -> GpsFormat:
-    """Format from the file extension, else from the first non-blank character."""
+    """Format from the folder layout (OXTS, ROS 2 bag), the extension, else the content."""
+    from geovo.io.bag import is_bag
+    from geovo.io.gps.oxts import oxts_dir
+
     p = Path(path)
+    if p.is_dir() and oxts_dir(p) is not None:
+        return "oxts"
+    if is_bag(p):
+        return "bag"
+    if p.is_dir():
+        raise DataError(f"{p}: a folder, but neither an OXTS folder (data/*.txt + "
+                        "timestamps.txt, or DRIVE/oxts) nor a ROS 2 bag (metadata.yaml)")
     ext = _EXTENSIONS.get(p.suffix.lower())
     if ext is not None:
         return ext  # type: ignore[return-value]
@@ -62,12 +73,26 @@ def detect_gps_format(path: str | os.PathLike) -> GpsFormat:
     return "csv"
 
 
-def read_gps(path: str | os.PathLike, fmt: GpsFormat | None = None) -> GpsTrack:
-    """Read a GPS log as GpsTrack; `fmt=None` detects gpx/nmea/csv (extension, then content)."""
+def read_gps(path: str | os.PathLike, fmt: GpsFormat | None = None,
+             topic: str | None = None) -> GpsTrack:
+    """Read a GPS log as GpsTrack; `fmt=None` detects the format (layout, extension, content).
+
+    `topic` picks the bag topic (NavSatFix or nmea_msgs/Sentence); None finds the only one.
+    """
     if fmt is not None and fmt not in GPS_FORMATS:
         raise ConfigError(f"GPS format must be one of {', '.join(GPS_FORMATS)} or None "
                           f"(detect), got {fmt!r}")
     fmt = fmt or detect_gps_format(path)
+    if topic is not None and fmt != "bag":
+        raise ConfigError(f"{path}: a GPS topic ({topic!r}) only applies to ROS bags")
+    if fmt == "oxts":
+        from geovo.io.gps.oxts import read_oxts
+
+        return read_oxts(path)
+    if fmt == "bag":
+        from geovo.io.gps.bag import read_bag_gps
+
+        return read_bag_gps(path, topic)
     if fmt == "gpx":
         return read_gpx(path)
     if fmt == "nmea":
