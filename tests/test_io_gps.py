@@ -264,7 +264,7 @@ def test_csv_header_any_order_with_quality(tmp_path):
     ("0,45,15,1\n1,45,abc,1\n", r"line 2, field 3 \(lon\).*'abc'"),
     ("t,lat,lon,h\n0,45,15,1\n2,45,15,1\n1,45,15,1\n",
      r"decreasing GPS time: fix 2 \(line 4\) at t=1 s after fix 1 \(line 3\) at t=2 s"),
-    ("time,lat,lon\n0,45,15\n", "line 1: header .* lacks column.*h"),
+    ("time,lat,h\n0,45,15\n", "line 1: header .* lacks column.*lon"),
     ("# nothing\n", "no GPS fixes found"),
 ])
 def test_csv_errors(tmp_path, text, msg):

@@ -3,6 +3,14 @@
 It ties the pure maths modules together on in-memory data and returns one
 `EvaluationResult`; reading input files is `load_inputs`, writing outputs is
 `geovo.report.evaluation_output`. Nothing here prints.
+
+GPS without heights (GPX without <ele>, RMC-only NMEA, CSV without h) is ordinary:
+if any fix lacks a height the whole log is evaluated in the horizontal plane
+(`gps_dims` 2): GPS z is 0, the alignment maps VO onto that plane, and Δs, Δφ,
+position errors and drift use east/north only. The offset search compares the VO
+path (3-D) with the horizontal GPS path; a road grade g lengthens the VO path by
+~g²/2 (0.1 % at 5 %), a scale the offset is insensitive to.
+Errors from the maths layer are re-raised naming the pose file and the GPS log.
 """
 
 from __future__ import annotations
@@ -17,12 +25,16 @@ from geovo import align as align_mod
 from geovo import metrics as metrics_mod
 from geovo import sync as sync_mod
 from geovo.config import EvaluateConfig
-from geovo.errors import AlignmentError, DataError
-from geovo.geo import track_to_local_m
+from geovo.errors import AlignmentError, DataError, SyncError
+from geovo.geo import to_local_m, track_to_local_m
 from geovo.io.gps import GpsDataWarning, read_gps
 from geovo.io.poses import read_poses
 from geovo.io.timestamps import read_frame_times
 from geovo.types import GpsTrack, Trajectory
+
+# A GPS whose fixes all lie within this horizontal radius of their median never moved
+# (a parked receiver wanders a few metres); there is no path to score VO against.
+MIN_GPS_EXTENT_M = 10.0
 
 
 @dataclass(frozen=True)
@@ -36,12 +48,13 @@ class EvaluationResult:
     gps_local_m: np.ndarray  # (M, 3) every fix in the local frame
     overlap: np.ndarray  # (M,) bool, fixes inside the shifted VO time span
     vo_times_s: np.ndarray  # (N,) camera time of every pose
-    vo_aligned_m: np.ndarray  # (N, 3) every VO position in the GPS frame
+    vo_aligned_m: np.ndarray  # (N, 3) every VO position in the GPS frame (z NaN in 2-D)
     vo_at_gps_aligned_m: np.ndarray  # (K, 3) aligned VO at the overlapping GPS times
     intervals: metrics_mod.IntervalMetrics
     position_errors_m: np.ndarray  # (K,) |aligned VO - GPS| at the overlapping fixes
     metrics: dict
     warnings: list[str] = field(default_factory=list)
+    gps_dims: int = 3  # 2: no (complete) GPS heights, evaluated in the horizontal plane
 
     @property
     def gps_times_overlap_s(self) -> np.ndarray:
@@ -68,6 +81,12 @@ def load_inputs(
     """Read poses (timed by the frame-time file or their own TUM stamps) and the GPS log."""
     warnings: list[str] = []
     traj = read_poses(poses_path, cfg.poses_format)
+    if frame_times_path is not None and traj.timestamps_s is not None:
+        raise DataError(
+            f"{poses_path}: TUM poses carry their own timestamps and --frame-times "
+            f"{frame_times_path} was also given; two clocks for one trajectory: drop "
+            "--frame-times to use the TUM stamps, or give KITTI poses with --frame-times"
+        )
     if frame_times_path is not None:
         frame_times = read_frame_times(frame_times_path)
         t = pose_times(len(traj), frame_times, cfg.frame_step, str(poses_path))
@@ -90,46 +109,114 @@ def load_inputs(
     return traj, gps, warnings
 
 
-def _check_trajectory(traj: Trajectory) -> None:
+def _check_trajectory(traj: Trajectory, name: str) -> None:
     if traj.timestamps_s is None:
-        raise DataError("trajectory has no timestamps")
+        raise DataError(f"{name}: the trajectory has no timestamps")
     if len(traj) < 2:
-        raise DataError(f"trajectory has {len(traj)} pose(s), expected at least 2")
+        raise DataError(f"{name}: the trajectory has {len(traj)} pose(s); at least 2 are "
+                        "needed to evaluate it")
     bad = ~np.isfinite(traj.poses).all(axis=(1, 2))
     if bad.any():
-        raise DataError(f"pose {int(np.argmax(bad))} contains NaN or inf")
+        raise DataError(f"{name}: pose {int(np.argmax(bad))} contains NaN or inf")
 
 
-def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> EvaluationResult:
-    """Synchronise, align and score a timed VO trajectory against a GPS track."""
-    _check_trajectory(traj)
+def _local_positions(gps: GpsTrack, geo: str, name: str) -> tuple[np.ndarray, int, list[str]]:
+    """(local positions, gps_dims, warnings); if any fix lacks a height, every fix is put on
+    the origin's height, so no height (known or not) reaches east/north, and z = 0."""
+    no_h = ~np.isfinite(gps.height_m)
+    if not no_h.any():
+        return track_to_local_m(gps, geo), 3, []
+    out = to_local_m(gps.lat_deg, gps.lon_deg, np.zeros(len(gps)), geo)
+    warnings = []
+    if not no_h.all():  # a mix: 2-D as a whole, never a log that jumps in height
+        warnings.append(
+            f"gps: {name}: {int(no_h.sum())} of {no_h.size} fixes have no height (first: fix "
+            f"{int(np.argmax(no_h))}); the whole log is evaluated in the horizontal plane (2-D)"
+        )
+    return out, 2, warnings
+
+
+def _check_moves(gps_p: np.ndarray, name: str, where: str) -> None:
+    """Refuse a GPS that never moves horizontally: there is no path to compare with."""
+    xy = gps_p[:, :2]
+    radius_m = float(np.max(np.linalg.norm(xy - np.median(xy, axis=0), axis=1)))
+    if radius_m < MIN_GPS_EXTENT_M:
+        raise DataError(
+            f"{name}: the GPS never moves horizontally{where}: all {xy.shape[0]} fixes lie "
+            f"within {radius_m:.2f} m of their median position (need {MIN_GPS_EXTENT_M:g} m); "
+            "a parked receiver gives no path to score the VO against"
+        )
+
+
+def _line_like(p: np.ndarray) -> bool:
+    """Points on one straight line (rank <= 1 after centring, to float precision)."""
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return bool(s.size < 2 or s[1] <= 1e-9 * max(float(s[0]), 1e-300))
+
+
+def _alignment_context(err: AlignmentError, vo_m: np.ndarray, gps_m: np.ndarray) -> str:
+    """What about the matched data made the alignment fail (for the error message)."""
+    if "degenerate" not in str(err):
+        return ""
+    parts = [who for who, p in (("GPS fixes", gps_m), ("VO positions", vo_m)) if _line_like(p)]
+    if not parts:
+        return ""
+    return (f" (the matched {' and the matched '.join(parts)} lie on one straight line; use "
+            "--align first-n or yaw, or a drive with turns)")
+
+
+def evaluate(
+    traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig, poses_name: str = "trajectory"
+) -> EvaluationResult:
+    """Synchronise, align and score a timed VO trajectory against a GPS track.
+
+    `poses_name` (usually the pose file) and `gps.source` name the inputs in errors.
+    """
+    gps_name = gps.source or "GPS log"
+    _check_trajectory(traj, poses_name)
     t_vo = traj.timestamps_s
     p_vo = traj.positions_m
-    gps_p = track_to_local_m(gps, cfg.geo)
+    gps_p, gps_dims, dim_warnings = _local_positions(gps, cfg.geo, gps_name)
+    _check_moves(gps_p, gps_name, "")
 
-    sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+    try:
+        sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+    except SyncError as err:
+        raise SyncError(f"{poses_name} vs {gps_name}: {err}") from None
     tau = sync.offset_s
 
     t_cam_at_gps = gps.t_s - tau
     overlap = (t_cam_at_gps >= t_vo[0]) & (t_cam_at_gps <= t_vo[-1])
     k = int(overlap.sum())
     n_needed = cfg.align.start_interval + cfg.align.n_intervals + 1
+    at = f"{poses_name} vs {gps_name}: only {k} GPS fixes fall inside the VO time span at " \
+         f"offset {tau:.3f} s"
     if cfg.align.method == "first-n" and k < n_needed:
         raise AlignmentError(
-            f"only {k} GPS fixes fall inside the VO time span at offset {tau:.3f} s; "
-            f"first-n alignment needs at least {n_needed} (start {cfg.align.start_interval} + "
-            f"N={cfg.align.n_intervals} + 1)"
+            f"{at}; first-n alignment needs at least {n_needed} (start "
+            f"{cfg.align.start_interval} + N={cfg.align.n_intervals} + 1): lower --align-n or "
+            "--align-start"
         )
     if k < 3:
-        raise AlignmentError(
-            f"only {k} GPS fixes fall inside the VO time span at offset {tau:.3f} s; need >= 3"
-        )
+        raise AlignmentError(f"{at}; at least 3 are needed to align")
     vo_at_gps, _ = sync_mod.interpolate_positions(t_cam_at_gps[overlap], t_vo, p_vo)
     gps_ov = gps_p[overlap]
+    _check_moves(gps_ov, gps_name, f" while the VO runs (offset {tau:.3f} s)")
 
-    alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align)
+    try:
+        alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align)
+    except AlignmentError as err:
+        raise AlignmentError(
+            f"{poses_name} vs {gps_name}, {k} GPS fixes inside the VO span at offset "
+            f"{tau:.3f} s: {err}{_alignment_context(err, vo_at_gps, gps_ov)}"
+        ) from None
     vo_at_gps_aligned = alignment.apply(vo_at_gps)
     vo_aligned = alignment.apply(p_vo)
+    if gps_dims == 2:  # score east/north only; the VO height is not evaluated
+        vo_at_gps_aligned[:, 2] = 0.0
+        vo_aligned[:, 2] = np.nan
+        gps_p = gps_p.copy()
+        gps_p[:, 2] = np.nan
 
     intervals = metrics_mod.interval_metrics(
         gps_ov, vo_at_gps_aligned, cfg.metrics.low_speed_threshold_m
@@ -137,10 +224,11 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
     errors = metrics_mod.absolute_position_errors_m(gps_ov, vo_at_gps_aligned)
     drift = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
 
-    warnings = list(sync.warnings) + list(alignment.warnings)
+    warnings = dim_warnings + list(sync.warnings) + list(alignment.warnings)
     summary = intervals.summary()
     metrics = {
         "offset_s": float(tau),
+        "gps_dims": gps_dims,
         "sync_cost": float(sync.cost_m2),
         "sync_range_s": [float(x) for x in sync.range_s],
         "sync_step_s": float(sync.step_s),
@@ -177,6 +265,7 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
         position_errors_m=errors,
         metrics=metrics,
         warnings=warnings,
+        gps_dims=gps_dims,
     )
 
 

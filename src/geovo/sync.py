@@ -69,6 +69,9 @@ _DIRECT_MAX_EVALS = 200_000
 _CHUNK_POINTS = 4_000_000
 # Gaps longer than this multiple of the median GPS interval are reported.
 _GAP_FACTOR = 1.5
+# Most grid offsets (and VO samples per phase) one scan may use: ~100 B each at the peak,
+# so ~1 GB; the default range of 10^6 poses vs 10^5 fixes needs ~3 * 10^6.
+_MAX_GRID_OFFSETS = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -178,8 +181,8 @@ def _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m):
         if bad.size:
             i = int(bad[0])
             raise SyncError(
-                f"{name} times must be strictly increasing; index {i + 1} has {t[i + 1]!r} "
-                f"after {t[i]!r}"
+                f"{name} times must be strictly increasing; index {i + 1} has {float(t[i + 1])!r} "
+                f"after {float(t[i])!r}"
             )
     for name, p in (("VO", vo_p), ("GPS", g_p)):
         if not np.all(np.isfinite(p)):
@@ -494,25 +497,102 @@ def scan_curve(
     min_intervals: int = 1,
     force: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """J on the grid k*h covering range_s: (offsets_s, cost_m2, n_intervals, h).
+    """J on the grid k*h over range_s: (offsets_s, cost_m2, n_intervals, h).
 
     h is step_s rounded down to divide the median GPS interval. Cost is NaN where
-    fewer than min_intervals intervals overlap.
+    fewer than min_intervals intervals overlap; offsets where no interval can overlap
+    are left out (see `_scan_segments`). Times are taken relative to the first VO and
+    GPS time, so the grid is exact at any clock magnitude.
     """
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
-    return _scan(range_s, step_s, vo_t, vo_c, g_t, step_lengths_m(g_p), min_intervals, force)
+    shift = float(g_t[0] - vo_t[0])
+    rng = (range_s[0] - shift, range_s[1] - shift)
+    off, cost, cnt, h = _scan(rng, step_s, vo_t - vo_t[0], vo_c, g_t - g_t[0],
+                              step_lengths_m(g_p), min_intervals, force)
+    return off + shift, cost, cnt, h
+
+
+def _scan_segments(range_s, h, vo_t, g_t) -> list[tuple[int, int, int, int]]:
+    """(k_lo, n_k, j0, j1) per block of grid offsets where some GPS interval can overlap.
+
+    Interval j fits inside the shifted VO span for tau in [g_{j+1} - t_N, g_j - t_0]; the
+    union of those ranges (clipped to range_s) is all the scan needs, so its size follows
+    the data (at most fixes x VO span), never the requested range or a gap in the log.
+    Ranges closer than the VO span are merged into one block; j0..j1 are the only
+    intervals that can overlap inside a block, so each block's FFTs span only its fixes.
+    """
+    t_lo, t_hi = vo_t[0] - _TIME_TOL_S, vo_t[-1] + _TIME_TOL_S
+    lo = g_t[1:] - t_hi  # both increase with j
+    hi = g_t[:-1] - t_lo
+    fits = np.flatnonzero(lo <= hi)
+    if fits.size == 0:
+        return []
+    join_s = max(vo_t[-1] - vo_t[0], 4.0 * h)
+    breaks = np.flatnonzero(lo[fits[1:]] > hi[fits[:-1]] + join_s)
+    firsts = np.concatenate([[0], breaks + 1])
+    lasts = np.concatenate([breaks, [fits.size - 1]])
+    out = []
+    for f, la in zip(fits[firsts], fits[lasts], strict=True):
+        # two grid steps of margin show where the overlap ends
+        a = max(float(lo[f]) - 2.0 * h, range_s[0])
+        b = min(float(hi[la]) + 2.0 * h, range_s[1])
+        if a > b:
+            continue
+        j0 = int(np.searchsorted(hi, a - h, side="left"))
+        j1 = int(np.searchsorted(lo, b + h, side="right")) - 1
+        if j1 < j0:
+            continue
+        k_lo, k_hi = int(np.floor(a / h)), int(np.ceil(b / h))
+        out.append((k_lo, k_hi - k_lo + 1, j0, j1))
+    return out
+
+
+def _check_scan_size(n_offsets: int, h: float, vo_t: np.ndarray) -> None:
+    """Refuse scans whose memory would not follow the data (one line saying why)."""
+    n_samples = (vo_t[-1] - vo_t[0]) / h
+    if n_samples > _MAX_GRID_OFFSETS:
+        dt = np.diff(vo_t)
+        i = int(np.argmax(dt))
+        raise SyncError(
+            f"VO times span {vo_t[-1] - vo_t[0]:.6g} s, {n_samples:,.0f} scan steps of "
+            f"{h * 1000:.3g} ms (at most {_MAX_GRID_OFFSETS:,}); the largest gap is "
+            f"{dt[i]:.6g} s after pose {i}: split the trajectory at its gaps"
+        )
+    if n_offsets > _MAX_GRID_OFFSETS:
+        raise SyncError(
+            f"the offset scan would need {n_offsets:,} grid offsets at a {h * 1000:.3g} ms step "
+            f"(at most {_MAX_GRID_OFFSETS:,}): that many offsets let GPS and VO overlap; "
+            "narrow --offset-range or give --offset"
+        )
 
 
 def _scan(range_s, step_s, vo_t, vo_c, g_t, d_gps, min_intervals, force=None):
-    """scan_curve on already checked inputs (VO as (3, N) columns)."""
+    """scan_curve on already checked inputs (VO as (3, N) columns).
+
+    Only the blocks of `_scan_segments` are evaluated; between two blocks the curve gets
+    one point at the middle of the gap with NaN cost (no interval overlaps there).
+    """
     h = _grid_step(step_s, g_t)
-    k_lo = int(np.floor(range_s[0] / h))
-    k_hi = int(np.ceil(range_s[1] / h))
-    n_k = k_hi - k_lo + 1
-    sq, cnt = _fast_costs(k_lo, n_k, h, vo_t, vo_c, g_t, d_gps, force)
+    segments = _scan_segments(range_s, h, vo_t, g_t)
+    _check_scan_size(sum(s[1] for s in segments), h, vo_t)
+    offs, sqs, cnts = [], [], []
+    for i, (k_lo, n_k, j0, j1) in enumerate(segments):
+        if i:
+            prev_end = offs[-1][-1]
+            offs.append(np.array([0.5 * (prev_end + k_lo * h)]))
+            sqs.append(np.zeros(1))
+            cnts.append(np.zeros(1, dtype=np.int64))
+        sq, cnt = _fast_costs(k_lo, n_k, h, vo_t, vo_c, g_t[j0 : j1 + 2], d_gps[j0 : j1 + 1],
+                              force)
+        offs.append((k_lo + np.arange(n_k)) * h)
+        sqs.append(sq)
+        cnts.append(cnt)
+    if not segments:
+        return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64), h
+    sq, cnt = np.concatenate(sqs), np.concatenate(cnts)
     with np.errstate(invalid="ignore", divide="ignore"):
         cost = np.where(cnt >= max(1, min_intervals), sq / np.maximum(cnt, 1), np.nan)
-    return (k_lo + np.arange(n_k)) * h, cost, cnt, h
+    return np.concatenate(offs), cost, cnt, h
 
 
 def estimate_offset(
@@ -528,6 +608,12 @@ def estimate_offset(
     d_gps = step_lengths_m(g_p)
     warnings: list[str] = []
     gaps = _gaps(g_t)
+    # Work in times relative to the first VO and GPS time: at epoch magnitudes (~1.7e9 s)
+    # the phase keys, the grid and the refinement's tolerance (relative to |tau|) break.
+    # Every tau below is relative; `shift` turns it back into the caller's clocks.
+    shift = float(g_t[0] - vo_t[0])
+    spans = f"VO {vo_t[0]:.3f}..{vo_t[-1]:.3f} s, GPS {g_t[0]:.3f}..{g_t[-1]:.3f} s"
+    vo_t, g_t = vo_t - vo_t[0], g_t - g_t[0]
     if gaps:
         longest = max(gaps, key=lambda g: g[1])
         warnings.append(
@@ -537,12 +623,12 @@ def estimate_offset(
     step_target = cfg.coarse_step_s or 0.5 * float(np.median(np.diff(vo_t)))
 
     if cfg.offset_s is not None:
-        tau = float(cfg.offset_s)
+        tau = float(cfg.offset_s) - shift
         sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
         cost = sq / n if n else float("nan")
         if n < cfg.min_intervals:
             raise SyncError(
-                f"offset {tau} s leaves {n} GPS intervals inside the VO span; "
+                f"offset {tau + shift:.6f} s leaves {n} GPS intervals inside the VO span; "
                 f"at least {cfg.min_intervals} are needed"
             )
         rng = (tau - 5.0, tau + 5.0)
@@ -550,13 +636,14 @@ def estimate_offset(
         frac = _overlap_fraction(tau, vo_t, g_t)
         if frac < cfg.min_overlap_fraction:
             warnings.append(
-                f"sync: too little overlap: at offset {tau:.3f} s only {frac:.0%} of the VO "
-                f"span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
+                f"sync: too little overlap: at offset {tau + shift:.3f} s only {frac:.0%} of the "
+                f"VO span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
             )
-        return SyncResult(tau, cost, n, off, curve, rng, h, warnings, gaps)
+        return SyncResult(tau + shift, cost, n, off + shift, curve,
+                          (rng[0] + shift, rng[1] + shift), h, warnings, gaps)
 
     if cfg.offset_range_s is not None:
-        rng = (float(cfg.offset_range_s[0]), float(cfg.offset_range_s[1]))
+        rng = (float(cfg.offset_range_s[0]) - shift, float(cfg.offset_range_s[1]) - shift)
     else:
         rng, w = _default_range(vo_t, g_t, cfg.min_overlap_fraction)
         warnings += w
@@ -564,9 +651,8 @@ def estimate_offset(
     finite = np.flatnonzero(np.isfinite(curve))
     if finite.size == 0:
         raise SyncError(
-            f"no offset in [{rng[0]:.3f}, {rng[1]:.3f}] s puts at least {cfg.min_intervals} "
-            f"GPS intervals inside the VO time span (VO {vo_t[0]:.3f}..{vo_t[-1]:.3f} s, "
-            f"GPS {g_t[0]:.3f}..{g_t[-1]:.3f} s)"
+            f"no offset in [{rng[0] + shift:.3f}, {rng[1] + shift:.3f}] s puts at least "
+            f"{cfg.min_intervals} GPS intervals inside the VO time span ({spans})"
         )
     best = int(finite[np.argmin(curve[finite])])
 
@@ -597,23 +683,24 @@ def estimate_offset(
 
     if best in (int(finite[0]), int(finite[-1])):
         warnings.append(
-            f"sync: the minimum of J at offset {tau:.3f} s is on the edge of the search range "
-            f"[{off[finite[0]]:.3f}, {off[finite[-1]]:.3f}] s; the true offset may lie "
-            "outside it: widen the offset range"
+            f"sync: the minimum of J at offset {tau + shift:.3f} s is on the edge of the search "
+            f"range [{off[finite[0]] + shift:.3f}, {off[finite[-1]] + shift:.3f}] s; the true "
+            "offset may lie outside it: widen the offset range"
         )
     merge_n = int(np.ceil(float(np.median(np.diff(g_t))) / h))
     others = _other_minima(curve, best, cfg.ambiguity_ratio, merge_n)
     if others:
         o = min(others, key=lambda i: curve[i])
         warnings.append(
-            f"sync: ambiguous offset: another minimum at {off[o]:.3f} s has cost "
+            f"sync: ambiguous offset: another minimum at {off[o] + shift:.3f} s has cost "
             f"{curve[o]:.4g} m^2, less than {cfg.ambiguity_ratio}x the best {cost:.4g} m^2 at "
-            f"{tau:.3f} s; check the J(tau) curve or narrow the offset range"
+            f"{tau + shift:.3f} s; check the J(tau) curve or narrow the offset range"
         )
     frac = _overlap_fraction(tau, vo_t, g_t)
     if frac < cfg.min_overlap_fraction:
         warnings.append(
-            f"sync: too little overlap: at offset {tau:.3f} s only {frac:.0%} of the VO span "
-            f"is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
+            f"sync: too little overlap: at offset {tau + shift:.3f} s only {frac:.0%} of the VO "
+            f"span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
         )
-    return SyncResult(tau, cost, n_best, off, curve, rng, h, warnings, gaps)
+    return SyncResult(tau + shift, cost, n_best, off + shift, curve,
+                      (rng[0] + shift, rng[1] + shift), h, warnings, gaps)

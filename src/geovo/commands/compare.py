@@ -28,7 +28,10 @@ from geovo.commands.evaluate import (
     RangeOpt,
     StepOpt,
     build_config,
+    check_inputs_exist,
+    check_out_dir,
     default_out_dir,
+    evaluate_to_folder,
 )
 
 COMPARE_KEYS = (
@@ -70,12 +73,36 @@ def compare_table_md(names: list[str], metrics: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# Files compare writes beside the per-input folders: no input may take their names.
+_RESERVED = {"compare.csv", "compare.md"}
+
+
+def _clean(text: str) -> str:
+    """A safe single path component: no separators, never '.' or '..' (dots are stripped)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")
+
+
 def _unique_names(paths: list[Path]) -> list[str]:
-    names, seen = [], {}
-    for p in paths:
-        base = re.sub(r"[^A-Za-z0-9_.-]+", "_", p.stem)
-        seen[base] = seen.get(base, 0) + 1
-        names.append(base if seen[base] == 1 else f"{base}_{seen[base]}")
+    """One distinct folder/column name per input, safe inside --out.
+
+    The file stem, prefixed by its parent folder's name when two inputs share a stem;
+    a counter settles what is still equal (compared case-insensitively, as macOS and
+    Windows file systems do).
+    """
+    stems = [_clean(p.stem) or "poses" for p in paths]
+    low = [s.lower() for s in stems]
+    names, taken = [], set(_RESERVED)
+    for p, stem in zip(paths, stems, strict=True):
+        base = stem
+        if low.count(stem.lower()) > 1:
+            parent = _clean(p.parent.name or Path.cwd().name)
+            base = f"{parent}_{stem}" if parent else stem
+        name, i = base, 1
+        while name.lower() in taken:
+            i += 1
+            name = f"{base}_{i}"
+        taken.add(name.lower())
+        names.append(name)
     return names
 
 
@@ -94,19 +121,25 @@ def main(
     low_speed: LowSpeedOpt = 1.0,
     out: OutOpt = None,
 ) -> None:
-    """Evaluate several VO pose files against one GPS log and tabulate them side by side."""
+    """Evaluate several VO pose files against one GPS log and tabulate them side by side.
+
+    Every input gets its own result folder and column (named after the file, with its
+    parent folder when two files share a name), always inside --out.
+    """
     from geovo.io.atomic import atomic_write_text
-    from geovo.report.evaluation_output import evaluate_files
 
     out_dir = out or default_out_dir("compare-")
+    check_out_dir(out_dir)
+    check_inputs_exist(gps=gps, frame_times=frame_times)
+    for p in poses:
+        check_inputs_exist(poses=p)
     names = _unique_names(poses)
-    err = Console(stderr=True)
-    all_metrics = []
-    for name, p in zip(names, poses, strict=True):
-        cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
-                           align_start, align, low_speed, p)
-        with err.status(f"evaluating {p}"):
-            all_metrics.append(evaluate_files(p, gps, frame_times, cfg, out_dir / name))
+    cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
+                       align_start, align, low_speed)
+    all_metrics = [
+        evaluate_to_folder(p, gps, frame_times, cfg, out_dir / name, f"evaluating {p}")
+        for name, p in zip(names, poses, strict=True)
+    ]
     atomic_write_text(out_dir / "compare.csv", compare_table_csv(names, all_metrics))
     atomic_write_text(out_dir / "compare.md", compare_table_md(names, all_metrics))
     table = Table(title="geovo compare", header_style="bold")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
@@ -12,6 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from geovo.config import AlignConfig, EvaluateConfig, MetricsConfig, SyncConfig
+from geovo.errors import ConfigError, DataError
 
 
 class PosesFormat(StrEnum):
@@ -35,6 +37,36 @@ def default_out_dir(prefix: str = "") -> Path:
     return Path("results") / (prefix + datetime.now().strftime("%Y%m%d-%H%M%S"))
 
 
+def check_out_dir(out_dir: Path) -> None:
+    """Refuse an --out that cannot become a folder, before any work is done."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"--out {out_dir}: exists and is not a folder")
+    anc = out_dir
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ConfigError(f"--out {out_dir}: {anc} is a file, so the folder cannot be created")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {out_dir}: {anc} is not writable")
+
+
+def check_inputs_exist(**paths: Path | None) -> None:
+    """Every named input file exists (checked before any work, named by its option)."""
+    for opt, p in paths.items():
+        if p is not None and not Path(p).is_file():
+            raise DataError(f"--{opt.replace('_', '-')} {p}: file not found")
+
+
+def evaluate_to_folder(poses: Path, gps: Path, frame_times: Path | None, cfg: EvaluateConfig,
+                       out_dir: Path, status: str) -> dict:
+    """Read, evaluate and write one output folder behind a status line: the block that
+    `evaluate` and `compare` share. Returns metrics.json's dict."""
+    from geovo.report.evaluation_output import evaluate_files
+
+    with Console(stderr=True).status(status):
+        return evaluate_files(poses, gps, frame_times, cfg, out_dir)
+
+
 def build_config(
     poses_format: PosesFormat | None,
     frame_step: int,
@@ -45,7 +77,6 @@ def build_config(
     align_start: int,
     align: AlignMethod,
     low_speed: float,
-    poses: Path | None = None,
 ) -> EvaluateConfig:
     fmt = poses_format.value if poses_format else None
     return EvaluateConfig(
@@ -130,14 +161,19 @@ def main(
     low_speed: LowSpeedOpt = 1.0,
     out: OutOpt = None,
 ) -> None:
-    """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
-    from geovo.report.evaluation_output import evaluate_files
+    """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5).
 
+    GPS without heights (GPX without <ele>, RMC-only NMEA, CSV without h) is evaluated in
+    the horizontal plane ("gps_dims": 2 in metrics.json). TUM poses carry their own
+    timestamps: give --frame-times only with KITTI poses.
+    """
     cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
-                       align_start, align, low_speed, poses)
+                       align_start, align, low_speed)
     out_dir = out or default_out_dir()
-    with Console(stderr=True).status("reading, synchronising, aligning, scoring, writing"):
-        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir)
+    check_out_dir(out_dir)
+    check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
+    metrics = evaluate_to_folder(poses, gps, frame_times, cfg, out_dir,
+                                 "reading, synchronising, aligning, scoring, writing")
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
     console.print(f"results in {out_dir}/ (report.html, metrics.json, intervals.csv, figures/)")

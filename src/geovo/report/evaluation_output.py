@@ -40,7 +40,8 @@ REPORT_KEYS = (
     "scale_error_median", "scale_error_iqr",
     "align_method", "align_rotation_deg", "align_scale", "align_degenerate",
     "ape_rmse_m", "ape_mean_m", "ape_max_m", "final_drift_percent",
-    "gps_distance_m", "vo_distance_m", "geo", "n_gps_fixes", "n_gps_fixes_overlap", "n_poses",
+    "gps_distance_m", "vo_distance_m", "geo", "gps_dims", "n_gps_fixes", "n_gps_fixes_overlap",
+    "n_poses",
 )
 
 
@@ -83,12 +84,21 @@ def sync_curve_csv(res: EvaluationResult) -> str:
                 zip(res.sync.curve_offset_s, res.sync.curve_cost_m2, strict=True))
 
 
+def _dims_note(res: EvaluationResult) -> str:
+    if res.gps_dims == 3:
+        return ""
+    return ("<p class='note'><b>2-D evaluation:</b> the GPS log has no (complete) heights, so "
+            "the offset, Δs, Δφ, the alignment and the position errors are computed in the "
+            "horizontal plane (east/north); the VO height is not scored.</p>")
+
+
 def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str]) -> str:
     m = res.metrics
     body = [
         "<h2>Inputs</h2>",
         html.table(inputs.items(), ("input", "file")),
         "<h2>Summary</h2>",
+        _dims_note(res),
         html.mapping_table(m, REPORT_KEYS),
         "<h2>Warnings</h2>",
         html.warnings_block(m.get("warnings", [])),
@@ -141,7 +151,7 @@ def evaluate_files(
     from geovo.evaluation import evaluate, load_inputs
 
     traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
-    res = evaluate(traj, track, cfg)
+    res = evaluate(traj, track, cfg, poses_name=str(poses_path))
     res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
     inputs = {
         "poses": str(poses_path),

@@ -50,8 +50,16 @@ def _finish(
     if bad.any():
         i = int(np.argmax(bad))
         raise DataError(
-            f"{path}: line {int(line_no[i])}: fix {i} has lat={lat[i]!r}, lon={lon[i]!r}; "
+            f"{path}: line {int(line_no[i])}: fix {i} has lat={float(lat[i])!r}, "
+            f"lon={float(lon[i])!r}; "
             "expected finite latitude within [-90, 90] and longitude within [-180, 180] deg"
+        )
+    bad_h = np.isinf(h)  # NaN is a missing height (2-D evaluation), inf is a broken one
+    if bad_h.any():
+        i = int(np.argmax(bad_h))
+        raise DataError(
+            f"{path}: line {int(line_no[i])}: fix {i} has height {float(h[i])!r}; expected a "
+            "finite height in metres, or none"
         )
     step = np.nonzero(np.diff(t_rel_s) <= 0)[0]
     if step.size:

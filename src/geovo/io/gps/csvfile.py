@@ -1,4 +1,8 @@
-"""Plain CSV GPS logs: `t,lat,lon,h` (optional header naming the columns, hdop, sats)."""
+"""Plain CSV GPS logs: `t,lat,lon[,h]` (optional header naming the columns, hdop, sats).
+
+A height may be missing (no column, an empty field or NaN): such logs are evaluated
+in the horizontal plane (geovo.evaluation).
+"""
 
 from __future__ import annotations
 
@@ -26,7 +30,9 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
 
     A header (first data line that is not all numbers) names the columns, which
     may then be in any order and may add `hdop` and `sats`; unknown columns are
-    ignored. Lines starting with `#` and blank lines are skipped.
+    ignored. Lines starting with `#` and blank lines are skipped. Without a header,
+    three columns are `t,lat,lon`. The height may be absent, empty or NaN (NaN in
+    the track).
     """
     p, data = _read(path)
     try:
@@ -45,17 +51,19 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
     names = ["t", "lat", "lon", "h"]
     ncols = 4
     first_ln, first = rows[0]
-    if not _all_numbers(first):
+    if _all_numbers(first) and len(first) == 3:
+        cols, names, ncols = {"t": 0, "lat": 1, "lon": 2}, ["t", "lat", "lon"], 3
+    elif not _all_numbers(first):
         cols, names = {}, []
         for j, name in enumerate(first):
             key = _CSV_ALIAS.get(name.lower())
             names.append(key or name)
             if key is not None and key not in cols:
                 cols[key] = j
-        missing = [k for k in ("t", "lat", "lon", "h") if k not in cols]
+        missing = [k for k in ("t", "lat", "lon") if k not in cols]
         if missing:
             raise DataError(f"{p}: line {first_ln}: header {','.join(first)!r} lacks column(s) "
-                            f"{', '.join(missing)}; expected t,lat,lon,h[,hdop,sats]")
+                            f"{', '.join(missing)}; expected t,lat,lon[,h,hdop,sats]")
         ncols = len(first)
         rows = rows[1:]
     n = len(rows)
@@ -68,7 +76,7 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
                             f"({','.join(names)}), found {len(fields)}")
         for key, j in cols.items():
             s = fields[j]
-            if s == "" and key in ("hdop", "sats"):
+            if s == "" and key in ("h", "hdop", "sats"):
                 continue
             try:
                 out[key][i] = float(s)
