@@ -4,10 +4,18 @@ Times geovo.sync.estimate_offset, geovo.align.align and geovo.metrics.interval_m
 separately and together and prints seconds and the ratio to the 5 s target of
 `geovo evaluate` (which also reads files and draws figures). Not a test: it asserts nothing
 about time. Run: .venv/bin/python benchmarks/bench_evaluate.py
+
+Issue 9 case (`year-gap`, run first in its own process so its peak RSS is its own): a
+128-fix 1 Hz log with a one-year gap after fix 63, evaluated with the default range, with
+--offset-range -1e9 1e9 and with an epoch camera clock; prints time and peak RSS against
+the 1 GB / 10 s target. Alone: .venv/bin/python benchmarks/bench_evaluate.py year-gap
 """
 
 from __future__ import annotations
 
+import resource
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -56,7 +64,53 @@ def synthetic(seed: int = 0):
     return vo_t, vo_p, gps_t, gps_p
 
 
+YEAR_S = 365 * 86400.0
+GAP_TARGET_S, GAP_TARGET_RSS_MB = 10.0, 1024.0
+
+
+def year_gap() -> None:
+    """The one-year-gap log through geovo.evaluation.evaluate (WGS84 -> ENU, sync, align)."""
+    from geovo.config import EvaluateConfig
+    from geovo.evaluation import evaluate
+    from geovo.geo import from_local_m
+    from geovo.types import GpsTrack, Trajectory
+
+    rng = np.random.default_rng(1)
+    tf = np.arange(-10.0, 200.0, 0.05)
+    speed = 10 + 3 * np.sin(tf / 9) + 2 * np.sin(tf / 3.7)
+    yaw = np.cumsum(0.04 * np.sin(tf / 6) + 0.015 * np.cos(tf / 2.3))
+    world = np.stack([np.cumsum(speed * np.cos(yaw)) * 0.05,
+                      np.cumsum(speed * np.sin(yaw)) * 0.05, np.zeros_like(tf)], axis=1)
+    g = np.arange(128.0)
+    gp = interpolate_positions(g, tf, world)[0] + rng.normal(0, 0.3, (128, 3))
+    g[64:] += YEAR_S
+    vo_t = np.arange(0.0, 50.0, 0.12)
+    level = interpolate_positions(vo_t + 70.0, tf, world)[0]
+    vo_p = np.stack([level[:, 0], -level[:, 2], level[:, 1]], axis=1) - level[0]
+    lat, lon, h = from_local_m(gp, (45.8, 15.97, 120.0), "enu")
+    track = GpsTrack(g, lat, lon, h)
+    poses = np.broadcast_to(np.eye(4), (vo_t.size, 4, 4)).copy()
+    poses[:, :3, 3] = vo_p
+    cases = (("default range", 0.0, None), ("--offset-range -1e9 1e9", 0.0, (-1e9, 1e9)),
+             ("camera clock at 1.7e9 s", 1.7e9, None))
+    t_all = time.perf_counter()
+    for name, clock_s, rng_s in cases:
+        cfg = EvaluateConfig.model_validate({"sync": {"offset_range_s": rng_s}})
+        t0 = time.perf_counter()
+        res = evaluate(Trajectory(poses, vo_t + clock_s), track, cfg)
+        sec = time.perf_counter() - t0
+        print(f"year gap, {name:>24}: {sec:6.3f} s, offset {res.metrics['offset_s'] + clock_s:.4f}"
+              f" s (true {YEAR_S + 70.0:.1f} + clock), {res.sync.curve_offset_s.size} offsets"
+              + "".join(f"\n    warning: {w}" for w in res.warnings if w.startswith("sync")))
+    total = time.perf_counter() - t_all
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+    print(f"year gap: total {total:.3f} s / {GAP_TARGET_S:.0f} s target = "
+          f"{total / GAP_TARGET_S:.3f}; peak RSS {rss_mb:.0f} MB (process, imports included) / "
+          f"{GAP_TARGET_RSS_MB:.0f} MB target = {rss_mb / GAP_TARGET_RSS_MB:.2f}")
+
+
 def main() -> None:
+    subprocess.run([sys.executable, __file__, "year-gap"], check=True)
     t0 = time.perf_counter()
     vo_t, vo_p, gps_t, gps_p = synthetic()
     print(f"synthetic data: {vo_t.size} VO poses, {gps_t.size} GPS fixes "
@@ -105,4 +159,7 @@ def full_pipeline(vo_t, vo_p, gps_t, gps_p) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["year-gap"]:
+        year_gap()
+    else:
+        main()

@@ -142,6 +142,9 @@ def print_summary(metrics: dict, console: Console, title: str) -> None:
         v = metrics.get(k)
         t.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
     console.print(t)
+    if metrics.get("gps_dims") == 2:
+        console.print("note: the GPS log has no (complete) heights; evaluated in the horizontal "
+                      "plane (2-D)")
     for w in metrics.get("warnings", []):
         console.print(f"[yellow]warning:[/yellow] {w}")
 
