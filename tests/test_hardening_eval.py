@@ -147,6 +147,8 @@ def test_unreasonable_scans_are_refused_with_the_reason(monkeypatch):
     vo_t2[200:] += YEAR_S
     with pytest.raises(SyncError, match=r"largest gap is 3\.1536e\+07 s after pose 199"):
         estimate_offset(vo_t2, vo_p, g, gp)
+    with pytest.raises(SyncError, match=r"given offset must be a finite number .* got nan"):
+        estimate_offset(vo_t, vo_p, g, gp, SyncConfig(offset_s=float("nan")))
 
 
 # ------------------------------------------------ class 3: clocks of any magnitude

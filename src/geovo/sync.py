@@ -252,6 +252,11 @@ def sync_cost(
 # ------------------------------------------------------------------ fast scan
 
 
+def _fmt_s(t_s: float) -> str:
+    """Seconds for messages: microseconds at any clock magnitude, exponent beyond 1e12 s."""
+    return f"{t_s:.6f}" if abs(t_s) < 1e12 else f"{t_s:.6g}"
+
+
 def _grid_step(h_target_s: float, gps_t: np.ndarray) -> float:
     """Largest step <= h_target that divides the median GPS interval a whole number of times."""
     med = float(np.median(np.diff(gps_t)))
@@ -623,12 +628,15 @@ def estimate_offset(
     step_target = cfg.coarse_step_s or 0.5 * float(np.median(np.diff(vo_t)))
 
     if cfg.offset_s is not None:
+        if not np.isfinite(cfg.offset_s):
+            raise SyncError(f"the given offset must be a finite number of seconds, got "
+                            f"{cfg.offset_s}")
         tau = float(cfg.offset_s) - shift
         sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
         cost = sq / n if n else float("nan")
         if n < cfg.min_intervals:
             raise SyncError(
-                f"offset {tau + shift:.6f} s leaves {n} GPS intervals inside the VO span; "
+                f"offset {_fmt_s(tau + shift)} s leaves {n} GPS intervals inside the VO span; "
                 f"at least {cfg.min_intervals} are needed"
             )
         rng = (tau - 5.0, tau + 5.0)
