@@ -156,3 +156,24 @@ def test_report_opens_in_headless_chromium(exp_dir, tmp_path):
     p.feed(dom.stdout)
     assert len(p.tables) == 1 and len(p.tables[0]) >= 4  # header, status, metrics
     assert "<img" in dom.stdout and "<svg" in dom.stdout
+
+
+def test_map_page_works_offline_in_headless_chromium(exp_dir, tmp_path):
+    exe = chromium()
+    write_report(exp_dir)
+    page = exp_dir / "map_loop.html"
+    text = page.read_text(encoding="utf-8")
+    # Leaflet is inlined: no script or stylesheet from anywhere (it used to come from a CDN).
+    assert not re.search(r"<script[^>]*\bsrc=", text) and "<link" not in text
+    offline = ("--proxy-server=127.0.0.1:9", "--proxy-bypass-list=<-loopback>",
+               "--virtual-time-budget=5000")
+    r = run_chromium(exe, tmp_path, *offline, f"--screenshot={tmp_path / 'map.png'}",
+                     "--window-size=1000,1200", page.resolve().as_uri())
+    assert r.returncode == 0, r.stderr[-2000:]
+    bad = [ln for ln in r.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln
+           or ("net::ERR" in ln and "tile.openstreetmap.org" not in ln)]
+    assert not bad, bad
+    dom = run_chromium(exe, tmp_path, *offline, "--dump-dom", page.resolve().as_uri())
+    assert re.search(r'<pre id="map-errors"[^>]*></pre>', dom.stdout), "script errors logged"
+    # Leaflet drew GPS + the 3 finished configurations.
+    assert dom.stdout.count('class="leaflet-interactive"') == 4
