@@ -178,3 +178,13 @@ def test_report_map_works_offline_in_headless_chromium(fer_georef, tmp_path):
     # window, the VO and the start marker.
     _, t_gps, _, _ = read_gpx(root / "gps_track.gpx")
     assert dom.stdout.count('class="leaflet-interactive"') == (len(t_gps) - 1) + 3
+
+
+def test_evaluate_rejects_a_geographic_crs_before_writing(fer_georef, tmp_path):
+    root, _ = fer_georef
+    out = tmp_path / "ev"
+    r = run_geovo("evaluate", "--poses", root / "vo" / "libviso2_lcd_corrected.txt",
+                  "--frame-times", root / "frame_times.txt", "--gps", root / "gps_track.gpx",
+                  "--frame-step", FRAME_STEP, "--crs", "EPSG:4326", "--out", out)
+    assert_one_line_error(r, "--crs", "EPSG:4326", "not a projected CRS")
+    assert not out.exists()

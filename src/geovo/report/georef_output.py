@@ -32,7 +32,7 @@ from geovo.report.leaflet_map import MapLayers, hdop_colors, map_fragment
 GPS_COLOR = "#000000"
 VO_COLOR = "#d62728"
 WINDOW_COLOR = "#1f77b4"
-START_COLOR = "#2ca02c"
+START_COLOR = "#9467bd"
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ def evaluation_map(res: EvaluationResult, prod: GeorefProducts) -> str:
         a, b = window[0], min(window[1] + 1, len(idx) - 1)
         if 0 <= a < b:
             layers.add_line(f"alignment window (GPS intervals {window[0]}-{window[1]})",
-                            ll[idx[a:b + 1]], WINDOW_COLOR, weight=12, opacity=0.45)
+                            ll[idx[a:b + 1]], WINDOW_COLOR, weight=16, opacity=0.6)
     for i in range(len(g) - 1):
         # Each segment takes the colour of the fix it starts from.
         layers.add_line(f"GPS fix {i}, HDOP {g.hdop[i]:.2g}", ll[i:i + 2], colors[i],

@@ -144,10 +144,13 @@ def map_fragment(layers: MapLayers, map_id: str = "geovo-map") -> str:
     )
 
 
-def hdop_colors(hdop: np.ndarray, cmap_name: str = "RdYlGn_r") -> tuple[list[str], float, float]:
-    """One hex colour per value (low HDOP = good = green, high = red), and the range used."""
-    from matplotlib import colormaps
-    from matplotlib.colors import to_hex
+# Green (good) -> orange -> red (poor): no pale middle, readable on tiles and on grey.
+HDOP_STOPS = ("#1a9850", "#f39c12", "#d73027")
+
+
+def hdop_colors(hdop: np.ndarray) -> tuple[list[str], float, float]:
+    """One hex colour per value over the range of the data (low HDOP = good = green)."""
+    from matplotlib.colors import LinearSegmentedColormap, to_hex
 
     h = np.asarray(hdop, dtype=float)
     ok = np.isfinite(h)
@@ -155,6 +158,6 @@ def hdop_colors(hdop: np.ndarray, cmap_name: str = "RdYlGn_r") -> tuple[list[str
         return ["#000000"] * len(h), float("nan"), float("nan")
     lo, hi = float(np.min(h[ok])), float(np.max(h[ok]))
     span = hi - lo if hi > lo else 1.0
-    cmap = colormaps[cmap_name]
+    cmap = LinearSegmentedColormap.from_list("hdop", HDOP_STOPS)
     return ([to_hex(cmap((v - lo) / span)) if np.isfinite(v) else "#888888" for v in h],
             lo, hi)
