@@ -34,7 +34,9 @@ class Timing:
 
     offset_s: float  # τ: GPS time (s after the first fix) of camera frame 0
     clock_rate: float = 0.0  # ρ: g = τ + (1 + ρ) t_cam
-    align_window: tuple[int, int] | None = None  # first and last GPS interval of the alignment
+    # First and last GPS interval of the alignment; interval j joins the j-th and (j+1)-th
+    # fix inside the VO time span (the numbering of --align-start).
+    align_window: tuple[int, int] | None = None
 
     def gps_time_s(self, t_camera_s: np.ndarray) -> np.ndarray:
         return self.offset_s + (1.0 + self.clock_rate) * np.asarray(t_camera_s, np.float64)
