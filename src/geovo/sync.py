@@ -41,6 +41,17 @@ poses x 10^5 fixes; tested to 1e-9). Irregular GPS times (every fix its own
 phase) fall back to the direct scan: exact and fine for ordinary logs, but slow
 for 10^5 jittered fixes over a huge range; narrow ``offset_range_s`` then.
 
+What the scan covers, and clocks
+--------------------------------
+Only offsets where some GPS interval can lie inside the shifted VO span are scanned:
+interval j fits for tau in [g_{j+1} - t_N, g_j - t_0], and the union of those ranges is at
+most (fixes x VO span) long, whatever the requested range or the gaps in the log. It is
+scanned in blocks (ranges closer than the VO span merged), each with only the fixes that
+can overlap inside it, so a one-year gap or a range of +-1e9 s costs what the data cost.
+Scans that would still exceed 10^7 offsets (or VO samples) are refused in words. All of it
+runs in times relative to the first VO and GPS time: phase keys, the grid and the
+refinement's tolerance would otherwise degrade at epoch magnitudes (~1.7e9 s).
+
 Refinement: bounded scalar search within one grid step of the coarse minimum, on
 the intervals that stay inside over that whole bracket. The mean over a set that
 changes with tau jumps wherever an interval enters or leaves the VO span (at
