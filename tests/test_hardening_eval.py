@@ -185,6 +185,22 @@ def test_sync_offset_is_independent_of_clock_origins(shift_vo, shift_gps):
     assert moved.cost_m2 == pytest.approx(base.cost_m2, rel=1e-5)
 
 
+def test_fer_frame_times_in_epoch_seconds_give_the_same_answer(fer_bumble, tmp_path):
+    """Real drive: the frame-time file shifted to Unix epoch seconds (written to 1 us)."""
+    times = np.loadtxt(fer_bumble / "frame_times.txt")
+    (tmp_path / "epoch.txt").write_text("".join(f"{t + EPOCH_S:.6f}\n" for t in times))
+    poses = fer_bumble / "vo" / "libviso2_lcd_corrected.txt"
+    cfg = EvaluateConfig(frame_step=3)
+    rel = evaluate(*load_inputs(poses, fer_bumble / "gps_track.gpx",
+                                fer_bumble / "frame_times.txt", cfg)[:2], cfg).metrics
+    epo = evaluate(*load_inputs(poses, fer_bumble / "gps_track.gpx", tmp_path / "epoch.txt",
+                                cfg)[:2], cfg).metrics
+    # the file's own 1 us rounding bounds the difference; the issue asks < 0.1 ms
+    assert abs(epo["offset_s"] + EPOCH_S - rel["offset_s"]) < 1e-4
+    for key in ("mse_trans_m2", "mae_rot_deg", "ape_rmse_m", "scale_error_median"):
+        assert epo[key] == pytest.approx(rel[key], rel=1e-4), key
+
+
 # ------------------------------------------------ class 2: GPS without heights
 
 
