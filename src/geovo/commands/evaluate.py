@@ -91,10 +91,12 @@ def build_config(
 
 FramesOpt = Annotated[
     Path | None,
-    typer.Option("--frame-times", help="One camera timestamp [s] per frame (not needed for TUM)."),
+    typer.Option("--frame-times", help="One camera timestamp per frame, in seconds (KITTI "
+                 "poses; TUM poses carry their own stamps and refuse a second clock)."),
 ]
 GpsOpt = Annotated[
-    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log) or CSV t,lat,lon,h.")
+    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log) or CSV t,lat,lon,h. "
+                       "Without heights it is evaluated in the horizontal plane (2-D).")
 ]
 FormatOpt = Annotated[
     PosesFormat | None,
@@ -105,12 +107,14 @@ FormatOpt = Annotated[
 StepOpt = Annotated[int, typer.Option("--frame-step", min=1, help="Pose i belongs to frame i*K.")]
 OffsetOpt = Annotated[
     float | None,
-    typer.Option("--offset", help="Known GPS time [s] of camera frame 0; skips the search."),
+    typer.Option("--offset", help="Known GPS time of camera frame 0, in seconds; skips the "
+                 "search."),
 ]
 RangeOpt = Annotated[
     tuple[float, float] | None,
     typer.Option(
-        "--offset-range", help="Search range A B [s] (default: keep half the VO inside GPS)."
+        "--offset-range", help="Search range A B in seconds (default: keep half the VO inside "
+        "GPS); only offsets where GPS and VO can overlap are scanned."
     ),
 ]
 GeoOpt = Annotated[
@@ -125,7 +129,8 @@ AlignStartOpt = Annotated[
 AlignOpt = Annotated[AlignMethod, typer.Option("--align", help="Spatial alignment method.")]
 LowSpeedOpt = Annotated[
     float,
-    typer.Option("--low-speed", min=0.0, help="Δs_gps below this [m] flags a low-speed interval."),
+    typer.Option("--low-speed", min=0.0, help="Δs_gps below this many metres flags a low-speed "
+                 "interval."),
 ]
 OutOpt = Annotated[
     Path | None, typer.Option("--out", help="Output folder (default results/<timestamp>/).")
