@@ -151,6 +151,19 @@ def test_unreasonable_scans_are_refused_with_the_reason(monkeypatch):
         estimate_offset(vo_t, vo_p, g, gp, SyncConfig(offset_s=float("nan")))
 
 
+def test_cli_refuses_a_scan_over_a_year_of_vo_in_one_line(tmp_path):
+    vo_t, vo_p, g, gp, _ = _year_gap_case()
+    vo_t = vo_t.copy()
+    vo_t[200:] += YEAR_S
+    write_tum_trajectory(tmp_path / "gap_tum.txt", _traj(vo_t, vo_p))
+    lat, lon, h = from_local_m(gp, ORIGIN, "enu")
+    (tmp_path / "gps.csv").write_text("".join(
+        f"{t},{a:.9f},{o:.9f},{z:.3f}\n" for t, a, o, z in zip(g, lat, lon, h, strict=True)))
+    r = run_geovo("evaluate", "--poses", tmp_path / "gap_tum.txt", "--gps", tmp_path / "gps.csv",
+                  "--out", tmp_path / "out")
+    assert_one_line_error(r, "gap_tum.txt", "largest gap", "after pose 199")
+
+
 # ------------------------------------------------ class 3: clocks of any magnitude
 
 
@@ -261,6 +274,15 @@ def test_readers_give_nan_heights_for_logs_without_altitude(tmp_path):
         c = read_gps(tmp_path / name)
         assert np.isnan(c.height_m).all(), name
         np.testing.assert_array_equal(c.lat_deg, np.round(track.lat_deg, 9))
+    gga = []
+    for i, (la, lo) in enumerate(zip(track.lat_deg[:3], track.lon_deg[:3], strict=True)):
+        alt = "" if i == 1 else "120.5"  # a GGA whose altitude field is empty
+        body = (f"GPGGA,1200{i:02d}.00,{int(la):02d}{(la % 1) * 60:09.6f},N,"
+                f"{int(lo):03d}{(lo % 1) * 60:09.6f},E,1,08,0.9,{alt},M,,M,,")
+        gga.append(f"${body}*{nmea_checksum(body):02X}")
+    (tmp_path / "gga.nmea").write_text("\n".join(gga) + "\n")
+    h_gga = read_gps(tmp_path / "gga.nmea").height_m
+    assert h_gga[0] == 120.5 and np.isnan(h_gga[1])
     (tmp_path / "inf.csv").write_text(f"{rows[0]},inf\n{rows[1]},1\n")
     with pytest.raises(DataError, match=r"inf\.csv: line 1: fix 0 has height inf"):
         read_gps(tmp_path / "inf.csv")
