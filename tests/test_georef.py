@@ -17,9 +17,9 @@ from geovo.geo import track_to_local_m
 from geovo.georef import (
     Timing,
     georeference_frames,
-    iso_utc_ms,
     projector,
     timing_from_metrics,
+    utc_iso_ms,
 )
 from geovo.io.geoexport import KML_NS, frames_csv, tracks_geojson, tracks_kml, vo_gpx
 from geovo.types import GpsTrack
@@ -97,10 +97,12 @@ def test_timing_reads_window_and_rate_when_present():
 
 
 def test_iso_time_is_rounded_to_the_millisecond():
-    assert iso_utc_ms(datetime(2012, 1, 1, 0, 0, 59, 999_600, tzinfo=UTC)) == \
-        "2012-01-01T00:01:00.000Z"
-    assert iso_utc_ms(datetime(2012, 1, 1, 0, 0, 0, 123_400, tzinfo=UTC)) == \
-        "2012-01-01T00:00:00.123Z"
+    # Rounding carries across a second, a day and a year; one day later is the next date.
+    t0 = datetime(2012, 12, 31, 23, 59, 59, tzinfo=UTC)
+    out = utc_iso_ms(t0, np.array([0.9996, 0.1234, 0.1236, np.nan, 86400.0]))
+    assert out.tolist() == ["2013-01-01T00:00:00.000Z", "2012-12-31T23:59:59.123Z",
+                            "2012-12-31T23:59:59.124Z", "", "2013-01-01T23:59:59.000Z"]
+    assert utc_iso_ms(None, np.zeros(3)) is None
 
 
 @pytest.mark.parametrize(("crs", "needle"), [("EPSG:4326", "not a projected CRS"),
@@ -148,7 +150,7 @@ def test_exports_follow_their_formats():
     assert [s.get("id") for s in root.iter(f"{{{KML_NS}}}Style")] == ["gps", "vo"]
 
     parsed = gpxpy.parse(vo_gpx(gps.lat_deg, gps.lon_deg, gps.height_m,
-                                [T0.replace(second=13 + i) for i in range(len(gps))]))
+                                utc_iso_ms(gps.t0_utc, gps.t_s)))
     pts = parsed.tracks[0].segments[0].points
     assert len(pts) == len(gps) and pts[3].time == T0.replace(second=16)
     assert pts[3].latitude == pytest.approx(gps.lat_deg[3], abs=1e-9)

@@ -18,7 +18,7 @@ HTRS96/TM) come from pyproj. Nothing here reads or writes files.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -137,17 +137,22 @@ def georeference_frames(
     return FrameGeoref(frame, t_cam[inside], g, lat, lon, h, hdop, vo_lat, vo_lon, vo_h)
 
 
-def utc_times(t0_utc: datetime | None, t_gps_s: np.ndarray) -> list[datetime] | None:
-    """Absolute UTC times t0 + g, or None when the log has no absolute times."""
+def utc_iso_ms(t0_utc: datetime | None, t_gps_s: np.ndarray) -> np.ndarray | None:
+    """ISO 8601 UTC strings of t0 + g, rounded to the millisecond, with Z (vectorised).
+
+    None when the log has no absolute times. NaN times give empty strings.
+    """
     if t0_utc is None:
         return None
-    return [t0_utc + timedelta(seconds=float(s)) for s in np.asarray(t_gps_s, np.float64)]
-
-
-def iso_utc_ms(t: datetime) -> str:
-    """ISO 8601 rounded to the millisecond, with Z, e.g. 2012-10-31T09:03:02.345Z."""
-    t = t + timedelta(microseconds=500)  # round half up, carrying into the seconds
-    return t.strftime("%Y-%m-%dT%H:%M:%S.") + f"{t.microsecond // 1000:03d}Z"
+    if t0_utc.tzinfo is not None:
+        t0_utc = t0_utc.astimezone(UTC).replace(tzinfo=None)
+    g = np.asarray(t_gps_s, dtype=np.float64)
+    ok = np.isfinite(g)
+    t0_us = np.datetime64(t0_utc, "us").astype(np.int64)
+    us = t0_us + np.round(np.where(ok, g, 0.0) * 1e6).astype(np.int64)
+    ms = np.floor_divide(us + 500, 1000).astype("datetime64[ms]")  # round half up
+    out = np.char.add(np.datetime_as_string(ms, unit="ms"), "Z")
+    return np.where(ok, out, "")
 
 
 def projector(crs: str):

@@ -9,9 +9,8 @@ null, a 2-element position without height.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
+import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from datetime import datetime
@@ -19,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from geovo.georef import FrameGeoref, iso_utc_ms, utc_times
+from geovo.georef import FrameGeoref, utc_iso_ms
 from geovo.io.atomic import atomic_write_text
 from geovo.types import GpsTrack
 
@@ -32,30 +31,30 @@ FRAME_COLUMNS = ("frame", "t_camera_s", "t_gps_utc", "lat_deg", "lon_deg", "h_m"
 CRS_COLUMNS = ("easting_m", "northing_m", "vo_easting_m", "vo_northing_m")
 
 
-def _num(x) -> str:
-    x = float(x)
-    return repr(x) if np.isfinite(x) else ""
+def _str_col(x) -> list[str]:
+    """Shortest round-trip text of every value (repr), '' for NaN/inf."""
+    return [repr(v) if math.isfinite(v) else "" for v in np.asarray(x, np.float64).tolist()]
 
 
 def frames_csv(fr: FrameGeoref, t0_utc: datetime | None, project: Projector | None = None) -> str:
-    """frames_georef.csv: one row per georeferenced frame; CRS columns when `project` is given."""
-    utc = utc_times(t0_utc, fr.t_gps_s)
-    cols = [fr.t_camera_s, fr.lat_deg, fr.lon_deg, fr.h_m, fr.hdop,
-            fr.vo_lat_deg, fr.vo_lon_deg, fr.vo_h_m]
+    """frames_georef.csv: one row per georeferenced frame; CRS columns when `project` is given.
+
+    Built column-wise (about 1 s per 10^5 frames), no quoting needed: no text field has commas.
+    """
+    utc = utc_iso_ms(t0_utc, fr.t_gps_s)
+    # Python lists: joining them is ~10x faster than joining numpy strings.
+    cols = [[str(i) for i in np.asarray(fr.frame).tolist()], _str_col(fr.t_camera_s),
+            utc.tolist() if utc is not None else [""] * len(fr),
+            *(_str_col(c) for c in (fr.lat_deg, fr.lon_deg, fr.h_m, fr.hdop,
+                                    fr.vo_lat_deg, fr.vo_lon_deg, fr.vo_h_m))]
     header = list(FRAME_COLUMNS)
     if project is not None:
         e, n = project(fr.lat_deg, fr.lon_deg)
         ve, vn = project(fr.vo_lat_deg, fr.vo_lon_deg)
-        cols += [e, n, ve, vn]
+        cols += [_str_col(c) for c in (e, n, ve, vn)]
         header += CRS_COLUMNS
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for i in range(len(fr)):
-        vals = [_num(c[i]) for c in cols]
-        stamp = iso_utc_ms(utc[i]) if utc is not None else ""
-        w.writerow([int(fr.frame[i]), vals[0], stamp, *vals[1:]])
-    return buf.getvalue()
+    lines = [",".join(header), *(",".join(row) for row in zip(*cols, strict=True))]
+    return "\n".join(lines) + "\n"
 
 
 def _position(lat: float, lon: float, h: float) -> list[float]:
@@ -77,7 +76,7 @@ def _opt(x) -> float | None:
 
 def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (aligned)") -> str:
     """A FeatureCollection: GPS and aligned VO LineStrings, every fix a Point (time, hdop)."""
-    utc = utc_times(gps.t0_utc, gps.t_s)
+    utc = utc_iso_ms(gps.t0_utc, gps.t_s)
     features = [
         {"type": "Feature", "properties": {"name": "GPS", "kind": "gps_track"},
          "geometry": {"type": "LineString",
@@ -91,7 +90,7 @@ def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (alig
         if not (np.isfinite(gps.lat_deg[i]) and np.isfinite(gps.lon_deg[i])):
             continue
         props = {"kind": "gps_fix", "index": i, "t_s": float(gps.t_s[i]),
-                 "time": iso_utc_ms(utc[i]) if utc is not None else None,
+                 "time": str(utc[i]) if utc is not None else None,
                  "hdop": _opt(gps.hdop[i]), "sats": _opt(gps.sats[i])}
         features.append({"type": "Feature", "properties": props, "geometry": {
             "type": "Point",
@@ -140,8 +139,8 @@ def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
 
 
-def vo_gpx(lat, lon, h, times_utc: list[datetime] | None, name: str = "VO (aligned)") -> str:
-    """GPX 1.1 track of the aligned VO; <time> per point when absolute times are known."""
+def vo_gpx(lat, lon, h, times_utc: np.ndarray | None, name: str = "VO (aligned)") -> str:
+    """GPX 1.1 track of the aligned VO; <time> (ISO strings) per point when known."""
     ET.register_namespace("", GPX_NS)
     q = f"{{{GPX_NS}}}"
     root = ET.Element(f"{q}gpx", {"version": "1.1", "creator": "geovo"})
@@ -155,13 +154,13 @@ def vo_gpx(lat, lon, h, times_utc: list[datetime] | None, name: str = "VO (align
         if np.isfinite(c):
             ET.SubElement(pt, f"{q}ele").text = f"{c:.3f}"
         if times_utc is not None:
-            ET.SubElement(pt, f"{q}time").text = iso_utc_ms(times_utc[i])
+            ET.SubElement(pt, f"{q}time").text = str(times_utc[i])
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
 
 
 def write_georef_files(out_dir: str | Path, fr: FrameGeoref, gps: GpsTrack,
                        vo_wgs84: tuple[np.ndarray, np.ndarray, np.ndarray],
-                       vo_times_utc: list[datetime] | None,
+                       vo_times_utc: np.ndarray | None,
                        project: Projector | None = None) -> list[Path]:
     """Write frames_georef.csv, tracks.geojson, tracks.kml and vo.gpx; returns their paths."""
     out = Path(out_dir)

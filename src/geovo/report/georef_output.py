@@ -10,7 +10,6 @@ VO, the start and the GPS fixes of the alignment window.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from geovo.georef import (
     projector,
     timing_from_metrics,
     to_wgs84,
-    utc_times,
+    utc_iso_ms,
 )
 from geovo.io.geoexport import Projector, write_georef_files
 from geovo.report.leaflet_map import MapLayers, hdop_colors, map_fragment
@@ -40,7 +39,7 @@ class GeorefProducts:
     timing: Timing
     frames: FrameGeoref
     vo_wgs84: tuple[np.ndarray, np.ndarray, np.ndarray]  # lat, lon, h of every VO pose
-    vo_times_utc: list[datetime] | None
+    vo_times_utc: np.ndarray | None  # ISO 8601 UTC strings of every pose, or None
     crs: str | None
     project: Projector | None
 
@@ -62,7 +61,7 @@ def georef_products(res: EvaluationResult, frame_times_s: np.ndarray | None,
     frames = georeference_frames(t_frames, timing, res.gps, res.gps_local_m, res.vo_times_s,
                                  res.vo_aligned_m, res.config.geo)
     vo_wgs84 = to_wgs84(res.vo_aligned_m, local_origin(res.gps), res.config.geo)
-    vo_utc = utc_times(res.gps.t0_utc, timing.gps_time_s(res.vo_times_s))
+    vo_utc = utc_iso_ms(res.gps.t0_utc, timing.gps_time_s(res.vo_times_s))
     return GeorefProducts(timing, frames, vo_wgs84, vo_utc, crs, project)
 
 
