@@ -239,18 +239,23 @@ def run_to_dir(
     progress: Callable[[int, int], None] | None = None,
     evaluate: bool = False,
     on_start: Callable[[int], None] | None = None,
+    sequence_options: dict | None = None,
 ) -> dict:
     """Open a dataset, run the VO, write poses/frames/summary/config into out_dir.
 
     Returns the summary dict (also written to summary.json). on_start(n_key_frames)
-    is called once the dataset is open (e.g. to size a progress bar).
+    is called once the dataset is open (e.g. to size a progress bar). With evaluate,
+    the ground truth at the key-frames goes to ground_truth_kitti.txt beside the poses.
+    sequence_options go to open_sequence (e.g. bag topics).
     """
     from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 
     cfg = cfg or VOConfig()
-    seq = open_sequence(dataset_dir)
+    seq = open_sequence(dataset_dir, **(sequence_options or {}))
     if evaluate and seq.ground_truth is None:
-        raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none")
+        why = getattr(seq, "ground_truth_error", "")
+        raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none"
+                          + (f" ({why})" if why else ""))
     if on_start is not None:
         on_start(int(key_frames(len(seq), cfg).size))
     result = run_vo(seq, cfg, progress)
@@ -263,6 +268,9 @@ def run_to_dir(
                "frontend": cfg.frontend, "estimator": cfg.estimator.kind, **result.summary()}
     if evaluate:
         summary["evaluation"] = evaluate_against(seq, result)
+        g = seq.ground_truth.poses[result.frame_index]
+        write_kitti_poses(out / "ground_truth_kitti.txt",
+                          Trajectory(np.linalg.inv(g[0]) @ g, result.trajectory.timestamps_s))
     atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary

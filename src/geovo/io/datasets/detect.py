@@ -56,11 +56,20 @@ _LAYOUTS: list[tuple[str, Callable[[Path], StereoSequence | None]]] = [
 ]
 
 
-def open_sequence(path: str | os.PathLike) -> StereoSequence:
-    """Open a stereo sequence folder of any supported layout."""
+def open_sequence(path: str | os.PathLike, left_topic: str | None = None,
+                  right_topic: str | None = None) -> StereoSequence:
+    """Open a stereo sequence folder of any supported layout, or a ROS bag (topics optional)."""
+    from geovo.io.bag import is_bag
+
     p = Path(path)
     if not p.exists():
         raise DataError(f"{p}: dataset folder not found")
+    if is_bag(p):
+        from geovo.io.datasets.rosbag import RosbagSequence
+
+        return RosbagSequence(p, left_topic, right_topic)
+    if left_topic is not None or right_topic is not None:
+        raise DataError(f"{p}: --left-topic/--right-topic only apply to ROS bags")
     if not p.is_dir():
         raise DataError(f"{p}: expected a dataset folder, found a file")
     for _, opener in _LAYOUTS:
@@ -68,4 +77,5 @@ def open_sequence(path: str | os.PathLike) -> StereoSequence:
         if seq is not None:
             return seq
     looked_for = "; ".join(d for d, _ in _LAYOUTS)
-    raise DataError(f"{p}: no known stereo dataset layout found (looked for: {looked_for})")
+    raise DataError(f"{p}: no known stereo dataset layout found (looked for: {looked_for}; "
+                    "ROS bag (.bag, or a folder with metadata.yaml))")

@@ -223,6 +223,6 @@ class KittiRawSequence(StereoSequence):
                 raise DataError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, expected "
                                 f"{want[0]}x{want[1]} like the rest of the drive")
             if self._maps is not None:
-                img = cv2.remap(img, self._maps[k][0], self._maps[k][1], cv2.INTER_LINEAR)
+                img = cv2.remap(img, self._maps[k][0], self._maps[k][1], cv2.INTER_CUBIC)
             out.append(img)
         return out[0], out[1]
