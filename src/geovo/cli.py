@@ -36,6 +36,7 @@ def _register() -> None:
         evaluate,
         experiment,
         extract,
+        gps,
         rectify,
         report,
         run,
@@ -54,6 +55,7 @@ def _register() -> None:
     ):
         app.command(name, help=module.__doc__)(module.main)
     app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
+    app.add_typer(gps.app, name="gps", help=gps.__doc__)
 
 
 _register()

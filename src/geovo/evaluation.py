@@ -64,8 +64,10 @@ def load_inputs(
     gps_path: str | Path,
     frame_times_path: str | Path | None,
     cfg: EvaluateConfig,
+    gps_topic: str | None = None,
 ) -> tuple[Trajectory, GpsTrack, list[str]]:
-    """Read poses (timed by the frame-time file or their own TUM stamps) and the GPS log."""
+    """Read poses (timed by the frame-time file or their own TUM stamps) and the GPS log
+    (`gps_topic`: which topic of a ROS bag)."""
     warnings: list[str] = []
     traj = read_poses(poses_path, cfg.poses_format)
     if frame_times_path is not None:
@@ -85,7 +87,7 @@ def load_inputs(
         )
     with py_warnings.catch_warnings(record=True) as caught:
         py_warnings.simplefilter("always", GpsDataWarning)
-        gps = read_gps(gps_path)
+        gps = read_gps(gps_path, topic=gps_topic)
     warnings.extend(str(w.message) for w in caught if issubclass(w.category, GpsDataWarning))
     return traj, gps, warnings
 

@@ -63,7 +63,8 @@ FramesOpt = Annotated[
     typer.Option("--frame-times", help="One camera timestamp [s] per frame (not needed for TUM)."),
 ]
 GpsOpt = Annotated[
-    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log) or CSV t,lat,lon,h.")
+    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log), CSV t,lat,lon,h, a KITTI "
+                       "OXTS folder (or its drive) or a ROS bag.")
 ]
 FormatOpt = Annotated[
     PosesFormat | None,
@@ -129,6 +130,9 @@ def main(
     align: AlignOpt = AlignMethod.first_n,
     low_speed: LowSpeedOpt = 1.0,
     out: OutOpt = None,
+    gps_topic: Annotated[str | None, typer.Option(
+        "--gps-topic", help="Bag topic with NavSatFix or nmea_msgs/Sentence (default: the only "
+        "one).")] = None,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
     from geovo.report.evaluation_output import evaluate_files
@@ -137,7 +141,7 @@ def main(
                        align_start, align, low_speed, poses)
     out_dir = out or default_out_dir()
     with Console(stderr=True).status("reading, synchronising, aligning, scoring, writing"):
-        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir)
+        metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir, gps_topic=gps_topic)
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
     console.print(f"results in {out_dir}/ (report.html, metrics.json, intervals.csv, figures/)")

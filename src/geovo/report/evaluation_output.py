@@ -133,6 +133,7 @@ def evaluate_files(
     frame_times_path: str | Path | None,
     cfg,
     out_dir: str | Path,
+    gps_topic: str | None = None,
 ) -> dict:
     """Read inputs, evaluate and write the full output folder; returns metrics.json's dict.
 
@@ -140,7 +141,8 @@ def evaluate_files(
     """
     from geovo.evaluation import evaluate, load_inputs
 
-    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
+    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg,
+                                              gps_topic)
     res = evaluate(traj, track, cfg)
     res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
     inputs = {

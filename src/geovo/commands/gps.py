@@ -1,0 +1,68 @@
+"""GPS tools: emulate a consumer 1 Hz receiver with its own clock from a precise track."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from geovo.errors import ConfigError
+
+app = typer.Typer(
+    name="gps",
+    help=__doc__,
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.command("degrade")
+def degrade(
+    gps_in: Annotated[Path, typer.Argument(
+        help="Input GPS: OXTS folder (or KITTI raw drive), GPX, NMEA, CSV, or a ROS bag.")],
+    out: Annotated[Path, typer.Option("--out", help="Output GPX file; truth.json goes beside it.")],
+    topic: Annotated[str | None, typer.Option(
+        "--topic", help="Bag topic (NavSatFix or nmea_msgs/Sentence); default: the only one.")
+    ] = None,
+    rate_hz: Annotated[float, typer.Option(
+        help="Output rate; fixes at whole multiples of 1/rate of the new clock.")] = 1.0,
+    offset_s: Annotated[float, typer.Option(
+        help="Receiver clock error: output time = input time + offset [s].")] = 0.0,
+    noise_m: Annotated[float, typer.Option(help="White noise sigma per axis [m].")] = 0.3,
+    bias_m: Annotated[float, typer.Option(
+        help="Gauss-Markov bias sigma per axis [m] (slowly wandering error).")] = 1.0,
+    bias_tau_s: Annotated[float, typer.Option(help="Gauss-Markov correlation time [s].")] = 30.0,
+    vertical_factor: Annotated[float, typer.Option(
+        help="Up-axis error scale (consumer heights are ~1.5x worse).")] = 1.5,
+    dropout_p: Annotated[float, typer.Option(
+        help="Probability that a fix is missing (independent per fix).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed of the noise and the dropouts.")] = 0,
+) -> None:
+    """Degrade a precise GPS track into a consumer-grade GPX log plus truth.json."""
+    from geovo.io.atomic import atomic_write_text
+    from geovo.io.gps import read_gps, write_gpx
+    from geovo.sim.gps_degrade import DegradeOptions
+    from geovo.sim.gps_degrade import degrade as run_degrade
+
+    if out.suffix.lower() != ".gpx":
+        raise ConfigError(f"--out {out}: expected a .gpx file name")
+    if out.exists() and gps_in.exists() and out.resolve() == gps_in.resolve():
+        raise ConfigError(f"--out {out}: is the input; geovo never overwrites an input")
+    opts = DegradeOptions(rate_hz, offset_s, noise_m, bias_m, bias_tau_s, vertical_factor,
+                          dropout_p, seed)
+    opts.check()
+    track = read_gps(gps_in, topic=topic)
+    result, truth = run_degrade(track, opts)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_gpx(out, result, name=f"geovo gps degrade {gps_in.name}")
+    truth_path = out.parent / "truth.json"
+    atomic_write_text(truth_path, json.dumps({"output": str(out), **truth.to_dict()},
+                                             indent=2) + "\n")
+    Console(stderr=True).print(
+        f"{truth.n_input} fixes -> {truth.n_output} at {rate_hz:g} Hz ({truth.n_dropped} "
+        f"dropped), offset {offset_s:+g} s, hdop {truth.hdop:g}; GPS time of the input's "
+        f"start {truth.gps_time_of_input_start_s:.3f} s -> {out}, {truth_path}")
