@@ -31,6 +31,7 @@ def _register() -> None:
     # Imported here so `geovo --help` stays the single place listing commands, in the
     # order of the data flow: datasets -> VO -> evaluation -> experiments.
     from geovo.commands import (
+        bag,
         calibrate,
         compare,
         evaluate,
@@ -56,6 +57,7 @@ def _register() -> None:
         app.command(name, help=module.__doc__)(module.main)
     app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
     app.add_typer(gps.app, name="gps", help=gps.__doc__)
+    app.add_typer(bag.app, name="bag", help=bag.__doc__)
 
 
 _register()

@@ -48,7 +48,9 @@ def _load_config(path: Path | None) -> dict:
 
 
 def main(
-    dataset_dir: Annotated[Path, typer.Argument(help="Stereo dataset folder (e.g. KITTI 06).")],
+    dataset_dir: Annotated[Path, typer.Argument(
+        help="Stereo dataset folder (KITTI odometry/raw, EuRoC, plain, Bumblebee) or a ROS bag "
+        "(.bag file, ROS 2 bag folder).")],
     frame_step: Annotated[
         int | None, typer.Option(help="Key-frame step K: use frames 0, K, 2K, ...")
     ] = None,
@@ -72,6 +74,10 @@ def main(
     config: Annotated[
         Path | None, typer.Option(help="VO configuration file (JSON or YAML); options override.")
     ] = None,
+    left_topic: Annotated[str | None, typer.Option(
+        help="ROS bag: left image topic (default: found when one stereo pair has camera_info).")
+    ] = None,
+    right_topic: Annotated[str | None, typer.Option(help="ROS bag: right image topic.")] = None,
 ) -> None:
     from geovo.vo.config import VOConfig
     from geovo.vo.pipeline import run_to_dir
@@ -111,7 +117,10 @@ def main(
         progress.update(task, completed=done)
 
     try:
-        summary = run_to_dir(dataset_dir, out_dir, cfg, on_progress, evaluate, on_start)
+        topics = {k: v for k, v in (("left_topic", left_topic), ("right_topic", right_topic))
+                  if v is not None}
+        summary = run_to_dir(dataset_dir, out_dir, cfg, on_progress, evaluate, on_start,
+                             sequence_options=topics)
     finally:
         progress.stop()
     line = (

@@ -26,7 +26,7 @@ GPS_TYPES = (NAVSATFIX_TYPE, SENTENCE_TYPE)
 SENTENCE_MSG = "std_msgs/Header header\nstring sentence\n"
 
 
-def _normalise(msgtype: str) -> str:
+def normalise_type(msgtype: str) -> str:
     """ROS 1 names have no `/msg/` (sensor_msgs/Image): compare on the ROS 2 spelling."""
     parts = msgtype.split("/")
     return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else msgtype
@@ -63,6 +63,8 @@ def open_bag(path: str | os.PathLike):
     from rosbags.highlevel import AnyReader, AnyReaderError
 
     root = bag_root(path)
+    if root is None and not Path(path).exists():
+        raise DataError(f"{path}: bag not found")
     if root is None:
         raise DataError(f"{path}: not a ROS bag (expected a .bag file or a ROS 2 bag folder "
                         "with metadata.yaml)")
@@ -103,7 +105,7 @@ def connections(reader, topics: Sequence[str]) -> list:
 def iter_messages(reader, conns: Sequence) -> Iterator[tuple[str, str, int, object]]:
     """(topic, msgtype, log time ns, deserialised message), in log-time order, streamed."""
     for conn, t_ns, raw in reader.messages(connections=list(conns)):
-        msgtype = _normalise(conn.msgtype)
+        msgtype = normalise_type(conn.msgtype)
         try:
             msg = reader.deserialize(raw, conn.msgtype)
         except Exception as err:  # rosbags raises several types for corrupt data
@@ -147,7 +149,7 @@ def topic_infos(path: str | os.PathLike) -> list[TopicInfo]:
             first.setdefault(conn.topic, t_ns)
             last[conn.topic] = t_ns
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
-        types = {c.topic: _normalise(c.msgtype) for c in reader.connections}
+        types = {c.topic: normalise_type(c.msgtype) for c in reader.connections}
     names = set(types)
     out = []
     for topic in sorted(types):
