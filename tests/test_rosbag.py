@@ -211,6 +211,11 @@ def test_navsatfix_and_sentence_bags_evaluate_like_files(fer_bumble, tmp_path):
     assert r.returncode == 0, r.stderr
     m_cli = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     assert m_cli["offset_s"] == pytest.approx(m_file["offset_s"], abs=1e-9)
+    # a bag topic is a gps degrade input like any other
+    from geovo.sim.gps_degrade import DegradeOptions, degrade
+
+    deg, truth = degrade(read_gps(bag, topic="/fix"), DegradeOptions(offset_s=2.5))
+    assert truth.n_input == len(g_file) and deg.t0_utc == g_file.t0_utc + timedelta(seconds=3)
 
 
 def test_bag_errors(bags, tmp_path):

@@ -75,8 +75,16 @@ def _one_line(err: BaseException) -> str:
     return str(err)
 
 
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    # Handled input problems (unpaired frames, skipped sentences): one line, no source.
+    return f"geovo: warning: {message}\n"
+
+
 def main() -> None:
     """Console entry point."""
+    import warnings
+
+    warnings.formatwarning = _warning_line
     try:
         app()
     except (GeovoError, ValidationError, OSError) as err:
