@@ -31,12 +31,14 @@ def _register() -> None:
     # Imported here so `geovo --help` stays the single place listing commands, in the
     # order of the data flow: datasets -> VO -> evaluation -> experiments.
     from geovo.commands import (
+        bag,
         calibrate,
         compare,
         evaluate,
         experiment,
         extract,
         georef,
+        gps,
         rectify,
         report,
         run,
@@ -56,6 +58,8 @@ def _register() -> None:
     ):
         app.command(name, help=module.__doc__)(module.main)
     app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
+    app.add_typer(gps.app, name="gps", help=gps.__doc__)
+    app.add_typer(bag.app, name="bag", help=bag.__doc__)
 
 
 _register()
@@ -73,8 +77,16 @@ def _one_line(err: BaseException) -> str:
     return str(err)
 
 
+def _warning_line(message, category, filename, lineno, line=None) -> str:
+    # Handled input problems (unpaired frames, skipped sentences): one line, no source.
+    return f"geovo: warning: {message}\n"
+
+
 def main() -> None:
     """Console entry point."""
+    import warnings
+
+    warnings.formatwarning = _warning_line
     try:
         app()
     except (GeovoError, ValidationError, OSError) as err:

@@ -51,20 +51,25 @@ def check_out_dir(out_dir: Path) -> None:
 
 
 def check_inputs_exist(**paths: Path | None) -> None:
-    """Every named input file exists (checked before any work, named by its option)."""
+    """Every named input exists (checked before any work, named by its option).
+
+    A folder is accepted too: --gps may be a KITTI OXTS folder (or its drive); the readers
+    say what they expected inside it."""
     for opt, p in paths.items():
-        if p is not None and not Path(p).is_file():
+        if p is not None and not Path(p).exists():
             raise DataError(f"--{opt.replace('_', '-')} {p}: file not found")
 
 
 def evaluate_to_folder(poses: Path, gps: Path, frame_times: Path | None, cfg: EvaluateConfig,
-                       out_dir: Path, status: str, crs: str | None = None) -> dict:
+                       out_dir: Path, status: str, crs: str | None = None,
+                       gps_topic: str | None = None) -> dict:
     """Read, evaluate and write one output folder behind a status line: the block that
     `evaluate` and `compare` share. Returns metrics.json's dict."""
     from geovo.report.evaluation_output import evaluate_files
 
     with Console(stderr=True).status(status):
-        return evaluate_files(poses, gps, frame_times, cfg, out_dir, crs=crs)
+        return evaluate_files(poses, gps, frame_times, cfg, out_dir, crs=crs,
+                              gps_topic=gps_topic)
 
 
 def build_config(
@@ -95,8 +100,9 @@ FramesOpt = Annotated[
                  "poses; TUM poses carry their own stamps and refuse a second clock)."),
 ]
 GpsOpt = Annotated[
-    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log) or CSV t,lat,lon,h. "
-                       "Without heights it is evaluated in the horizontal plane (2-D).")
+    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log), CSV t,lat,lon,h, a KITTI "
+                       "OXTS folder (or its drive) or a ROS bag. Without heights it is "
+                       "evaluated in the horizontal plane (2-D).")
 ]
 FormatOpt = Annotated[
     PosesFormat | None,
@@ -174,6 +180,9 @@ def main(
     low_speed: LowSpeedOpt = 1.0,
     crs: CrsOpt = None,
     out: OutOpt = None,
+    gps_topic: Annotated[str | None, typer.Option(
+        "--gps-topic", help="Bag topic with NavSatFix or nmea_msgs/Sentence (default: the only "
+        "one).")] = None,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5).
 
@@ -187,7 +196,8 @@ def main(
     check_out_dir(out_dir)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
     metrics = evaluate_to_folder(poses, gps, frame_times, cfg, out_dir,
-                                 "reading, synchronising, aligning, scoring, writing", crs=crs)
+                                 "reading, synchronising, aligning, scoring, writing", crs=crs,
+                                 gps_topic=gps_topic)
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
     console.print(f"results in {out_dir}/ (report.html with map, metrics.json, intervals.csv, "

@@ -158,6 +158,7 @@ def evaluate_files(
     cfg,
     out_dir: str | Path,
     crs: str | None = None,
+    gps_topic: str | None = None,
 ) -> dict:
     """Read inputs, evaluate and write the full output folder; returns metrics.json's dict.
 
@@ -169,7 +170,8 @@ def evaluate_files(
 
     if crs:
         projector(crs)  # a bad --crs fails before the work, not after
-    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
+    traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg,
+                                              gps_topic)
     res = evaluate(traj, track, cfg, poses_name=str(poses_path))
     res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
     inputs = {

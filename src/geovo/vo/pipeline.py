@@ -30,7 +30,8 @@ from geovo.vo.config import VOConfig
 from geovo.vo.estimate import make_estimator
 from geovo.vo.frontend import make_frontend
 
-RUN_FILES = ("poses_kitti.txt", "poses_tum.txt", "frames.csv", "config.json", "summary.json")
+RUN_FILES = ("poses_kitti.txt", "poses_tum.txt", "frames.csv", "config.json", "summary.json",
+             "ground_truth_kitti.txt")
 FRAME_COLUMNS = (
     "index", "t_s", "detection_ms", "matching_ms", "estimation_ms", "load_ms",
     "matches", "inliers", "failed", "reason",
@@ -238,19 +239,24 @@ def run_to_dir(
     progress: Callable[[int, int], None] | None = None,
     evaluate: bool = False,
     on_start: Callable[[int], None] | None = None,
+    sequence_options: dict | None = None,
 ) -> dict:
     """Open a dataset, run the VO, write poses/frames/summary/config into out_dir.
 
     Returns the summary dict (also written to summary.json). on_start(n_key_frames)
-    is called once the dataset is open (e.g. to size a progress bar).
+    is called once the dataset is open (e.g. to size a progress bar). With evaluate,
+    the ground truth at the key-frames goes to ground_truth_kitti.txt beside the poses.
+    sequence_options go to open_sequence (e.g. bag topics).
     """
     from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 
     cfg = cfg or VOConfig()
     check_out_dir(out_dir, RUN_FILES)
-    seq = open_sequence(dataset_dir)
+    seq = open_sequence(dataset_dir, **(sequence_options or {}))
     if evaluate and seq.ground_truth is None:
-        raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none")
+        why = getattr(seq, "ground_truth_error", "")
+        raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none"
+                          + (f" ({why})" if why else ""))
     if on_start is not None:
         on_start(int(key_frames(len(seq), cfg).size))
     result = run_vo(seq, cfg, progress)
@@ -263,6 +269,10 @@ def run_to_dir(
         write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
         write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
         atomic_write_text(out / "frames.csv", frames_csv(result))
+        if evaluate:
+            g = seq.ground_truth.poses[result.frame_index]
+            write_kitti_poses(out / "ground_truth_kitti.txt",
+                              Trajectory(np.linalg.inv(g[0]) @ g, result.trajectory.timestamps_s))
         atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
         atomic_write_text(out / "summary.json", json_text(summary))
     return summary
