@@ -110,14 +110,29 @@ def test_external_scheduler_is_used(tmp_path):
     from distributed import Client, LocalCluster
 
     spec = spec_from(tmp_path, "task: toy\ndatasets: [{name: a, path: .}]\naxes: {seed: [1, 2]}\n")
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                      dashboard_address=None, resources={"geovo-run": 1}) as cluster:
         outcome = run_experiment(spec, tmp_path / "out", scheduler=cluster.scheduler_address)
         with Client(cluster) as client:
             worker_pids = set(client.run(os.getpid).values())
     assert sorted(outcome.ok) == ["a__seed=1", "a__seed=2"]
     pids = {json.loads(f.read_text())["pid"] for f in (tmp_path / "out").glob("*/result.json")}
     assert pids <= worker_pids
+
+
+def test_external_scheduler_without_the_worker_resource_is_one_clear_error(tmp_path,
+                                                                          monkeypatch):
+    from distributed import LocalCluster
+
+    import geovo.experiment.runner as runner
+
+    monkeypatch.setattr(runner, "WORKER_WAIT_S", 1.0)
+    spec = spec_from(tmp_path, "task: toy\ndatasets: [{name: a, path: .}]\naxes: {seed: [1]}\n")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        with pytest.raises(ConfigError, match="--resources geovo-run=1") as err:
+            run_experiment(spec, tmp_path / "out", scheduler=cluster.scheduler_address)
+    assert "1 worker(s), none with it" in str(err.value)
 
 
 def test_real_vo_grid_on_dask_equals_serial(tmp_path, kitti06):

@@ -22,10 +22,14 @@ def main(
     ] = None,
     scheduler: Annotated[
         str | None,
-        typer.Option(help="Address of a running Dask scheduler, e.g. tcp://HOST:8786."),
+        typer.Option(help="Address of a running Dask scheduler, e.g. tcp://HOST:8786; its "
+                     "workers must be started with --resources geovo-run=1 (see README)."),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default: results/<experiment name>).")
+        str | None,
+        typer.Option(help="Output folder or fsspec URL, e.g. s3://bucket/prefix (default: "
+                     "results/<experiment name>); every worker must reach it. S3 credentials "
+                     "and endpoint come from the AWS_* environment (AWS_ENDPOINT_URL, ...)."),
     ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Skip runs whose folder already has result.json.")
@@ -35,7 +39,7 @@ def main(
     from geovo.experiment.spec import load_experiment
 
     spec = load_experiment(file)
-    out_dir = out if out is not None else Path("results") / spec.name
+    out_dir = out if out is not None else str(Path("results") / spec.name)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     console = Console(stderr=True)
     progress = Progress(

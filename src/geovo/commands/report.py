@@ -1,16 +1,19 @@
-"""Write report.html and summary.csv comparing every run of an experiment folder."""
+"""Write report.html and summary.csv comparing every run of an experiment folder or URL."""
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
 
 def main(
-    directory: Annotated[Path, typer.Argument(help="Experiment output folder.")],
+    directory: Annotated[
+        str,
+        typer.Argument(help="Experiment output folder, or an fsspec URL such as "
+                       "s3://bucket/prefix (credentials and endpoint from the AWS_* environment)."),
+    ],
     web_map: Annotated[
         bool, typer.Option("--map/--no-map", help="Also write map_<dataset>.html (folium).")
     ] = True,
@@ -18,4 +21,4 @@ def main(
     from geovo.report.experiment_report import write_report
 
     out = write_report(directory, with_map=web_map)
-    print(f"wrote {out} and {out.with_name('summary.csv')}", file=sys.stderr)
+    print(f"wrote {out} and summary.csv beside it", file=sys.stderr)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from pathlib import Path
@@ -9,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_text
 
 RESULT = "result.json"
@@ -46,9 +48,19 @@ def write_track(path: Path, columns: dict[str, np.ndarray]) -> None:
 
 
 def read_track(path: Path) -> dict[str, np.ndarray]:
-    with open(path, encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {n: data[:, i] for i, n in enumerate(header)}
+    return parse_track(Path(path).read_text(encoding="utf-8"), str(path))
 
 
+def parse_track(text: str, where: str) -> dict[str, np.ndarray]:
+    """The columns of a track CSV written by write_track; DataError names the file."""
+    lines = text.splitlines()
+    if not lines:
+        raise DataError(f"{where}: empty track file, expected a header line")
+    header = lines[0].strip().split(",")
+    try:
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as err:
+        raise DataError(f"{where}: not a numeric CSV track ({err})") from None
+    if data.size and data.shape[1] != len(header):
+        raise DataError(f"{where}: {len(header)} header names but {data.shape[1]} columns")
+    return {n: data[:, i] if data.size else np.zeros(0) for i, n in enumerate(header)}

@@ -27,8 +27,9 @@ class TaskKind:
     name: str
     params_model: type[BaseModel]
     run: Callable[[Run, Path], dict[str, Any]]
-    # (dataset, target folder, progress(done, total)) -> the dataset with its files filled in
-    prepare: Callable[[DatasetSpec, Path, ProgressCb | None], DatasetSpec] | None = None
+    # (dataset, target folder or URL, task map (serial or the cluster), progress(done, total))
+    # -> the dataset with its files filled in; see geovo.experiment.datasets
+    prepare: Callable[[DatasetSpec, str, Any, ProgressCb | None], DatasetSpec] | None = None
     # Maps the user's flat parameter names (short aliases allowed) to dotted model paths.
     normalise: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 

@@ -15,9 +15,12 @@ report are written with `write_track` under the conventional names
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import platform
+import shutil
+import tempfile
 import time
 import traceback
 from datetime import UTC, datetime
@@ -26,7 +29,8 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from geovo.errors import ConfigError
+from geovo.errors import ConfigError, DataError
+from geovo.experiment.datasets import localise_dataset
 from geovo.experiment.grid import Run
 from geovo.experiment.kinds import get_kind
 from geovo.experiment.records import (
@@ -39,7 +43,7 @@ from geovo.experiment.records import (
     write_track,
 )
 from geovo.experiment.registry import ProgressCb, TaskKind, register
-from geovo.io.atomic import atomic_write_text
+from geovo.io.store import Store
 
 __all__ = ["ERROR", "RESULT", "RUN", "ProgressCb", "TaskKind", "dump_json", "execute",
            "get_kind", "jsonable", "one_line", "read_track", "record_error", "register",
@@ -68,54 +72,73 @@ def validate_params(run: Run) -> BaseModel:
 
 
 def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
-    """Run one grid point into out_dir/<name>; never raises for a task failure."""
+    """Run one grid point into out_dir/<name>; never raises for a task failure.
+
+    `out_dir` may be an fsspec URL: the task then runs in a local scratch folder whose
+    files are uploaded when it succeeds, result.json last.
+    """
     run = Run.from_json(run_json)
-    run_dir = Path(out_dir) / run.name
-    if _already_finished(run, run_dir):
+    out = Store(out_dir)
+    folder = out.child(run.name)
+    if _already_finished(run, folder):
         # Dask may execute a task twice (its result was lost with a dying worker): keep it.
         return {"name": run.name, "status": "ok", "message": ""}
-    run_dir.mkdir(parents=True, exist_ok=True)
+    folder.makedirs()
     for stale in (ERROR, RESULT):
-        (run_dir / stale).unlink(missing_ok=True)
-    for tmp in run_dir.glob(".*.tmp"):  # left by a process killed mid-write
-        tmp.unlink(missing_ok=True)
-    atomic_write_text(run_dir / RUN, dump_json(run.to_json()))
+        folder.remove(stale)
+    for name in folder.listdir():  # left by a process killed mid-write
+        if name.startswith(".") and name.endswith(".tmp"):
+            folder.remove(name)
+    # the attempt id lets the parent tell a run that started on a dying worker from one that
+    # only waited in its queue (geovo.experiment.runner)
+    attempt = {"attempt": run_json["attempt"]} if "attempt" in run_json else {}
+    folder.write_text(RUN, dump_json({**run.to_json(), **attempt}))
+    scratch = Path(tempfile.mkdtemp(prefix=f"geovo-{run.name[:40]}-")) if out.remote else None
+    run_dir = scratch if scratch is not None else folder.local_path()
     started = datetime.now(UTC)
     t0, cpu0 = time.perf_counter(), time.process_time()
     try:
-        kind = get_kind(run.task)
-        validate_params(run)
-        out = kind.run(run, run_dir)
-    except Exception as err:  # a crashing run is recorded; the grid goes on
-        record_error(run, run_dir, err, traceback.format_exc(), time.perf_counter() - t0)
-        return {"name": run.name, "status": "error", "message": one_line(err)}
-    result = {
-        "name": run.name,
-        "status": "ok",
-        "task": run.task,
-        "dataset": run.dataset.name,
-        "swept": run.swept,
-        "params": run.params,
-        "metrics": out.get("metrics", {}),
-        "better": out.get("better", {}),
-        "outputs": out.get("outputs", {}),
-        "warnings": out.get("warnings", []),
-        "started_utc": started.isoformat(timespec="seconds"),
-        "elapsed_s": time.perf_counter() - t0,
-        "cpu_s": time.process_time() - cpu0,
-        "host": platform.node(),
-        "pid": os.getpid(),
-    }
-    atomic_write_text(run_dir / RESULT, dump_json(result))  # last: its presence = finished
-    return {"name": run.name, "status": "ok", "message": ""}
+        try:
+            kind = get_kind(run.task)
+            validate_params(run)
+            local_run = dataclasses.replace(run, dataset=localise_dataset(run.dataset))
+            result_out = kind.run(local_run, run_dir)
+        except Exception as err:  # a crashing run is recorded; the grid goes on
+            record_error(run, folder, err, traceback.format_exc(), time.perf_counter() - t0,
+                         attempt.get("attempt"))
+            return {"name": run.name, "status": "error", "message": one_line(err)}
+        result = {
+            "name": run.name,
+            "status": "ok",
+            "task": run.task,
+            "dataset": run.dataset.name,
+            "swept": run.swept,
+            "params": run.params,
+            "metrics": result_out.get("metrics", {}),
+            "better": result_out.get("better", {}),
+            "outputs": result_out.get("outputs", {}),
+            "warnings": result_out.get("warnings", []),
+            "started_utc": started.isoformat(timespec="seconds"),
+            "elapsed_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - cpu0,
+            "host": platform.node(),
+            "pid": os.getpid(),
+        }
+        if scratch is not None:
+            folder.upload(scratch, skip=(RUN, RESULT, ERROR))
+        folder.write_text(RESULT, dump_json(result))  # last: its presence = finished
+        return {"name": run.name, "status": "ok", "message": ""}
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
 
 
-def _already_finished(run: Run, run_dir: Path) -> bool:
-    if not (run_dir / RESULT).exists() or not (run_dir / RUN).exists():
+def _already_finished(run: Run, folder: Store) -> bool:
+    if not folder.exists(RESULT) or not folder.exists(RUN):
         return False
     try:
-        old = Run.from_json(json.loads((run_dir / RUN).read_text(encoding="utf-8")))
-    except (ValueError, KeyError):
+        old = Run.from_json(json.loads(folder.read_text(RUN)))
+    except (ValueError, KeyError, DataError):
         return False
     return old.identity() == run.identity()
 
@@ -126,7 +149,8 @@ def one_line(err: BaseException, max_chars: int = 300) -> str:
     return text if len(text) <= max_chars else text[: max_chars - 3] + "..."
 
 
-def record_error(run: Run, run_dir: Path, err: BaseException, tb: str, elapsed_s: float) -> None:
+def record_error(run: Run, run_dir: Store | str | Path, err: BaseException, tb: str,
+                 elapsed_s: float, attempt: str | None = None) -> None:
     info = {
         "name": run.name,
         "status": "error",
@@ -139,6 +163,9 @@ def record_error(run: Run, run_dir: Path, err: BaseException, tb: str, elapsed_s
         "elapsed_s": elapsed_s,
         "host": platform.node(),
     }
-    atomic_write_text(Path(run_dir) / ERROR, dump_json(info))
+    if attempt is not None:
+        info["attempt"] = attempt
+    folder = run_dir if isinstance(run_dir, Store) else Store(run_dir)
+    folder.write_text(ERROR, dump_json(info))
 
 

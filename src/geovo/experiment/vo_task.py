@@ -10,11 +10,7 @@ VOConfig, by the leaf alone (`disparity_floor_px`). Metrics are prefixed
 
 from __future__ import annotations
 
-import hashlib
 import json
-import shutil
-import tempfile
-from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -22,7 +18,8 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel
 
-from geovo.errors import ConfigError, DataError
+from geovo.errors import DataError
+from geovo.experiment.datasets import prepare_synthetic
 from geovo.experiment.grid import Run
 from geovo.experiment.records import write_track
 from geovo.experiment.registry import TaskKind, register
@@ -240,69 +237,5 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
     return {"metrics": metrics, "better": BETTER, "outputs": outputs, "warnings": warnings}
 
 
-def prepare(ds: DatasetSpec, target: Path,
-            progress: Callable[[int, int], None] | None = None) -> DatasetSpec:
-    """Generate a synthetic drive into `target` once (atomically: temp folder, then rename)."""
-    if ds.synthetic is None:
-        return ds
-    from geovo.sim.drive import generate_drive
-
-    stamp_text = json.dumps(ds.synthetic, sort_keys=True)
-    stamp = hashlib.sha1(stamp_text.encode()).hexdigest()
-    marker = target / ".geovo-synthetic"
-    if not (marker.exists() and marker.read_text(encoding="utf-8") == stamp):
-        if target.exists():
-            raise ConfigError(
-                f"{target}: holds a synthetic drive made with another configuration; "
-                "use another --out"
-            )
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-        try:
-            generate_drive(tmp, _drive_config(ds), on_frame=progress)
-            (tmp / ".geovo-synthetic").write_text(stamp, encoding="utf-8")
-            tmp.rename(target)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-    return ds.model_copy(update=_drive_files(ds, target))
-
-
-def _drive_config(ds: DatasetSpec):
-    from pydantic import ValidationError
-
-    from geovo.sim.config import DriveConfig
-
-    raw = dict(ds.synthetic or {})
-    # Ground truth must cover every frame so any frame step can be scored against it.
-    if raw.setdefault("keyframe_step", 1) != 1:
-        raise ConfigError(
-            f"dataset {ds.name}: synthetic.keyframe_step must be 1 (or left out) in an "
-            f"experiment, found {raw['keyframe_step']}; sweep frame_step instead"
-        )
-    try:
-        return DriveConfig.model_validate(raw)
-    except ValidationError as err:
-        e = err.errors()[0]
-        loc = ".".join(str(x) for x in e["loc"])
-        raise ConfigError(f"dataset {ds.name}: synthetic.{loc}: {e['msg']}") from None
-
-
-def _drive_files(ds: DatasetSpec, folder: Path) -> dict[str, str | None]:
-    """Paths of what generate_drive wrote; explicit dataset entries win."""
-
-    def first(*names: str) -> str | None:
-        for n in names:
-            if (folder / n).exists():
-                return str(folder / n)
-        return None
-
-    return {
-        "path": str(folder),
-        "gps": ds.gps or first("gps.gpx"),
-        "frame_times": ds.frame_times or first("frame_times.txt"),
-        "ground_truth": ds.ground_truth or first("poses_true.txt", "poses.txt"),
-    }
-
-
-KIND = register(TaskKind("vo", _vo_config_model(), vo_run, prepare, normalise))
+# synthetic drives: rendered once per experiment, as chunks of frames on the workers
+KIND = register(TaskKind("vo", _vo_config_model(), vo_run, prepare_synthetic, normalise))

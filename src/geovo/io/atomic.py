@@ -42,3 +42,22 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     with atomic_open(path, "wb") as fh:
         fh.write(data)
+
+
+def atomic_write_fsspec(fs, path: str, data: bytes) -> None:
+    """The same promise on an fsspec file system (S3, GCS, ...): a temporary key, then a move.
+
+    Object stores have no rename: `fs.mv` copies the finished temporary object to the
+    final key and deletes it, so a reader sees either the old object or the whole new one.
+    """
+    import uuid
+
+    parent, _, name = path.rstrip("/").rpartition("/")
+    tmp = f"{parent}/.{name}.{uuid.uuid4().hex[:12]}.tmp" if parent else f".{name}.tmp"
+    try:
+        fs.pipe_file(tmp, data)
+        fs.mv(tmp, path)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            fs.rm_file(tmp)
+        raise

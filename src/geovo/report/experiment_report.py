@@ -17,6 +17,7 @@ import html
 import io
 import json
 import math
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,8 @@ import numpy as np  # noqa: E402
 
 from geovo.errors import DataError  # noqa: E402
 from geovo.experiment.grid import format_value  # noqa: E402
-from geovo.experiment.tasks import ERROR, RESULT, RUN, read_track  # noqa: E402
-from geovo.io.atomic import atomic_write_text  # noqa: E402
+from geovo.experiment.records import ERROR, RESULT, RUN, parse_track  # noqa: E402
+from geovo.io.store import Store  # noqa: E402
 from geovo.report import html as h  # noqa: E402
 from geovo.report.map_view import COLORS, tracks_svg, write_map  # noqa: E402
 
@@ -50,7 +51,7 @@ class RunRecord:
     swept: dict[str, Any]
     params: dict[str, Any]
     status: str  # "ok" | "error" | "unfinished"
-    run_dir: Path
+    run_dir: Store  # the run folder (local or an fsspec URL)
     metrics: dict[str, Any] = field(default_factory=dict)
     better: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
@@ -61,36 +62,39 @@ class RunRecord:
         return ", ".join(f"{k}={format_value(v)}" for k, v in self.swept.items()) or self.name
 
 
-def _load_json(path: Path) -> dict:
+def _load_json(folder: Store, name: str) -> dict:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(folder.read_text(name))
     except ValueError as err:
-        raise DataError(f"{path}: not valid JSON ({err})") from None
+        raise DataError(f"{folder.location(name)}: not valid JSON ({err})") from None
 
 
-def collect(exp_dir: str | Path) -> list[RunRecord]:
-    """Every run folder of the experiment, in grid order when experiment.json lists it."""
-    root = Path(exp_dir)
-    if not root.is_dir():
+def collect(exp_dir: str | Path | Store) -> list[RunRecord]:
+    """Every run folder of the experiment, in grid order when experiment.json lists it.
+
+    `exp_dir` may be an fsspec URL (s3://bucket/prefix): everything is read through it.
+    """
+    root = exp_dir if isinstance(exp_dir, Store) else Store(exp_dir)
+    if not root.isdir():
         raise DataError(f"{root}: not a folder")
-    listed = root / "experiment.json"
-    if listed.exists():
-        names = _load_json(listed).get("runs", [])
-        dirs = [root / n for n in names if (root / n).is_dir()]
+    present = set(root.subdirs())
+    if root.exists("experiment.json"):
+        names = _load_json(root, "experiment.json").get("runs", [])
+        dirs = [root.child(n) for n in names if n in present]
     else:
-        dirs = sorted(p for p in root.iterdir() if p.is_dir() and (p / RUN).exists())
+        dirs = [root.child(n) for n in sorted(present) if root.exists(f"{n}/{RUN}")]
     records = []
     for d in dirs:
-        if (d / RESULT).exists():
-            r = _load_json(d / RESULT)
+        if d.exists(RESULT):
+            r = _load_json(d, RESULT)
             records.append(RunRecord(r["name"], r["dataset"], r.get("swept", {}),
                                      r.get("params", {}), "ok", d, r.get("metrics", {}),
                                      r.get("better", {}), r.get("outputs", {})))
-        elif (d / RUN).exists():
-            run = _load_json(d / RUN)
+        elif d.exists(RUN):
+            run = _load_json(d, RUN)
             status, msg = "unfinished", "no result.json"
-            if (d / ERROR).exists():
-                e = _load_json(d / ERROR)
+            if d.exists(ERROR):
+                e = _load_json(d, ERROR)
                 status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
             records.append(RunRecord(run["name"], run["dataset"]["name"], run.get("swept", {}),
                                      run.get("params", {}), status, d, message=msg))
@@ -162,9 +166,9 @@ def comparison_table(records: list[RunRecord]) -> str:
 
 def _track(r: RunRecord, key: str) -> dict[str, np.ndarray] | None:
     rel = r.outputs.get(key)
-    if not rel or not (r.run_dir / rel).exists():
+    if not rel or not r.run_dir.exists(rel):
         return None
-    return read_track(r.run_dir / rel)
+    return parse_track(r.run_dir.read_text(rel), r.run_dir.location(rel))
 
 
 # Track pairs a run may provide: (output-key suffix, default reference label).
@@ -235,11 +239,14 @@ def _png(fig) -> bytes:
     return png
 
 
-def _run_pngs(r: RunRecord) -> list[Path]:
+def _run_pngs(r: RunRecord) -> list[str]:
+    """Figure files of a run (keys relative to its folder)."""
     figs = r.outputs.get("figures")
-    paths = [r.run_dir / f for f in figs] if isinstance(figs, list) else sorted(
-        r.run_dir.rglob("*.png"))
-    return [p for p in paths if p.is_file()][:MAX_RUN_FIGURES]
+    if isinstance(figs, list):
+        keys = [str(f) for f in figs if r.run_dir.exists(str(f))]
+    else:
+        keys = [k for k in r.run_dir.files() if k.endswith(".png")]
+    return keys[:MAX_RUN_FIGURES]
 
 
 def summary_csv(records: list[RunRecord]) -> str:
@@ -258,9 +265,20 @@ def summary_csv(records: list[RunRecord]) -> str:
     return buf.getvalue()
 
 
-def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
-    """Write report.html, summary.csv (and map_<dataset>.html) into the experiment folder."""
-    root = Path(exp_dir)
+def _write_map(root: Store, name: str, ref_ll, est_ll, title: str) -> None:
+    """The map page through the store: rendered to a local file, then written atomically."""
+    with tempfile.TemporaryDirectory(prefix="geovo-map-") as tmp:
+        local = Path(tmp) / name
+        write_map(local, ref_ll, est_ll, title=title)
+        root.write_bytes(name, local.read_bytes())
+
+
+def write_report(exp_dir: str | Path | Store, with_map: bool = True) -> Path | str:
+    """Write report.html, summary.csv (and map_<dataset>.html) into the experiment folder.
+
+    Returns the location of report.html (a path, or a URL for remote folders).
+    """
+    root = exp_dir if isinstance(exp_dir, Store) else Store(exp_dir)
     records = collect(root)
     by_ds: dict[str, list[RunRecord]] = {}
     for r in records:
@@ -268,7 +286,7 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
     n_ok = sum(r.status == "ok" for r in records)
     body = [f"<style>{EXTRA_STYLE}</style>",
             f"<p>{len(records)} runs, {n_ok} finished, {len(records) - n_ok} failed or "
-            f"unfinished; folder <code>{html.escape(str(root.resolve()))}</code>. "
+            f"unfinished; folder <code>{html.escape(str(root))}</code>. "
             "Best value per row in green (arrow: lower/higher is better, or target).</p>"]
     for ds, recs in by_ds.items():
         body.append(f"<h2 id='ds-{html.escape(ds)}'>Dataset {html.escape(ds)}</h2>")
@@ -295,7 +313,7 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
             body.append(tracks_svg(ref_ll, est_ll))
             if with_map:
                 map_name = f"map_{ds}.html"
-                write_map(root / map_name, ref_ll, est_ll, title=f"{ds}: GPS and aligned VO")
+                _write_map(root, map_name, ref_ll, est_ll, f"{ds}: GPS and aligned VO")
                 body.append(f"<p>Web map (tiles from OpenStreetMap when online): "
                             f"<a href='{html.escape(map_name)}'>{html.escape(map_name)}</a></p>")
         body.append("<h3>Per-run figures</h3>")
@@ -305,12 +323,13 @@ def write_report(exp_dir: str | Path, with_map: bool = True) -> Path:
                 if r.status == "ok" and (fig := run_figure(
                         r, suffix, _label([r], suffix, default))) is not None:
                     imgs.append(h.img_tag(_png(fig), r.name))
-            imgs += [h.img_tag(p.read_bytes(), p.name) for p in _run_pngs(r)]
+            imgs += [h.img_tag(r.run_dir.read_bytes(k), k.rsplit("/", 1)[-1])
+                     for k in _run_pngs(r)]
             if imgs:
                 is_open = " open" if len(recs) <= 8 else ""
                 body.append(f"<details{is_open}><summary>{html.escape(r.name)}</summary>"
                             f"<div class='runfigs'>{''.join(imgs)}</div></details>")
-    atomic_write_text(root / "summary.csv", summary_csv(records))
-    out = root / "report.html"
-    atomic_write_text(out, h.page(f"geovo experiment report: {root.name}", "".join(body)))
-    return out
+    root.write_text("summary.csv", summary_csv(records))
+    root.write_text("report.html", h.page(f"geovo experiment report: {root.name}",
+                                          "".join(body)))
+    return root.location("report.html") if root.remote else root.local_path("report.html")
