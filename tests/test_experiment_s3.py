@@ -10,6 +10,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 from tests.s3server import s3_server
@@ -118,3 +119,36 @@ def test_real_vo_grid_on_s3_equals_local(tmp_path, bucket, kitti06):
     a, b = metrics(Store(tmp_path / "local")), metrics(Store(url))
     assert a == b and all("gt.ape_rmse_m" in m for m in b.values())
     assert Store(url).exists("k06__disparity_floor_px=0.01/vo/poses_kitti.txt")
+
+
+def test_synthetic_drive_on_s3_renders_in_chunks_and_localises(tmp_path, bucket, monkeypatch):
+    """Chunks uploaded to S3 equal generate_drive's files; a run gets a local copy of them."""
+    from geovo.experiment.datasets import (
+        MARKER,
+        SerialMap,
+        drive_config,
+        localise_dataset,
+        prepare_synthetic,
+    )
+    from geovo.experiment.spec import DatasetSpec
+    from geovo.sim.drive import generate_drive
+
+    ds = DatasetSpec(name="sim", synthetic={"seed": 4, "motion": {"duration_s": 0.2,
+                                                                  "length_m": None}})
+    ref = tmp_path / "ref"
+    generate_drive(ref, drive_config(ds))
+    url = f"s3://{bucket}/synthetic/_datasets/sim"
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("GEOVO_CACHE", str(cache))
+    ready = prepare_synthetic(ds, url, SerialMap(), chunk_frames=2)
+    assert ready.path == url and ready.gps == f"{url}/gps.gpx"
+    store = Store(url)
+    assert store.exists(MARKER)
+    names = sorted(str(p.relative_to(ref)) for p in ref.rglob("*") if p.is_file())
+    for n in names:
+        assert store.read_bytes(n) == (ref / n).read_bytes(), n
+    local = localise_dataset(ready)
+    assert local.path.startswith(str(cache)) and local.gps.endswith("gps.gpx")
+    for n in names:
+        assert (Path(local.path) / n).read_bytes() == (ref / n).read_bytes(), n
+    assert localise_dataset(ready).path == local.path  # cached: copied once
