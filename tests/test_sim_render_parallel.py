@@ -93,3 +93,17 @@ def test_drive_files_same_for_workers_and_chunks(tmp_path, drive):
             assert (tmp_path / "b" / side / name).read_bytes() == ref, name
             assert (tmp_path / "c" / side / name).read_bytes() == ref, name
     assert np.array_equal(np.loadtxt(a.files["poses_true"]), np.loadtxt(b.files["poses_true"]))
+
+
+def test_ctrl_c_while_rendering_is_deferred_to_a_clean_keyboard_interrupt():
+    """SIGINT inside the block is noted (numba would turn it into SystemError), raised after."""
+    import signal
+
+    from geovo.sim.render import interruptible
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt), interruptible() as check:
+        check()  # nothing yet
+        os.kill(os.getpid(), signal.SIGINT)
+        check()
+    assert signal.getsignal(signal.SIGINT) is before

@@ -274,7 +274,7 @@ def render_frames(
     Frame i's pixel noise comes from its own random stream, so chunks may be rendered
     in any order, by any process.
     """
-    from geovo.sim.render import render_stereo
+    from geovo.sim.render import interruptible, render_stereo
 
     out = Path(out_dir)
     cfg = data.config
@@ -286,9 +286,10 @@ def render_frames(
         _png(right, out / "right" / f"{i:06d}.png")
 
     # PNG encoding (cv2 releases the GIL) of frame i overlaps the rendering of frame i+1
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    with interruptible() as check, ThreadPoolExecutor(max_workers=1) as pool:
         pending = None
         for k, i in enumerate(frames):
+            check()  # Ctrl-C: stop between frames (a clean KeyboardInterrupt)
             left, right = render_stereo(
                 scene, data.poses_world[i], data.camera, cfg.render.image_noise,
                 _rng(cfg.seed, STREAM_PIXELS, i),

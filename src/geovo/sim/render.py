@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -313,6 +315,31 @@ def render_threads(n: int | None) -> Iterator[int]:
         yield use
     finally:
         numba.set_num_threads(before)
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[Callable[[], None]]:
+    """Ctrl-C during rendering: noted by a handler, raised as KeyboardInterrupt by `check()`.
+
+    A SIGINT whose default handler raises inside a numba kernel comes back as
+    SystemError ("returned a result with an exception set"); deferring it to the
+    next check between frames keeps the interrupt a clean KeyboardInterrupt.
+    """
+    hit: list[int] = []
+
+    def check() -> None:
+        if hit:
+            raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield check  # signals are delivered to the main thread only
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: hit.append(signum))
+    try:
+        yield check
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    check()
 
 
 def _quad_corners(scene: Scene) -> np.ndarray:
