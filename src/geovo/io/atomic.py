@@ -148,3 +148,22 @@ def replace_dir(path: str | os.PathLike, what: str = "run") -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def atomic_write_fsspec(fs, path: str, data: bytes) -> None:
+    """The same promise on an fsspec file system (S3, GCS, ...): a temporary key, then a move.
+
+    Object stores have no rename: `fs.mv` copies the finished temporary object to the
+    final key and deletes it, so a reader sees either the old object or the whole new one.
+    """
+    import uuid
+
+    parent, _, name = path.rstrip("/").rpartition("/")
+    tmp = f"{parent}/.{name}.{uuid.uuid4().hex[:12]}.tmp" if parent else f".{name}.tmp"
+    try:
+        fs.pipe_file(tmp, data)
+        fs.mv(tmp, path)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            fs.rm_file(tmp)
+        raise
