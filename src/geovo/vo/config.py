@@ -97,6 +97,16 @@ class MatcherConfig(_Strict):
     bucket_width_px: int = Field(50, ge=1, description="Bucketing cell width [px].")
     bucket_height_px: int = Field(50, ge=1, description="Bucketing cell height [px].")
     bucket_max_features: int = Field(2, ge=1, description="Matches kept per bucketing cell.")
+    prefer_old_tracks: bool = Field(
+        False,
+        description="Bucketing ranks a cell's matches by track age first (capped at "
+        "track_age_cap), then by SAD cost, as SOFT does: old tracks have survived many "
+        "cycle and outlier checks, and long tracks are what the windowed BA feeds on.",
+    )
+    track_age_cap: int = Field(
+        10, ge=1, description="Ages above this count as this in the bucketing preference "
+        "(key-frames); without a cap one ancient track would win over better new ones."
+    )
 
 
 class KltConfig(_Strict):
@@ -138,6 +148,50 @@ class EstimatorConfig(_Strict):
     seed: int = Field(0, description="RANSAC seed used when the caller passes no generator.")
 
 
+class BAConfig(_Strict):
+    """Windowed bundle adjustment over the last key-frames (geovo.vo.window_ba)."""
+
+    enabled: bool = Field(False, description="Refine the last `window` key-frames together.")
+    window: int = Field(
+        5, ge=3, le=20, description="Key-frames in the window (issue 13: 5-10); the oldest "
+        "is held fixed (gauge)."
+    )
+    huber_px: float = Field(
+        1.0, gt=0, description="Huber threshold of the robust loss on the 4-residual norm [px]."
+    )
+    max_iterations: int = Field(6, ge=1, le=100, description="Levenberg-Marquardt iterations.")
+    solver: Literal["numba", "scipy"] = Field(
+        "numba", description="numba: Schur-complement Gauss-Newton; scipy: least_squares "
+        "with jac_sparsity (slower, kept as the reference)."
+    )
+    max_points: int = Field(
+        600, ge=10, description="Longest-lived tracks kept per solve (bounds the time)."
+    )
+    write_smoothed: bool = Field(
+        False, description="Also write poses_smoothed_*.txt: each key-frame's pose when it "
+        "left the window (not causal: uses up to window-1 later key-frames)."
+    )
+
+
+class KeyframeConfig(_Strict):
+    """Which frames become key-frames, i.e. the reference the next frames are matched to."""
+
+    policy: Literal["step", "parallax"] = Field(
+        "step", description="step: every frame_step-th frame (the paper); parallax: every "
+        "frame is processed, the reference moves on once the median optical flow of the "
+        "inliers (rotation included) exceeds parallax_px or the motion exceeds min_motion_m."
+    )
+    parallax_px: float = Field(
+        8.0, gt=0, description="Median inlier flow that makes a frame a key-frame [px]."
+    )
+    min_motion_m: float = Field(
+        1.0, gt=0, description="Translation since the key-frame that makes a key-frame [m]."
+    )
+    max_skipped: int = Field(
+        10, ge=0, description="At most this many frames in a row are matched to one key-frame."
+    )
+
+
 class VOConfig(_Strict):
     """Everything `geovo run` needs besides the dataset."""
 
@@ -153,3 +207,5 @@ class VOConfig(_Strict):
     matcher: MatcherConfig = MatcherConfig()
     klt: KltConfig = KltConfig()
     estimator: EstimatorConfig = EstimatorConfig()
+    ba: BAConfig = BAConfig()
+    keyframes: KeyframeConfig = KeyframeConfig()

@@ -7,6 +7,16 @@ frame) plus the milliseconds spent detecting and matching. `rematch()` redoes
 the last matching without the motion prediction (the frame loop calls it when
 the predicted matches give no trustworthy motion); it returns None when the
 last matching used no prediction, so there is nothing different to try.
+
+The viso front end also keeps feature tracks: every left feature of the
+latest frame carries a track id and an age (key-frames it has been matched
+through). Tracks let bucketing prefer features that already survived many
+checks (SOFT, Cvisic & Petrovic 2015) and give the windowed bundle adjustment
+observations of one point in several key-frames. Because a feature is
+re-detected in each frame (half-resolution detections sit up to ~1 px off the
+physical point the previous patch was refined to), the observation of a track
+in the current frame is corrected by that offset, so all observations of a
+track refer to the point first seen (see `_Tracks`).
 """
 
 from __future__ import annotations
@@ -25,10 +35,24 @@ from geovo.vo.features import detect
 
 
 @dataclass(frozen=True)
+class TrackState:
+    """Track id, age and the track-consistent (u_l, v_l, u_r, v_r) of each left feature."""
+
+    ids: np.ndarray  # int64 (n,), -1 = no track
+    age: np.ndarray  # int64 (n,), 0 = no track
+    obs: np.ndarray  # float64 (n, 4)
+
+
+@dataclass(frozen=True)
 class FrontEndOutput:
     matches: np.ndarray  # (N, 8) [u_lp, v_lp, u_rp, v_rp, u_lc, v_lc, u_rc, v_rc]
     detection_ms: float
     matching_ms: float
+    track_ids: np.ndarray | None = None  # int64 (N,) track of each match (viso only)
+    track_age: np.ndarray | None = None  # int64 (N,) key-frames the track spans before now
+    obs_prev: np.ndarray | None = None  # (N, 4) track-consistent previous observation
+    obs_cur: np.ndarray | None = None  # (N, 4) track-consistent current observation
+    state: TrackState | None = None  # the current frame's track state if this is adopted
 
 
 class FrontEnd(Protocol):
@@ -37,6 +61,8 @@ class FrontEnd(Protocol):
     ) -> FrontEndOutput: ...
 
     def rematch(self) -> FrontEndOutput | None: ...
+
+    def adopt(self, out: FrontEndOutput) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -62,6 +88,11 @@ def _empty() -> np.ndarray:
     return np.zeros((0, 8), dtype=np.float64)
 
 
+def _with_ms(out: FrontEndOutput, det_ms: float, mat_ms: float) -> FrontEndOutput:
+    return FrontEndOutput(out.matches, det_ms, mat_ms, out.track_ids, out.track_age,
+                          out.obs_prev, out.obs_cur, out.state)
+
+
 class VisoFrontEnd:
     """The libviso2-style front end: blob/corner features, quad matching, refinement."""
 
@@ -71,10 +102,25 @@ class VisoFrontEnd:
         self._prev: tuple[matching.BinnedFeatures, matching.BinnedFeatures] | None = None
         # the last matched (prev, cur) pair while its matching used a prediction
         self._predicted_pair = None
+        self._tracks_prev: TrackState | None = None  # of self._prev's left features
+        self._tracks_cur: TrackState | None = None  # of the frame just processed
+        self._next_id = 0
+        self._ref = None  # (previous key-frame pair, its tracks) while processing a frame
 
     def reset(self) -> None:
         self._prev = None
         self._predicted_pair = None
+        self._tracks_prev = self._tracks_cur = None
+
+    def adopt(self, out: FrontEndOutput) -> None:
+        """Continue the tracks of `out` (e.g. the rematch the frame loop preferred)."""
+        if out.state is not None:
+            self._tracks_cur = out.state
+
+    def keep_reference(self) -> None:
+        """The frame just processed is not a key-frame: match the next one to the old one."""
+        if self._ref is not None:
+            self._prev, self._tracks_cur = self._ref
 
     def _detect(self, img: np.ndarray) -> matching.BinnedFeatures:
         c = self.camera
@@ -90,28 +136,35 @@ class VisoFrontEnd:
         t0 = timing.now()
         cur = (self._detect(left), self._detect(right))
         det_ms = timing.ms_since(t0)
+        self._ref = (self._prev, self._tracks_cur)  # for keep_reference()
         prev, self._prev = self._prev, cur
+        self._tracks_prev = self._tracks_cur
         self._predicted_pair = None
         if prev is None:
+            self._tracks_cur = None
             return FrontEndOutput(_empty(), det_ms, 0.0)
         t1 = timing.now()
-        matches, predicted = self._match(prev, cur, T_prev_cur_pred)
+        out, predicted = self._match(prev, cur, T_prev_cur_pred)
         if predicted:
             self._predicted_pair = (prev, cur)
-        return FrontEndOutput(matches, det_ms, timing.ms_since(t1))
+        self._tracks_cur = out.state
+        return _with_ms(out, det_ms, timing.ms_since(t1))
 
     def rematch(self) -> FrontEndOutput | None:
-        """The last pair matched again with the wide (match_radius_px) search, no prediction."""
+        """The last pair matched again with the wide (match_radius_px) search, no prediction.
+
+        Its tracks are continued only if the caller adopt()s it.
+        """
         if self._predicted_pair is None:
             return None
         prev, cur = self._predicted_pair
         self._predicted_pair = None
         t1 = timing.now()
-        matches, _ = self._match(prev, cur, None)
-        return FrontEndOutput(matches, 0.0, timing.ms_since(t1))
+        out, _ = self._match(prev, cur, None)
+        return _with_ms(out, 0.0, timing.ms_since(t1))
 
-    def _match(self, prev, cur, T_prev_cur_pred) -> tuple[np.ndarray, bool]:
-        """Refined quad matches and whether the prediction-centred search produced them."""
+    def _match(self, prev, cur, T_prev_cur_pred) -> tuple[FrontEndOutput, bool]:
+        """Refined quad matches with tracks, and whether the predicted search produced them."""
         mc = self.cfg.matcher
         c = self.camera
         lp, rp = prev
@@ -127,22 +180,60 @@ class VisoFrontEnd:
             predicted = False
         return self._finish(prev, cur, idx, cost), predicted
 
-    def _finish(self, prev, cur, idx, cost) -> np.ndarray:
-        """Outlier removal, bucketing and sub-pixel refinement of index cycles."""
+    def _finish(self, prev, cur, idx, cost) -> FrontEndOutput:
+        """Outlier removal, bucketing (old tracks first), sub-pixel refinement, track update."""
         mc = self.cfg.matcher
         lp, rp = prev
         lc, rc = cur
         if idx.shape[0] == 0:
-            return _empty()
+            return self._tracked(_empty(), np.zeros((0, 4), np.int64), len(lc.feats))
         F = (lp.feats, rp.feats, lc.feats, rc.feats)
         pos = matching.positions(idx, *F)
         if not mc.outliers_after_bucketing:
             keep = matching.remove_outliers(pos, mc)
-            pos, cost = pos[keep], cost[keep]
-        pos = pos[matching.bucket(pos, cost, mc)]
+            pos, cost, idx = pos[keep], cost[keep], idx[keep]
+        age = None
+        if mc.prefer_old_tracks and self._tracks_prev is not None:
+            age = np.minimum(self._tracks_prev.age[idx[:, 0]], mc.track_age_cap)
+        sel = matching.bucket(pos, cost, mc, age)
+        pos, idx = pos[sel], idx[sel]
         if mc.outliers_after_bucketing:
-            pos = pos[matching.remove_outliers(pos, mc)]
-        return matching.refine(pos, *F, mc)
+            keep = matching.remove_outliers(pos, mc)
+            pos, idx = pos[keep], idx[keep]
+        return self._tracked(matching.refine(pos, *F, mc), idx, len(lc.feats))
+
+    def _tracked(self, pos: np.ndarray, idx: np.ndarray, n_cur: int) -> FrontEndOutput:
+        """Matches plus their tracks: continue the previous feature's track or start one.
+
+        The previous frame's observation of a continued track is the corrected one
+        stored with the track; the current one is shifted by the same offset
+        (stored minus re-detected integer position: left for the left image, stored
+        minus refined right(t-1) for the right), which assumes the patch moves
+        rigidly over that sub-pixel-to-1-px offset.
+        """
+        n = pos.shape[0]
+        old = self._tracks_prev
+        i_lp = idx[:, 0]
+        ids = np.full(n, -1, np.int64)
+        age = np.zeros(n, np.int64)
+        obs_prev = pos[:, 0:4].copy()
+        if old is not None and n:
+            ids = old.ids[i_lp].copy()
+            age = old.age[i_lp].copy()
+            cont = ids >= 0
+            obs_prev[cont] = old.obs[i_lp[cont]]
+        new = ids < 0
+        ids[new] = np.arange(self._next_id, self._next_id + int(new.sum()))
+        self._next_id += int(new.sum())
+        shift = obs_prev - pos[:, 0:4]
+        obs_cur = pos[:, 4:8] + shift
+        state = TrackState(np.full(n_cur, -1, np.int64), np.zeros(n_cur, np.int64),
+                           np.zeros((n_cur, 4)))
+        i_lc = idx[:, 3]
+        state.ids[i_lc] = ids
+        state.age[i_lc] = age + 1
+        state.obs[i_lc] = obs_cur
+        return FrontEndOutput(pos, 0.0, 0.0, ids, age, obs_prev, obs_cur, state)
 
 
 class KltFrontEnd:
@@ -157,13 +248,22 @@ class KltFrontEnd:
         self.camera = camera
         self.cfg = cfg
         self._prev: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._ref = None
 
     def reset(self) -> None:
-        self._prev = None
+        self._prev = self._ref = None
 
     def rematch(self) -> FrontEndOutput | None:
         """LK tracking uses no motion prediction: nothing different to try."""
         return None
+
+    def adopt(self, out: FrontEndOutput) -> None:
+        """No tracks are kept over more than two frames here."""
+
+    def keep_reference(self) -> None:
+        """The frame just processed is not a key-frame: track the next one from the old one."""
+        if self._ref is not None:
+            self._prev = self._ref
 
     def _track(self, a, b, pts, check_back: bool):
         k = self.cfg.klt
@@ -190,6 +290,7 @@ class KltFrontEnd:
             left, k.max_corners, k.quality_level, k.min_distance_px, blockSize=7
         )
         det_ms = timing.ms_since(t0)
+        self._ref = self._prev
         prev, self._prev = self._prev, (left, right, corners)
         if prev is None or prev[2] is None:
             return FrontEndOutput(_empty(), det_ms, 0.0)

@@ -374,15 +374,21 @@ def remove_outliers(pos: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
     return support >= cfg.outlier_min_support
 
 
-def bucket(pos: np.ndarray, cost: np.ndarray, cfg: MatcherConfig) -> np.ndarray:
-    """Indices of at most bucket_max_features matches (lowest cost) per cell of left(t-1)."""
+def bucket(
+    pos: np.ndarray, cost: np.ndarray, cfg: MatcherConfig, age: np.ndarray | None = None
+) -> np.ndarray:
+    """Indices of at most bucket_max_features matches per cell of left(t-1).
+
+    Within a cell the lowest cost wins; with `age` (track ages) the oldest track
+    wins first and cost breaks ties.
+    """
     n = pos.shape[0]
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     cu = (pos[:, 0] // cfg.bucket_width_px).astype(np.int64)
     cv = (pos[:, 1] // cfg.bucket_height_px).astype(np.int64)
     key = cv * (cu.max() + 1) + cu
-    order = np.lexsort((cost, key))
+    order = np.lexsort((cost, key)) if age is None else np.lexsort((cost, -age, key))
     ks = key[order]
     first = np.r_[0, np.flatnonzero(ks[1:] != ks[:-1]) + 1]
     group_start = np.repeat(first, np.diff(np.r_[first, n]))

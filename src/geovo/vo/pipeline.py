@@ -31,6 +31,7 @@ from geovo.vo import timing
 from geovo.vo.config import VOConfig
 from geovo.vo.estimate import make_estimator
 from geovo.vo.frontend import make_frontend
+from geovo.vo.window_ba import WindowBA
 
 FRAME_COLUMNS = (
     "index", "t_s", "detection_ms", "matching_ms", "estimation_ms", "load_ms",
@@ -54,6 +55,9 @@ class VOResult:
     reasons: tuple[str, ...]
     camera: StereoCamera
     rematched: np.ndarray | None = None  # bool: matched again without the prediction
+    ba_ms: np.ndarray | None = None  # windowed bundle adjustment per frame
+    key_frame: np.ndarray | None = None  # bool: became a reference (parallax policy)
+    smoothed: Trajectory | None = None  # poses when they left the BA window (non-causal)
 
     @property
     def rematches(self) -> int:
@@ -66,14 +70,18 @@ class VOResult:
     @property
     def frame_ms(self) -> np.ndarray:
         """Per-frame time excluding image loading."""
-        return self.detection_ms + self.matching_ms + self.estimation_ms
+        t = self.detection_ms + self.matching_ms + self.estimation_ms
+        return t if self.ba_ms is None else t + self.ba_ms
 
     def summary(self) -> dict:
         """Counts and timing statistics (frames after the first, which has nothing to match)."""
         ms = self.frame_ms[1:] if len(self.frame_ms) > 1 else self.frame_ms
         stage = {}
-        for name in ("detection_ms", "matching_ms", "estimation_ms", "load_ms"):
-            v = getattr(self, name)[1:]
+        for name in ("detection_ms", "matching_ms", "estimation_ms", "load_ms", "ba_ms"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            v = v[1:]
             stage[name] = float(np.median(v)) if v.size else 0.0
         return {
             "frames": int(len(self.frame_index)),
@@ -85,6 +93,8 @@ class VOResult:
             "median_stage_ms": stage,
             "median_matches": float(np.median(self.n_matches[1:])) if len(ms) else 0.0,
             "median_inliers": float(np.median(self.n_inliers[1:])) if len(ms) else 0.0,
+            "key_frames": int(len(self.frame_index) if self.key_frame is None
+                              else self.key_frame.sum()),
         }
 
 
@@ -113,57 +123,165 @@ def run_vo(
     camera = sequence.camera
     frontend = make_frontend(camera, cfg)
     estimator = make_estimator(cfg.estimator)
+    ba = WindowBA(cfg.ba, camera, cfg.estimator) if cfg.ba.enabled else None
+    if ba is not None and cfg.frontend != "viso":
+        raise ConfigError("ba.enabled: the windowed bundle adjustment needs the tracks of the "
+                          f"'viso' front end, found frontend={cfg.frontend!r}")
+    kf_cfg = cfg.keyframes
     rng = np.random.default_rng(cfg.estimator.seed)
     n = frames.size
     poses = np.empty((n, 4, 4))
-    rec = {k: np.zeros(n) for k in ("det", "mat", "est", "load")}
+    rec = {k: np.zeros(n) for k in ("det", "mat", "est", "load", "ba")}
     n_matches = np.zeros(n, dtype=np.int64)
     n_inliers = np.zeros(n, dtype=np.int64)
     failed = np.zeros(n, dtype=bool)
     rematched = np.zeros(n, dtype=bool)
+    is_key = np.ones(n, dtype=bool)
     reasons = [""] * n
-    pose = np.eye(4)
-    last_motion: np.ndarray | None = None
+    smooth = _Smoother(n) if ba is not None and cfg.ba.write_smoothed else None
+    pose_ref = np.eye(4)  # pose of the reference key-frame
+    T_ref_last = np.eye(4)  # previous processed frame in reference coordinates
+    pose_last = np.eye(4)
+    ref_k, skipped = 0, 0
+    last_motion: np.ndarray | None = None  # between consecutive processed frames
     for k, fi in enumerate(frames):
         t0 = timing.now()
         left, right = sequence.load_pair(int(fi))
         rec["load"][k] = timing.ms_since(t0)
-        out = frontend.process(left, right, last_motion)
+        pred = None if last_motion is None else T_ref_last @ last_motion
+        out = frontend.process(left, right, pred)
         rec["det"][k] = out.detection_ms
         rec["mat"][k] = out.matching_ms
-        if k > 0:
-            t1 = timing.now()
-            est = estimator.estimate(out.matches, camera, rng)
-            rec["est"][k] = timing.ms_since(t1)
-            if _untrustworthy(est, cfg):
-                again = frontend.rematch()
-                if again is not None:
-                    rematched[k] = True
-                    rec["mat"][k] += again.matching_ms
-                    t1 = timing.now()
-                    est2 = estimator.estimate(again.matches, camera, rng)
-                    rec["est"][k] += timing.ms_since(t1)
-                    if _better(est2, est):
-                        est = est2
-            n_matches[k] = est.n_matches
-            n_inliers[k] = est.n_inliers
-            if est.success:
-                motion = est.T_prev_cur
-            else:
-                failed[k] = True
-                reasons[k] = est.reason
-                use_cv = cfg.failure_motion == "constant-velocity" and last_motion is not None
-                motion = last_motion if use_cv else np.eye(4)
-            last_motion = motion if (est.success or last_motion is not None) else None
-            pose = pose @ motion
+        if k == 0:
+            poses[0] = pose_last
+            if ba is not None:
+                ba.add(0, pose_last, *_no_tracks())
+            if progress is not None:
+                progress(1, n)
+            continue
+        t1 = timing.now()
+        est = estimator.estimate(out.matches, camera, rng)
+        rec["est"][k] = timing.ms_since(t1)
+        if _untrustworthy(est, cfg):
+            again = frontend.rematch()
+            if again is not None:
+                rematched[k] = True
+                rec["mat"][k] += again.matching_ms
+                t1 = timing.now()
+                est2 = estimator.estimate(again.matches, camera, rng)
+                rec["est"][k] += timing.ms_since(t1)
+                if _better(est2, est):
+                    est, out = est2, again
+                    frontend.adopt(again)
+        n_matches[k] = est.n_matches
+        n_inliers[k] = est.n_inliers
+        if est.success:
+            pose = pose_ref @ est.T_prev_cur
+        else:
+            failed[k] = True
+            reasons[k] = est.reason
+            use_cv = cfg.failure_motion == "constant-velocity" and last_motion is not None
+            pose = pose_last @ (last_motion if use_cv else np.eye(4))
+        key = (
+            not est.success
+            or kf_cfg.policy == "step"
+            or skipped >= kf_cfg.max_skipped
+            or _moved(est, out.matches, kf_cfg)
+        )
+        if key:
+            if ba is not None:
+                t1 = timing.now()
+                if est.success:
+                    inl = est.inliers
+                    pose, gone = ba.add(k, pose, out.track_ids[inl], out.obs_prev[inl],
+                                        out.obs_cur[inl])
+                else:  # no trustworthy tracks: start a new window here
+                    gone = ba.flush()
+                    ba.add(k, pose, *_no_tracks())
+                rec["ba"][k] = timing.ms_since(t1)
+                if smooth is not None:
+                    smooth.done(gone)
+            ref_k, skipped = k, 0
+            T_ref_last = np.eye(4)
+        else:
+            is_key[k] = False
+            frontend.keep_reference()
+            skipped += 1
+            T_ref_last = np.linalg.inv(pose_ref) @ pose
+            if smooth is not None:
+                smooth.follow(k, ref_k, T_ref_last)
+        if est.success or last_motion is not None:
+            last_motion = _relative(pose_last if ba is None else _latest(ba, k, pose_last), pose)
+        else:
+            last_motion = None
+        if key:
+            pose_ref = pose
+        pose_last = pose
         poses[k] = pose
         if progress is not None:
             progress(k + 1, n)
+    smoothed = None
+    if smooth is not None:
+        smooth.done(ba.flush())
+        smoothed = Trajectory(smooth.poses(poses), np.asarray(sequence.timestamps_s)[frames])
     times = np.asarray(sequence.timestamps_s, dtype=np.float64)[frames]
     return VOResult(
         Trajectory(poses, times), frames, rec["det"], rec["mat"], rec["est"], rec["load"],
         n_matches, n_inliers, failed, tuple(reasons), camera, rematched,
+        ba_ms=rec["ba"], key_frame=is_key, smoothed=smoothed,
     )
+
+
+def _no_tracks():
+    return np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 4))
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """T_a_b = inv(a) @ b for rigid 4x4 poses (transpose instead of a general inverse)."""
+    R = a[:3, :3].T
+    T = np.eye(4)
+    T[:3, :3] = R @ b[:3, :3]
+    T[:3, 3] = R @ (b[:3, 3] - a[:3, 3])
+    return T
+
+
+def _latest(ba: WindowBA, k: int, fallback: np.ndarray) -> np.ndarray:
+    """The refined pose of the frame before k if it is still in the window."""
+    if len(ba.frames) >= 2 and ba.frames[-1].key == k and ba.frames[-2].key == k - 1:
+        return ba.frames[-2].pose
+    return fallback
+
+
+def _moved(est, matches: np.ndarray, cfg) -> bool:
+    """Parallax policy: median inlier flow in the left image or the translation is big enough."""
+    if np.linalg.norm(est.T_prev_cur[:3, 3]) >= cfg.min_motion_m:
+        return True
+    m = matches[est.inliers]
+    if m.shape[0] == 0:
+        return True
+    flow = np.hypot(m[:, 4] - m[:, 0], m[:, 5] - m[:, 1])
+    return bool(np.median(flow) >= cfg.parallax_px)
+
+
+class _Smoother:
+    """Collects the poses key-frames have when they leave the BA window (non-causal)."""
+
+    def __init__(self, n: int) -> None:
+        self._key = np.full((n, 4, 4), np.nan)
+        self._follow: list[tuple[int, int, np.ndarray]] = []
+
+    def done(self, gone) -> None:
+        for key, pose in gone:
+            self._key[key] = pose
+
+    def follow(self, k: int, ref: int, T_ref_k: np.ndarray) -> None:
+        self._follow.append((k, ref, T_ref_k))
+
+    def poses(self, causal: np.ndarray) -> np.ndarray:
+        out = np.where(np.isnan(self._key), causal, self._key)
+        for k, ref, T in self._follow:
+            out[k] = out[ref] @ T
+        return out
 
 
 def _untrustworthy(est, cfg: VOConfig) -> bool:
@@ -258,6 +376,9 @@ def run_to_dir(
     out.mkdir(parents=True, exist_ok=True)
     write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
     write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
+    if result.smoothed is not None:
+        write_kitti_poses(out / "poses_smoothed_kitti.txt", result.smoothed)
+        write_tum_trajectory(out / "poses_smoothed_tum.txt", result.smoothed)
     atomic_write_text(out / "frames.csv", frames_csv(result))
     summary = {"dataset": str(dataset_dir), "camera": result.camera.to_dict(),
                "frontend": cfg.frontend, "estimator": cfg.estimator.kind, **result.summary()}

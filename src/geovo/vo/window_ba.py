@@ -1,0 +1,469 @@
+"""Windowed bundle adjustment: refine the last k key-frames and their tracked points together.
+
+Why: frame-to-frame estimation triangulates every point from one stereo pair
+and forgets it; its errors (mostly depth noise of far points) add up as a
+random walk. Tracks seen in several key-frames constrain each point by several
+stereo pairs, and the poses of the window by all of them at once, which is how
+sliding-window systems reach about half of libviso2's drift.
+
+The window holds at most `BAConfig.window` key-frames with their poses and
+track observations (u_l, v_l, u_r, v_r), never more, so memory is flat. Each
+solve re-triangulates the points from their first observation in the window
+(with the zero-disparity floor and its policy, as the estimator does), holds
+the oldest pose fixed (gauge; scale is fixed by the stereo baseline) and runs a
+few Levenberg-Marquardt steps of a Huber-robust reprojection cost. The normal
+equations are solved by the Schur complement (points eliminated, a dense
+<= 6(k-1) square system for the poses) in numba; `solver="scipy"` does the same
+with scipy.optimize.least_squares and a jac_sparsity pattern, as a reference
+(benchmarks/bench_ba.py measures both). The pose output for a key-frame is
+the one of the solve at that key-frame (causal); the smoothed pose is the one
+it has when it leaves the window.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from geovo.types import StereoCamera
+from geovo.vo.config import BAConfig, EstimatorConfig
+from geovo.vo.estimate import triangulate
+from geovo.vo.gn_kernels import so3_exp
+
+
+@njit(cache=True)
+def _project_jac(R, t, X, f, cu, cv, b, r_obs, res, Jx):
+    """Residuals obs - proj and d proj / d X_cam (4x3); returns (ok, X_cam)."""
+    xc = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + t[0]
+    yc = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + t[1]
+    zc = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + t[2]
+    if zc <= 1e-6:
+        return False, xc, yc, zc
+    iz = 1.0 / zc
+    res[0] = r_obs[0] - (f * xc * iz + cu)
+    res[1] = r_obs[1] - (f * yc * iz + cv)
+    res[2] = r_obs[2] - (f * (xc - b) * iz + cu)
+    res[3] = r_obs[3] - (f * yc * iz + cv)
+    a = f * iz
+    Jx[0, 0] = a
+    Jx[0, 1] = 0.0
+    Jx[0, 2] = -f * xc * iz * iz
+    Jx[1, 0] = 0.0
+    Jx[1, 1] = a
+    Jx[1, 2] = -f * yc * iz * iz
+    Jx[2, 0] = a
+    Jx[2, 1] = 0.0
+    Jx[2, 2] = -f * (xc - b) * iz * iz
+    Jx[3, 0] = 0.0
+    Jx[3, 1] = a
+    Jx[3, 2] = Jx[1, 2]
+    return True, xc, yc, zc
+
+
+@njit(cache=True)
+def _huber(e, delta):
+    """(robust cost, IRLS weight) of a residual norm e."""
+    if e <= delta:
+        return 0.5 * e * e, 1.0
+    return delta * (e - 0.5 * delta), delta / e
+
+
+@njit(cache=True)
+def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
+    """Sum of Huber costs of the weighted residuals; behind-camera ones cost as outliers."""
+    res = np.zeros(4)
+    Jx = np.zeros((3 + 1, 3))
+    total = 0.0
+    for m in range(obs.shape[0]):
+        ok, _, _, _ = _project_jac(R[obs_f[m]], t[obs_f[m]], X[obs_p[m]], f, cu, cv, b,
+                                   obs[m], res, Jx)
+        if not ok:
+            total += delta * 1e3
+            continue
+        e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
+        total += _huber(e, delta)[0]
+    return total
+
+
+@njit(cache=True)
+def _inv3(A):
+    a, b_, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+    det = a * (e * i - f * h) - b_ * (d * i - f * g) + c * (d * h - e * g)
+    out = np.empty((3, 3))
+    if abs(det) < 1e-300:
+        return out, False
+    inv = 1.0 / det
+    out[0, 0] = (e * i - f * h) * inv
+    out[0, 1] = (c * h - b_ * i) * inv
+    out[0, 2] = (b_ * f - c * e) * inv
+    out[1, 0] = (f * g - d * i) * inv
+    out[1, 1] = (a * i - c * g) * inv
+    out[1, 2] = (c * d - a * f) * inv
+    out[2, 0] = (d * h - e * g) * inv
+    out[2, 1] = (b_ * g - a * h) * inv
+    out[2, 2] = (a * e - b_ * d) * inv
+    return out, True
+
+
+@njit(cache=True)
+def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter):
+    """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
+
+    R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 3) world points; the
+    observations of point p are rows pt_start[p]:pt_start[p+1] of obs_f (frame),
+    obs (u_l, v_l, u_r, v_r) and wt (residual weight: the cost of an observation
+    is Huber(wt * |r|)). Poses are updated by a left perturbation
+    (w, dt) as in gn_kernels. Returns (R, t, X, cost_before, cost_after).
+    """
+    n_f = R0.shape[0]
+    n_p = X0.shape[0]
+    n_o = obs.shape[0]
+    R = R0.copy()
+    t = t0.copy()
+    X = X0.copy()
+    obs_p = np.empty(n_o, np.int64)
+    for p in range(n_p):
+        for m in range(pt_start[p], pt_start[p + 1]):
+            obs_p[m] = p
+    cost = robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta)
+    cost0 = cost
+    nv = 6 * (n_f - 1)
+    if nv == 0 or n_o == 0:
+        return R, t, X, cost0, cost
+    lam = 1e-3
+    res = np.zeros(4)
+    Jx = np.zeros((4, 3))
+    Jc = np.zeros((4, 6))
+    Jp = np.zeros((4, 3))
+    Hcp = np.zeros((n_o, 6, 3))
+    W1 = np.zeros((6, 3))
+    Hcc = np.zeros((n_f, 6, 6))
+    bc = np.zeros((n_f, 6))
+    Hpp = np.zeros((n_p, 3, 3))
+    bp = np.zeros((n_p, 3))
+    S = np.zeros((nv, nv))
+    g = np.zeros(nv)
+    Hinv = np.zeros((n_p, 3, 3))
+    good = np.zeros(n_p, np.bool_)
+    for _ in range(max_iter):
+        Hcc[:] = 0.0
+        bc[:] = 0.0
+        Hpp[:] = 0.0
+        bp[:] = 0.0
+        for m in range(n_o):
+            fr = obs_f[m]
+            p = obs_p[m]
+            ok, xc, yc, zc = _project_jac(R[fr], t[fr], X[p], f, cu, cv, b, obs[m], res, Jx)
+            Hcp[m] = 0.0
+            if not ok:
+                continue
+            e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
+            w = _huber(e, delta)[1] * wt[m] * wt[m]
+            # pose: d X_cam / d(w, dt) = [-[X_cam]x | I]
+            for r in range(4):
+                Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
+                Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
+                Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
+                Jc[r, 3] = Jx[r, 0]
+                Jc[r, 4] = Jx[r, 1]
+                Jc[r, 5] = Jx[r, 2]
+                for c in range(3):
+                    Jp[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
+                                + Jx[r, 2] * R[fr, 2, c])
+            for a in range(3):
+                s = 0.0
+                for r in range(4):
+                    s += Jp[r, a] * res[r]
+                bp[p, a] += w * s
+                for c in range(3):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jp[r, a] * Jp[r, c]
+                    Hpp[p, a, c] += w * s
+            if fr == 0:
+                continue
+            for a in range(6):
+                s = 0.0
+                for r in range(4):
+                    s += Jc[r, a] * res[r]
+                bc[fr, a] += w * s
+                for c in range(6):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jc[r, a] * Jc[r, c]
+                    Hcc[fr, a, c] += w * s
+                for c in range(3):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jc[r, a] * Jp[r, c]
+                    Hcp[m, a, c] = w * s
+        # reduced camera system S dxi = g
+        S[:] = 0.0
+        g[:] = 0.0
+        for fr in range(1, n_f):
+            o = 6 * (fr - 1)
+            for a in range(6):
+                g[o + a] = bc[fr, a]
+                for c in range(6):
+                    S[o + a, o + c] = Hcc[fr, a, c]
+                S[o + a, o + a] += lam * Hcc[fr, a, a] + 1e-9
+        good[:] = False
+        for p in range(n_p):
+            A = Hpp[p].copy()
+            for a in range(3):
+                A[a, a] += lam * A[a, a] + 1e-9
+            Hi, ok = _inv3(A)
+            if not ok:
+                continue
+            good[p] = True
+            Hinv[p] = Hi
+            lo, hi = pt_start[p], pt_start[p + 1]
+            for m1 in range(lo, hi):
+                f1 = obs_f[m1]
+                if f1 == 0:
+                    continue
+                for a in range(6):  # W1 = Hcp[m1] Hi (loops: numba's @ calls BLAS)
+                    for c in range(3):
+                        W1[a, c] = (Hcp[m1, a, 0] * Hi[0, c] + Hcp[m1, a, 1] * Hi[1, c]
+                                    + Hcp[m1, a, 2] * Hi[2, c])
+                o1 = 6 * (f1 - 1)
+                for a in range(6):
+                    s = 0.0
+                    for c in range(3):
+                        s += W1[a, c] * bp[p, c]
+                    g[o1 + a] -= s
+                for m2 in range(lo, hi):
+                    f2 = obs_f[m2]
+                    if f2 == 0:
+                        continue
+                    o2 = 6 * (f2 - 1)
+                    for a in range(6):
+                        for c in range(6):
+                            s = 0.0
+                            for k in range(3):
+                                s += W1[a, k] * Hcp[m2, c, k]
+                            S[o1 + a, o2 + c] -= s
+        dxi = np.linalg.solve(S, g)
+        if not np.all(np.isfinite(dxi)):
+            lam *= 10.0
+            continue
+        R2 = R.copy()
+        t2 = t.copy()
+        for fr in range(1, n_f):
+            o = 6 * (fr - 1)
+            dR = so3_exp(dxi[o:o + 3])
+            R2[fr] = dR @ R[fr]
+            t2[fr] = dR @ t[fr] + dxi[o + 3:o + 6]
+        X2 = X.copy()
+        for p in range(n_p):
+            if not good[p]:
+                continue
+            rhs = bp[p].copy()
+            for m in range(pt_start[p], pt_start[p + 1]):
+                fr = obs_f[m]
+                if fr == 0:
+                    continue
+                o = 6 * (fr - 1)
+                for c in range(3):
+                    s = 0.0
+                    for a in range(6):
+                        s += Hcp[m, a, c] * dxi[o + a]
+                    rhs[c] -= s
+            for c in range(3):
+                X2[p, c] += Hinv[p, c, 0] * rhs[0] + Hinv[p, c, 1] * rhs[1] + Hinv[p, c, 2] * rhs[2]
+        new_cost = robust_cost(R2, t2, X2, obs_p, obs_f, obs, wt, f, cu, cv, b, delta)
+        if new_cost < cost:
+            step_small = cost - new_cost < 1e-4 * cost  # converged: 0.01 % of the cost
+            R, t, X, cost = R2, t2, X2, new_cost
+            lam = max(lam * 0.1, 1e-7)
+            if step_small:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e6:
+                break
+    return R, t, X, cost0, cost
+
+
+def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter):
+    """The same problem with scipy.optimize.least_squares (trf, huber, jac_sparsity).
+
+    Residuals are the 4 stereo components (scipy's Huber acts per component,
+    not on the 4-norm); poses are Exp(w) (R0, t0) + dt offsets from the start.
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+    from scipy.spatial.transform import Rotation
+
+    n_f, n_p, n_o = R0.shape[0], X0.shape[0], obs.shape[0]
+    obs_p = np.repeat(np.arange(n_p), np.diff(pt_start))
+    f, cu, cv, b = camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m
+    nv = 6 * (n_f - 1)
+
+    def unpack(x):
+        xi = x[:nv].reshape(-1, 6)
+        dR = Rotation.from_rotvec(xi[:, :3]).as_matrix()
+        R = R0.copy()
+        t = t0.copy()
+        R[1:] = dR @ R0[1:]
+        t[1:] = np.einsum("fij,fj->fi", dR, t0[1:]) + xi[:, 3:]
+        return R, t, x[nv:].reshape(-1, 3)
+
+    def fun(x):
+        R, t, X = unpack(x)
+        Xc = np.einsum("mij,mj->mi", R[obs_f], X[obs_p]) + t[obs_f]
+        z = np.maximum(Xc[:, 2], 1e-6)
+        pred = np.column_stack([f * Xc[:, 0] / z + cu, f * Xc[:, 1] / z + cv,
+                                f * (Xc[:, 0] - b) / z + cu, f * Xc[:, 1] / z + cv])
+        return ((obs - pred) * wt[:, None]).ravel()
+
+    A = lil_matrix((4 * n_o, nv + 3 * n_p), dtype=np.int8)
+    rows = np.arange(n_o)
+    for r in range(4):
+        for c in range(3):
+            A[4 * rows + r, nv + 3 * obs_p + c] = 1
+        moving = obs_f > 0
+        for c in range(6):
+            A[4 * rows[moving] + r, 6 * (obs_f[moving] - 1) + c] = 1
+    x0 = np.concatenate([np.zeros(nv), X0.ravel()])
+    sol = least_squares(fun, x0, jac_sparsity=A, loss="huber", f_scale=delta, method="trf",
+                        max_nfev=max_iter * 5, x_scale="jac")
+    R, t, X = unpack(sol.x)
+    return R, t, X
+
+
+@dataclass
+class _Frame:
+    key: int  # caller's index of the key-frame
+    pose: np.ndarray  # (4, 4) camera-to-world
+    ids: np.ndarray  # int64 (M,) track ids observed
+    obs: np.ndarray  # (M, 4)
+
+
+class WindowBA:
+    """The last k key-frames, their poses and track observations; `add` solves the window."""
+
+    def __init__(self, cfg: BAConfig, camera: StereoCamera, est: EstimatorConfig) -> None:
+        self.cfg = cfg
+        self.camera = camera
+        self.est = est
+        self.frames: deque[_Frame] = deque()
+        self.last_cost = (0.0, 0.0)
+
+    def reset(self) -> None:
+        self.frames.clear()
+
+    def add(
+        self,
+        key: int,
+        pose: np.ndarray,
+        ids: np.ndarray,
+        obs_prev: np.ndarray,
+        obs_cur: np.ndarray,
+    ) -> tuple[np.ndarray, list[tuple[int, np.ndarray]]]:
+        """Add key-frame `key` (pose from the frame-to-frame chain) and its inlier tracks.
+
+        Returns the refined pose of this key-frame and the (key, pose) of the frames
+        that left the window (their smoothed poses).
+        """
+        if self.frames and ids.size:
+            last = self.frames[-1]
+            new = ~np.isin(ids, last.ids)
+            last.ids = np.concatenate([last.ids, ids[new]])
+            last.obs = np.vstack([last.obs, obs_prev[new]])
+        self.frames.append(_Frame(key, pose.copy(), ids.copy(), obs_cur.copy()))
+        left: list[tuple[int, np.ndarray]] = []
+        while len(self.frames) > self.cfg.window:
+            old = self.frames.popleft()
+            left.append((old.key, old.pose))
+        if len(self.frames) >= 3:
+            self._solve()
+        return self.frames[-1].pose.copy(), left
+
+    def flush(self) -> list[tuple[int, np.ndarray]]:
+        """(key, pose) of every frame still in the window (end of the sequence)."""
+        out = [(fr.key, fr.pose.copy()) for fr in self.frames]
+        self.frames.clear()
+        return out
+
+    def problem(self):
+        """(R, t, X, pt_start, obs_f, obs) of the window in frame-0 coordinates, or None."""
+        frames = list(self.frames)
+        ids = np.concatenate([fr.ids for fr in frames])
+        obs = np.vstack([fr.obs for fr in frames])
+        fidx = np.concatenate([np.full(fr.ids.size, j, np.int64) for j, fr in enumerate(frames)])
+        d = obs[:, 0] - obs[:, 2]
+        ok = np.all(np.isfinite(obs), axis=1)
+        if self.est.floor_policy == "drop":
+            ok &= d >= self.est.disparity_floor_px
+        ids, obs, fidx = ids[ok], obs[ok], fidx[ok]
+        order = np.lexsort((fidx, ids))
+        ids, obs, fidx = ids[order], obs[order], fidx[order]
+        uniq, start, count = np.unique(ids, return_index=True, return_counts=True)
+        multi = count >= 2
+        if not multi.any():
+            return None
+        if multi.sum() > self.cfg.max_points:  # the longest tracks, then the newest ids
+            rank = np.lexsort((-uniq, -count))
+            keep_pts = np.zeros(uniq.size, bool)
+            keep_pts[rank[: self.cfg.max_points]] = True
+            multi &= keep_pts
+        start, count = start[multi], count[multi]
+        # rows start[p] .. start[p] + count[p] - 1 of every kept point, in order
+        rows = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count) + np.arange(
+            count.sum())
+        obs, fidx = np.ascontiguousarray(obs[rows]), fidx[rows]
+        pt_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        # poses relative to the oldest frame: small numbers, frame 0 = identity (fixed)
+        P0_inv = np.linalg.inv(frames[0].pose)
+        T_cw = np.linalg.inv(np.stack([P0_inv @ fr.pose for fr in frames]))
+        first = obs[pt_start[:-1]]
+        Xc, _ = triangulate(first[:, 0], first[:, 1], first[:, 2], self.camera,
+                            self.est.disparity_floor_px, "clamp")
+        T_wc = np.linalg.inv(T_cw[fidx[pt_start[:-1]]])
+        X = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + T_wc[:, :3, 3]
+        return (np.ascontiguousarray(T_cw[:, :3, :3]), np.ascontiguousarray(T_cw[:, :3, 3]),
+                np.ascontiguousarray(X), pt_start, np.ascontiguousarray(fidx), obs,
+                self._weights(obs))
+
+    def _weights(self, obs: np.ndarray) -> np.ndarray:
+        """The estimator's centre-column weights (libviso2's), normalised to mean 1.
+
+        Without them the window undoes what they buy the frame-to-frame estimate
+        (KITTI 06 0-50: RPE 0.57 % with, 1.27 % without): points far from the
+        centre column carry larger calibration and depth errors.
+        """
+        if not self.est.center_weighting:
+            return np.ones(obs.shape[0])
+        cu = self.camera.cx_px
+        w = 1.0 / (np.abs(obs[:, 0] - cu) / abs(cu) + 0.05)
+        return w / w.mean()
+
+    def _solve(self) -> None:
+        prob = self.problem()
+        if prob is None:
+            return
+        R, t, X, pt_start, obs_f, obs, wt = prob
+        c = self.camera
+        if self.cfg.solver == "scipy":
+            R2, t2, _ = scipy_lm(R, t, X, pt_start, obs_f, obs, wt, c, self.cfg.huber_px,
+                                 self.cfg.max_iterations)
+            self.last_cost = (0.0, 0.0)
+        else:
+            R2, t2, _, c0, c1 = schur_lm(R, t, X, pt_start, obs_f, obs, wt, c.f_px, c.cx_px,
+                                         c.cy_px, c.baseline_m, self.cfg.huber_px,
+                                         self.cfg.max_iterations)
+            self.last_cost = (float(c0), float(c1))
+        if not (np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
+            return
+        P0 = self.frames[0].pose
+        for j in range(1, len(self.frames)):
+            T = np.eye(4)
+            T[:3, :3] = R2[j].T
+            T[:3, 3] = -R2[j].T @ t2[j]
+            self.frames[j].pose = P0 @ T

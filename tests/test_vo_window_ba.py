@@ -1,0 +1,134 @@
+"""Windowed bundle adjustment on synthetic windows with a known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from geovo.types import StereoCamera
+from geovo.vo.config import BAConfig, EstimatorConfig
+from geovo.vo.window_ba import WindowBA, robust_cost, schur_lm, scipy_lm
+
+CAM = StereoCamera(707.0912, 601.8873, 183.1104, 0.5372, 1226, 370)
+
+
+def _project(T_cw, X):
+    Xc = X @ T_cw[:3, :3].T + T_cw[:3, 3]
+    z = Xc[:, 2]
+    f, cu, cv, b = CAM.f_px, CAM.cx_px, CAM.cy_px, CAM.baseline_m
+    return np.column_stack([f * Xc[:, 0] / z + cu, f * Xc[:, 1] / z + cv,
+                            f * (Xc[:, 0] - b) / z + cu, f * Xc[:, 1] / z + cv]), z
+
+
+def _window(rng, n_frames=5, n_points=300, noise_px=0.3):
+    """Camera-to-world poses of a forward drive with a slight turn, points, observations."""
+    poses = []
+    for j in range(n_frames):
+        P = np.eye(4)
+        P[:3, :3] = Rotation.from_rotvec([0.0, 0.02 * j, 0.0]).as_matrix()
+        P[:3, 3] = [0.05 * j, 0.0, 1.0 * j]
+        poses.append(P)
+    X = np.column_stack([rng.uniform(-15, 15, n_points), rng.uniform(-3, 2, n_points),
+                         rng.uniform(6, 40, n_points)])
+    obs = []
+    for P in poses:
+        o, z = _project(np.linalg.inv(P), X)
+        o = o + rng.normal(0, noise_px, o.shape)
+        o[:, 3] = o[:, 1] + rng.normal(0, noise_px, n_points)  # rectified: same row +- noise
+        inside = (z > 0) & (o[:, 0] > 0) & (o[:, 0] < CAM.width_px) & (o[:, 1] > 0) & (
+            o[:, 1] < CAM.height_px) & (o[:, 2] > 0)
+        obs.append((np.flatnonzero(inside), o[inside]))
+    return poses, X, obs
+
+
+def _pose_err(A, B):
+    E = np.linalg.inv(A) @ B
+    return np.linalg.norm(E[:3, 3]), np.degrees(
+        np.linalg.norm(Rotation.from_matrix(E[:3, :3]).as_rotvec()))
+
+
+def _noisy_chain(rng, poses, sigma_t_m=0.02, sigma_r_rad=0.002):
+    """The truth perturbed like a frame-to-frame chain: errors accumulate from frame 0."""
+    out = [poses[0].copy()]
+    for j in range(1, len(poses)):
+        rel = np.linalg.inv(poses[j - 1]) @ poses[j]
+        D = np.eye(4)
+        D[:3, :3] = Rotation.from_rotvec(rng.normal(0, sigma_r_rad, 3)).as_matrix()
+        D[:3, 3] = rng.normal(0, sigma_t_m, 3)
+        out.append(out[-1] @ rel @ D)
+    return out
+
+
+def _filled(rng, noise_px=0.3):
+    poses, X, obs = _window(rng, noise_px=noise_px)
+    init = _noisy_chain(rng, poses)
+    ba = WindowBA(BAConfig(enabled=True, window=5, max_iterations=10), CAM, EstimatorConfig())
+    for j, (ids, o) in enumerate(obs):
+        ba.frames.append(_Frame(j, init[j], ids.astype(np.int64), o))
+    return poses, init, ba
+
+
+from geovo.vo.window_ba import _Frame  # noqa: E402
+
+
+def test_ba_reduces_pose_and_reprojection_error():
+    rng = np.random.default_rng(1)
+    poses, init, ba = _filled(rng)
+    R, t, X, pt_start, obs_f, obs, wt = ba.problem()
+    obs_p = np.repeat(np.arange(X.shape[0]), np.diff(pt_start))
+    c = CAM
+    before = robust_cost(
+        R, t, X, obs_p, obs_f, obs, wt, c.f_px, c.cx_px, c.cy_px, c.baseline_m,
+        1.0)
+    ba._solve()
+    c0, c1 = ba.last_cost
+    assert c0 == pytest.approx(before)
+    # 0.3 px noise on ~4 x 1500 residuals: the minimum is ~ 0.5 * 0.09 * (4 M - 3 P - 24)
+    assert c1 < 0.25 * c0
+    err_init = [_pose_err(P, Q)[0] for P, Q in zip(poses[1:], init[1:], strict=True)]
+    err_ba = [_pose_err(P, fr.pose)[0] for P, fr in zip(poses[1:], list(ba.frames)[1:],
+                                                        strict=True)]
+    # the chain is off by 2-8 cm; 1500 stereo observations of points 6-40 m away pin each
+    # pose to a few mm (0.3 px at 700 px focal length)
+    assert max(err_ba) < 0.01 < max(err_init)
+    np.testing.assert_allclose(ba.frames[0].pose, init[0])  # the gauge stays fixed
+
+
+def test_numba_and_scipy_solvers_agree():
+    rng = np.random.default_rng(2)
+    poses, init, ba = _filled(rng)
+    R, t, X, pt_start, obs_f, obs, wt = ba.problem()
+    c = CAM
+    Rn, tn, _, _, _ = schur_lm(R, t, X, pt_start, obs_f, obs, wt, c.f_px, c.cx_px, c.cy_px,
+                               c.baseline_m, 100.0, 20)  # huge Huber: plain least squares
+    Rs, ts, _ = scipy_lm(R, t, X, pt_start, obs_f, obs, wt, c, 100.0, 20)
+    # same minimum of the same cost: the solvers agree to well below the pose accuracy
+    np.testing.assert_allclose(tn, ts, atol=2e-4)
+    np.testing.assert_allclose(Rn, Rs, atol=2e-5)
+
+
+def test_ba_is_robust_to_outlier_observations():
+    rng = np.random.default_rng(3)
+    poses, init, ba = _filled(rng)
+    last = ba.frames[-1]
+    bad = rng.choice(last.obs.shape[0], size=last.obs.shape[0] // 10, replace=False)
+    last.obs[bad, 0] += 25.0  # 10 % gross errors in the newest frame
+    last.obs[bad, 2] += 25.0
+    ba._solve()
+    t_err, r_err = _pose_err(poses[-1], ba.frames[-1].pose)
+    assert t_err < 0.02 and r_err < 0.05
+
+
+def test_window_stays_bounded_and_returns_leaving_frames():
+    ba = WindowBA(BAConfig(enabled=True, window=4), CAM, EstimatorConfig())
+    gone_all = []
+    empty = (np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 4)))
+    for k in range(10):
+        P = np.eye(4)
+        P[2, 3] = k
+        _, gone = ba.add(k, P, *empty)
+        gone_all += [g[0] for g in gone]
+        assert len(ba.frames) <= 4
+    assert gone_all == list(range(6))
+    assert [g[0] for g in ba.flush()] == [6, 7, 8, 9]
