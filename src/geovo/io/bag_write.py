@@ -48,15 +48,9 @@ class BagWriter:
         self._writer.close()
 
     def _conn(self, topic: str, msgtype: str):
-        if topic not in self._conns:
-            extra = {}
-            if msgtype == SENTENCE_TYPE:
-                from geovo.io.bag import SENTENCE_MSG
-
-                extra["msgdef"] = SENTENCE_MSG if self.form == "ros1" else None
-            kw = {k: v for k, v in extra.items() if v is not None}
+        if topic not in self._conns:  # the type store (with nmea_msgs) gives the msgdef
             self._conns[topic] = self._writer.add_connection(topic, msgtype,
-                                                             typestore=self.store, **kw)
+                                                             typestore=self.store)
         return self._conns[topic]
 
     def _write(self, topic: str, msgtype: str, msg, t_ns: int) -> None:
