@@ -1,11 +1,17 @@
 """The `geovo` command line: parses arguments, calls the library, maps errors to exit codes.
 
 Every known error (GeovoError, a pydantic ValidationError from a config, an
-OSError on a user's file) becomes one line on stderr and exit code 1.
+OSError on a user's file) becomes one line on stderr and exit code 1; a usage
+error is click's message and exit code 2. Ctrl-C anywhere (also inside a
+numba-compiled loop, where it surfaces as a SystemError caused by the
+KeyboardInterrupt) prints `geovo: interrupted` and exits 130 without a traceback;
+output folders are swapped in only at the end, so nothing half-written remains.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 
 import typer
@@ -71,13 +77,50 @@ def _one_line(err: BaseException) -> str:
     return str(err)
 
 
+def is_interrupt(err: BaseException) -> bool:
+    """KeyboardInterrupt itself, or an error raised because of one (numba, click.Abort)."""
+    seen = set()
+    e: BaseException | None = err
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt | typer.Abort):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+def _interrupted() -> None:
+    # Straight to fd 2: a second Ctrl-C or a half-flushed text buffer cannot swallow it.
+    with contextlib.suppress(OSError):
+        sys.stderr.flush()
+    with contextlib.suppress(OSError):
+        os.write(2, b"geovo: interrupted\n")
+    sys.exit(130)
+
+
 def main() -> None:
     """Console entry point."""
     try:
-        app()
+        # standalone_mode=False: click re-raises instead of printing "Aborted!" on Ctrl-C.
+        code = app(standalone_mode=False)
+    except typer.TyperException as err:  # click's usage errors (typer vendors click)
+        if not hasattr(err, "format_message"):
+            raise
+        if type(err).__name__ == "NoArgsIsHelpError":
+            err.show()  # `geovo run` alone: the help is the answer
+        else:
+            ctx = getattr(err, "ctx", None)
+            where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            print(f"geovo: usage error: {err.format_message()}{where}", file=sys.stderr)
+        sys.exit(getattr(err, "exit_code", 2))
     except (GeovoError, ValidationError, OSError) as err:
         print(f"geovo: error: {_one_line(err)}", file=sys.stderr)
         sys.exit(1)
-    except KeyboardInterrupt:
-        print("geovo: interrupted", file=sys.stderr)
-        sys.exit(130)
+    except BaseException as err:
+        if isinstance(err, SystemExit) or not is_interrupt(err):
+            raise
+        _interrupted()
+    if code == 130:  # typer turns a KeyboardInterrupt into Exit(130) and returns the code
+        _interrupted()
+    if isinstance(code, int) and code:
+        sys.exit(code)

@@ -10,6 +10,7 @@ covering little of the image). Lengths come out in the unit of `square`.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -89,11 +90,25 @@ class CalibrationResult:
     warnings: list[str] = field(default_factory=list)
 
 
+MAX_BOARD = 200  # corners per side; printed boards have tens, cv2 allocates per corner
+
+
+def check_alpha(alpha: float) -> None:
+    """stereoRectify's alpha is a blend in [0, 1], or -1 for OpenCV's default scaling."""
+    if not (alpha == -1 or 0.0 <= alpha <= 1.0):
+        raise ConfigError(
+            f"--alpha: expected a value in [0, 1] (0 crops to valid pixels, 1 keeps all) or -1 "
+            f"(OpenCV default), got {alpha}"
+        )
+
+
 def parse_board(text: str) -> tuple[int, int]:
     """'9x6' -> (9, 6): inner corners (chessboard) or circles per row x per column."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX*]\s*(\d+)\s*", text)
-    if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
-        raise ConfigError(f"--board: expected COLSxROWS like 9x6 (each >= 2), got {text!r}")
+    if not m or not all(2 <= int(g) <= MAX_BOARD for g in m.groups()):
+        raise ConfigError(
+            f"--board: expected COLSxROWS like 9x6 (each from 2 to {MAX_BOARD}), got {text!r}"
+        )
     return int(m.group(1)), int(m.group(2))
 
 
@@ -205,8 +220,9 @@ def calibrate_stereo(
     swap=True uses the photos named 'right' as the left camera (for rigs whose
     files are named the other way round).
     """
-    if square <= 0:
-        raise ConfigError(f"--square: expected a positive board square size, got {square}")
+    if not (math.isfinite(square) and square > 0):
+        raise ConfigError(f"--square: expected a positive finite board square size, got {square}")
+    check_alpha(alpha)
     if pattern not in ("chessboard", "circles", "acircles"):
         raise ConfigError(f"--pattern: expected chessboard, circles or acircles, got {pattern!r}")
     pairs = find_pairs(folder)

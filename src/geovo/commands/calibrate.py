@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -13,13 +14,14 @@ from geovo.calib.calibfile import read_calibration, write_calibration
 from geovo.calib.calibrate import (
     CalibrationFlags,
     calibrate_stereo,
+    check_alpha,
     parse_board,
     rectified_check_image,
 )
 from geovo.calib.compare import compare_calibrations, format_diff
 from geovo.commands.extract import progress_bar
 from geovo.errors import CalibrationError, ConfigError
-from geovo.io.atomic import atomic_write_bytes
+from geovo.io.atomic import atomic_write_bytes, check_out_file
 from geovo.io.datasets.base import read_gray
 
 
@@ -90,6 +92,16 @@ def main(
         return
     if images_dir is None:
         raise ConfigError("calibrate: give IMAGES_DIR (board photos) or --compare A B")
+    # Every number and output path is checked before the (slow) board search.
+    board_size = parse_board(board)
+    if not (math.isfinite(square) and square > 0):
+        raise ConfigError(f"--square: expected a positive finite board square size, got {square}")
+    check_alpha(alpha)
+    if out.suffix.lower() not in (".yaml", ".yml", ".json"):
+        raise ConfigError(f"--out {out}: expected a .yaml, .yml or .json file name")
+    check_out_file(out)
+    fig_path = figure if figure is not None else out.with_name(out.stem + "_rectified.png")
+    check_out_file(fig_path, "--figure")
     flags = CalibrationFlags(
         fix_aspect_ratio=fix_aspect_ratio,
         same_focal_length=same_focal_length,
@@ -97,7 +109,6 @@ def main(
         zero_tangent_dist=zero_tangent_dist,
         fix_k=_parse_fix_k(fix_k),
     )
-    board_size = parse_board(board)
     with progress_bar() as bar:
         task = bar.add_task("finding the board", total=None)
 
@@ -133,7 +144,6 @@ def main(
         f"baseline = {cam.baseline_m:.6g} (unit of --square), {cam.width_px}x{cam.height_px}"
     )
     write_calibration(out, calib)
-    fig_path = figure if figure is not None else out.with_name(out.stem + "_rectified.png")
     first = result.used[0]
     check = rectified_check_image(calib, read_gray(first.left), read_gray(first.right))
     ok, png = cv2.imencode(".png", check)

@@ -33,9 +33,11 @@ def main(
 ) -> None:
     from geovo.experiment.runner import failed_error_files, run_experiment
     from geovo.experiment.spec import load_experiment
+    from geovo.io.atomic import check_out_dir
 
     spec = load_experiment(file)
     out_dir = out if out is not None else Path("results") / spec.name
+    check_out_dir(out_dir)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     console = Console(stderr=True)
     progress = Progress(

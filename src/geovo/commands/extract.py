@@ -14,8 +14,10 @@ from rich.progress import Progress
 
 from geovo.calib.calibfile import read_calibration, write_calibration
 from geovo.errors import DataError
-from geovo.io.atomic import atomic_write_bytes, atomic_write_text
+from geovo.io.atomic import atomic_write_bytes, atomic_write_text, check_out_dir, replace_dir
 from geovo.io.datasets.bumblebee import read_bumblebee_raw, scan_raw_folder
+
+EXTRACT_FILES = ("left", "right", "frame_times.txt", "frame_sources.txt", "calib.yaml")
 
 
 def progress_bar() -> Progress:
@@ -39,9 +41,10 @@ def main(
         Path | None, typer.Option(help="Calibration file: write rectified images.")
     ] = None,
 ) -> None:
-    calibration = read_calibration(calib) if calib is not None else None
     if out.resolve() == raw_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the raw folder")
+    check_out_dir(out, EXTRACT_FILES)
+    calibration = read_calibration(calib) if calib is not None else None
     frames, times_s, late = scan_raw_folder(raw_dir)
     for p in late:
         print(
@@ -49,7 +52,8 @@ def main(
             "frame written in camera-time order",
             file=sys.stderr,
         )
-    with progress_bar() as bar:
+    # Written into a fresh sibling folder that replaces --out at the end (no half folder).
+    with progress_bar() as bar, replace_dir(out, "geovo extract") as tmp:
         for k in bar.track(range(len(frames)), description="extracting"):
             left, right, _ = read_bumblebee_raw(frames[k])
             if calibration is not None:
@@ -57,12 +61,12 @@ def main(
                     left, right = calibration.rectify_pair(left, right)
                 except DataError as err:
                     raise DataError(f"{frames[k]}: {err}") from None
-            write_png(out / "left" / f"{k:06d}.png", left)
-            write_png(out / "right" / f"{k:06d}.png", right)
-    atomic_write_text(out / "frame_times.txt", "".join(f"{t:.9f}\n" for t in times_s))
-    atomic_write_text(out / "frame_sources.txt", "".join(f"{p.name}\n" for p in frames))
-    if calibration is not None:
-        write_calibration(out / "calib.yaml", calibration, images_rectified=True)
+            write_png(tmp / "left" / f"{k:06d}.png", left)
+            write_png(tmp / "right" / f"{k:06d}.png", right)
+        atomic_write_text(tmp / "frame_times.txt", "".join(f"{t:.9f}\n" for t in times_s))
+        atomic_write_text(tmp / "frame_sources.txt", "".join(f"{p.name}\n" for p in frames))
+        if calibration is not None:
+            write_calibration(tmp / "calib.yaml", calibration, images_rectified=True)
     span = float(times_s[-1]) if len(times_s) else 0.0
     print(f"wrote {len(frames)} frames ({span:.3f} s) to {out}"
           + (" (rectified)" if calibration is not None else ""))

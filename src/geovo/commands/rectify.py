@@ -15,7 +15,7 @@ from geovo.calib.calibfile import read_calibration, write_calibration
 from geovo.calib.calibrate import find_pairs
 from geovo.commands.extract import progress_bar, write_png
 from geovo.errors import DataError
-from geovo.io.atomic import atomic_write_bytes
+from geovo.io.atomic import atomic_write_bytes, check_out_dir, replace_dir
 from geovo.io.datasets.base import read_gray_pair
 from geovo.io.datasets.plain import TIME_FILES
 
@@ -28,6 +28,26 @@ def output_name(left: Path, right: Path) -> str:
     return (key or left.stem) + ".png"
 
 
+def unique_output_names(pairs: list) -> list[str]:
+    """Output names of all pairs; two inputs that would write the same file are refused.
+
+    `a.png` and `a.jpg`, or `left_01`/`01`, both map to one PNG name: writing both would
+    silently keep only the last, so the user is asked to rename one.
+    """
+    seen: dict[str, Path] = {}
+    names = []
+    for pair in pairs:
+        name = output_name(pair.left, pair.right)
+        key = name.lower()  # case-insensitive file systems would merge them too
+        if key in seen:
+            raise DataError(
+                f"{pair.left}: would be written as {name}, like {seen[key]}; rename one of them"
+            )
+        seen[key] = pair.left
+        names.append(name)
+    return names
+
+
 def main(
     images_dir: Annotated[
         Path, typer.Argument(help="left/ + right/ folders, or leftNN/rightNN image pairs.")
@@ -35,22 +55,25 @@ def main(
     calib: Annotated[Path, typer.Option(help="Calibration file written by geovo calibrate.")],
     out: Annotated[Path, typer.Option(help="Output folder for rectified left/ and right/.")],
 ) -> None:
-    calibration = read_calibration(calib)
     if out.resolve() == images_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the input folder")
+    check_out_dir(out, ("left", "right", "calib.yaml", *TIME_FILES))
+    calibration = read_calibration(calib)
     pairs = find_pairs(images_dir)
-    with progress_bar() as bar:
-        for pair in bar.track(pairs, description="rectifying"):
+    names = unique_output_names(pairs)
+    # Written into a fresh sibling folder that replaces --out at the end (no half folder).
+    with progress_bar() as bar, replace_dir(out, "geovo rectify") as tmp:
+        for pair, name in bar.track(list(zip(pairs, names, strict=True)),
+                                    description="rectifying"):
             left, right = read_gray_pair(pair.left, pair.right)
             try:
                 rl, rr = calibration.rectify_pair(left, right)
             except DataError as err:
                 raise DataError(f"{pair.left}: {err}") from None
-            name = output_name(pair.left, pair.right)
-            write_png(out / "left" / name, rl)
-            write_png(out / "right" / name, rr)
-    for name in TIME_FILES:
-        if (images_dir / name).is_file():
-            atomic_write_bytes(out / name, (images_dir / name).read_bytes())
-    write_calibration(out / "calib.yaml", calibration, images_rectified=True)
+            write_png(tmp / "left" / name, rl)
+            write_png(tmp / "right" / name, rr)
+        for tname in TIME_FILES:
+            if (images_dir / tname).is_file():
+                atomic_write_bytes(tmp / tname, (images_dir / tname).read_bytes())
+        write_calibration(tmp / "calib.yaml", calibration, images_rectified=True)
     print(f"wrote {len(pairs)} rectified pairs to {out}")

@@ -75,9 +75,14 @@ def main(
         Path | None, typer.Option(help="VO configuration file (JSON or YAML); options override.")
     ] = None,
 ) -> None:
+    from geovo.io.atomic import check_out_dir
     from geovo.vo.config import VOConfig
-    from geovo.vo.pipeline import run_to_dir
+    from geovo.vo.pipeline import RUN_FILES, run_to_dir
 
+    out_dir = out if out is not None else Path("results") / datetime.now().strftime(
+        "run-%Y%m%d-%H%M%S"
+    )
+    check_out_dir(out_dir, RUN_FILES)  # before any work: `--out FILE` fails now, not after VO
     data = _load_config(config)
     if frame_step is not None:
         data["frame_step"] = frame_step
@@ -94,9 +99,6 @@ def main(
         est["floor_policy"] = floor_policy.value
     data["estimator"] = est
     cfg = VOConfig.model_validate(data)
-    out_dir = out if out is not None else Path("results") / datetime.now().strftime(
-        "run-%Y%m%d-%H%M%S"
-    )
     console = Console(stderr=True)
     progress = Progress(
         TextColumn("[bold]vo"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

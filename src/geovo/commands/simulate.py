@@ -12,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from geovo.errors import ConfigError
+from geovo.io.atomic import check_out_dir, replace_dir
 from geovo.io.text import read_text
 
 app = typer.Typer(
@@ -33,6 +34,11 @@ def _numbers(text: str, option: str) -> tuple[float, ...]:
     if not values:
         raise ConfigError(f"{option}: expected at least one number, found {text!r}")
     return values
+
+
+# What `simulate drive` writes at the top of its folder (sim.drive.generate_drive).
+DRIVE_FILES = ("left", "right", "frame_times.txt", "calib.yaml", "gps.gpx", "poses_true.txt",
+               "poses_true_tum.txt", "vo_sim.txt", "config.json", "truth.json")
 
 
 def _load_config(path: Path | None) -> dict:
@@ -94,6 +100,7 @@ def baseline_study(
     from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
     from geovo.sim.config import StudyConfig
 
+    check_out_dir(out)
     data = _load_config(config)
     if baselines is not None:
         data["baselines_m"] = _numbers(baselines, "--baselines")
@@ -169,6 +176,7 @@ def drive(
     """A synthetic recording: stereo images, frame times, 1 Hz GPS (GPX), truth.json."""
     from geovo.sim.config import DriveConfig
 
+    check_out_dir(out, DRIVE_FILES)
     data = _load_config(config)
     if seed is not None:
         data["seed"] = seed
@@ -187,13 +195,15 @@ def drive(
     from geovo.sim.drive import generate_drive
 
     err = Console(stderr=True)
-    with _progress(err) as bar:
+    # Rendered into a fresh sibling folder that replaces --out at the end, so Ctrl-C or an
+    # error never leaves a half-rendered drive (or new frames beside an old truth.json).
+    with _progress(err) as bar, replace_dir(out, "geovo simulate drive") as tmp:
         task = bar.add_task("rendering" if cfg.render.enabled else "simulating", total=None)
 
         def on_frame(i: int, n: int) -> None:
             bar.update(task, completed=i, total=n)
 
-        info = generate_drive(out, cfg, on_frame=on_frame)
+        info = generate_drive(tmp, cfg, on_frame=on_frame)
         bar.update(task, completed=info.n_frames, total=info.n_frames)
     Console().print(
         f"wrote {info.n_frames} frames to {out} (gps.gpx, frame_times.txt, calib.yaml, "

@@ -91,24 +91,9 @@ def atomic_write_json(path: str | os.PathLike, obj) -> None:
 MANIFEST = "manifest.json"
 
 
-def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] = ()) -> Path:
-    """Refuse an output folder before any work: a file, or a folder of someone else's files.
-
-    A folder is ours to replace when it is empty, holds a geovo manifest, or holds
-    only files a run writes (`own_files`, e.g. one written before manifests existed).
-    """
+def _check_parent(p: Path) -> None:
     from geovo.errors import ConfigError
 
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise ConfigError(f"--out {p}: exists and is not a folder; give a folder name")
-    if p.is_dir():
-        names = {c.name for c in p.iterdir()}
-        if names and MANIFEST not in names and not names <= set(own_files):
-            raise ConfigError(
-                f"--out {p}: folder holds other files ({sorted(names)[0]}, ...) and no geovo "
-                f"{MANIFEST}; give a new or empty folder so nothing of yours is replaced"
-            )
     parent = p.parent if str(p.parent) else Path(".")
     for anc in (parent, *parent.parents):
         if anc.exists():
@@ -116,7 +101,43 @@ def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] = ()) -> P
                 raise ConfigError(f"--out {p}: {anc} is a file, not a folder")
             if not os.access(anc, os.W_OK | os.X_OK):
                 raise ConfigError(f"--out {p}: cannot write in {anc} (permission denied)")
-            break
+            return
+
+
+def check_out_file(path: str | os.PathLike, option: str = "--out") -> Path:
+    """Refuse an output file path before any work: an existing folder or an unwritable place."""
+    from geovo.errors import ConfigError
+
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{option} {p}: is a folder; give a file name")
+    _check_parent(p)
+    return p
+
+
+def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] | None = None) -> Path:
+    """Refuse an output folder before any work: a file, an unwritable place, or someone's folder.
+
+    With `own_files` (the folder is replaced whole, see `replace_dir`), an existing
+    folder is ours only when it is empty, holds a geovo manifest, or holds nothing
+    but names a run writes (e.g. one written before manifests existed).
+    """
+    from geovo.errors import ConfigError
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"--out {p}: exists and is not a folder; give a folder name")
+    if own_files is not None and p.is_dir():
+        names = {c.name for c in p.iterdir()}
+        if names and MANIFEST not in names and not names <= set(own_files):
+            raise ConfigError(
+                f"--out {p}: folder holds other files ({sorted(names - set(own_files))[0]}, "
+                f"...) and no geovo {MANIFEST}; give a new or empty folder so nothing of yours "
+                "is replaced"
+            )
+    if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(f"--out {p}: cannot write in this folder (permission denied)")
+    _check_parent(p)
     return p
 
 

@@ -17,6 +17,7 @@ import html
 import io
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,32 +69,74 @@ def _load_json(path: Path) -> dict:
         raise DataError(f"{path}: not valid JSON ({err})") from None
 
 
+class ReportWarning(UserWarning):
+    """A run folder was skipped (its files have the wrong shape): worth telling the user."""
+
+
+def _field(path: Path, doc: Any, key: str, kind: type | tuple[type, ...], default: Any = None):
+    """doc[key] if it has the expected JSON type (default when absent and given), else DataError."""
+    if not isinstance(doc, dict):
+        raise DataError(f"{path}: expected a JSON object, found {type(doc).__name__}")
+    if key not in doc and default is not None:
+        return default
+    value = doc.get(key)
+    if not isinstance(value, kind):
+        names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+        raise DataError(f"{path}: field {key!r}: expected {names}, found {value!r:.60}")
+    return value
+
+
+def _result_record(d: Path) -> RunRecord:
+    p = d / RESULT
+    r = _load_json(p)
+    return RunRecord(_field(p, r, "name", str), _field(p, r, "dataset", str),
+                     _field(p, r, "swept", dict, {}), _field(p, r, "params", dict, {}), "ok", d,
+                     _field(p, r, "metrics", dict, {}), _field(p, r, "better", dict, {}),
+                     _field(p, r, "outputs", dict, {}))
+
+
+def _unfinished_record(d: Path) -> RunRecord:
+    p = d / RUN
+    run = _load_json(p)
+    dataset = _field(p, _field(p, run, "dataset", dict), "name", str)
+    status, msg = "unfinished", "no result.json"
+    if (d / ERROR).exists():
+        e = _load_json(d / ERROR)
+        if not isinstance(e, dict):
+            e = {}
+        status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
+    return RunRecord(_field(p, run, "name", str), dataset, _field(p, run, "swept", dict, {}),
+                     _field(p, run, "params", dict, {}), status, d, message=msg)
+
+
 def collect(exp_dir: str | Path) -> list[RunRecord]:
-    """Every run folder of the experiment, in grid order when experiment.json lists it."""
+    """Every run folder of the experiment, in grid order when experiment.json lists it.
+
+    A run whose result.json/run.json is valid JSON of the wrong shape is skipped with
+    a ReportWarning naming the file, so one damaged run does not hide the others.
+    """
     root = Path(exp_dir)
     if not root.is_dir():
         raise DataError(f"{root}: not a folder")
     listed = root / "experiment.json"
     if listed.exists():
-        names = _load_json(listed).get("runs", [])
-        dirs = [root / n for n in names if (root / n).is_dir()]
+        doc = _load_json(listed)
+        names = doc.get("runs", []) if isinstance(doc, dict) else None
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise DataError(f"{listed}: field 'runs': expected a list of run folder names")
+        dirs = [root / n for n in names if n and (root / n).is_dir()
+                and (root / n).resolve().parent == root.resolve()]
     else:
         dirs = sorted(p for p in root.iterdir() if p.is_dir() and (p / RUN).exists())
     records = []
     for d in dirs:
-        if (d / RESULT).exists():
-            r = _load_json(d / RESULT)
-            records.append(RunRecord(r["name"], r["dataset"], r.get("swept", {}),
-                                     r.get("params", {}), "ok", d, r.get("metrics", {}),
-                                     r.get("better", {}), r.get("outputs", {})))
-        elif (d / RUN).exists():
-            run = _load_json(d / RUN)
-            status, msg = "unfinished", "no result.json"
-            if (d / ERROR).exists():
-                e = _load_json(d / ERROR)
-                status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
-            records.append(RunRecord(run["name"], run["dataset"]["name"], run.get("swept", {}),
-                                     run.get("params", {}), status, d, message=msg))
+        try:
+            if (d / RESULT).exists():
+                records.append(_result_record(d))
+            elif (d / RUN).exists():
+                records.append(_unfinished_record(d))
+        except DataError as err:
+            warnings.warn(f"skipped run {d.name}: {err}", ReportWarning, stacklevel=2)
     if not records:
         raise DataError(f"{root}: no run folders (with run.json/result.json) found")
     return records

@@ -352,6 +352,20 @@ def render_view_depth(
     The ray parameter is the camera z-depth because rays are cast as K^-1 (u, v, 1).
     """
     idx, boxes = _image_boxes(scene, pose_wc, cam)
+    try:
+        return _call_kernel(idx, boxes, scene, pose_wc, cam)
+    except SystemError as err:
+        # Ctrl-C while numba code runs surfaces as SystemError("... returned a result
+        # with an exception set") caused by the KeyboardInterrupt: give the interrupt back.
+        cause: BaseException | None = err
+        for _ in range(8):  # numba may wrap it twice (dispatcher, unpickle)
+            cause = cause.__cause__ or cause.__context__ if cause is not None else None
+            if isinstance(cause, KeyboardInterrupt):
+                raise KeyboardInterrupt from None
+        raise
+
+
+def _call_kernel(idx, boxes, scene: Scene, pose_wc: np.ndarray, cam: StereoCamera):
     return _render_kernel(
         np.ascontiguousarray(pose_wc[:3, :3]), np.ascontiguousarray(pose_wc[:3, 3]),
         float(cam.f_px), float(cam.cx_px), float(cam.cy_px), int(cam.height_px),
