@@ -43,7 +43,8 @@ def _load_config(path: Path | None) -> dict:
         is_yaml = path.suffix.lower() in (".yaml", ".yml")
         data = yaml.safe_load(text) if is_yaml else json.loads(text)
     except (yaml.YAMLError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {err}") from None
+        why = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.') or 'JSON'}: {why}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of VO settings, found {type(data).__name__}")
     return data

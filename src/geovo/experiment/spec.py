@@ -161,7 +161,8 @@ def load_experiment(path: str | os.PathLike) -> ExperimentSpec:
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}{line}: not valid YAML ({getattr(err, 'problem', err)})") from None
+        problem = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise ConfigError(f"{p}{line}: not valid YAML ({problem})") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: expected a mapping at the top level, found {type(raw).__name__}")
     if "source" in raw:

@@ -113,6 +113,9 @@ def _read_csv(path: Path) -> tuple[np.ndarray, list[str]]:
             parts = [x.strip() for x in s.split(",")]
             if len(parts) < 2 or not parts[0].isdigit():
                 raise DataError(f"{path}:{lineno}: expected 'timestamp_ns,filename', found {s!r}")
+            if int(parts[0]) >= 2**63:
+                raise DataError(f"{path}:{lineno}: timestamp {parts[0]} ns is out of range "
+                                "(expected nanoseconds below 2^63)")
             stamps.append(int(parts[0]))
             names.append(parts[1])
     if not stamps:

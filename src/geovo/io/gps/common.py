@@ -4,6 +4,7 @@ validation of fixes (ranges, strictly increasing time) that builds the GpsTrack.
 
 from __future__ import annotations
 
+import codecs
 import os
 import re
 from datetime import UTC, datetime
@@ -33,6 +34,14 @@ def _read(path: str | os.PathLike) -> tuple[Path, bytes]:
     if strip_bom(raw)[1] != "utf-8":
         # The bytes are UTF-8 now, so an XML declaration must no longer claim UTF-16.
         data = _XML_ENCODING.sub(rb'\1"UTF-8"', data, count=1)
+    m = _XML_ENCODING.match(data.lstrip()[:200])
+    if m is not None:
+        name = m.group(0)[len(m.group(1)):].strip(b"\"'").decode("ascii", "replace")
+        try:
+            codecs.lookup(name)
+        except LookupError:
+            raise DataError(f"{p}: line 1: unknown XML encoding {name!r}; expected e.g. "
+                            "UTF-8") from None
     return p, data
 
 

@@ -95,6 +95,8 @@ def read_gpx(path: str | os.PathLike) -> GpsTrack:
     except ET.ParseError as err:
         raise DataError(f"{p}: line {err.position[0]}: not valid XML ({err}); "
                         "expected a GPX file") from None
+    except LookupError as err:  # an XML declaration naming an encoding Python lacks
+        raise DataError(f"{p}: line 1: not readable XML ({err}); expected a GPX file") from None
     ns = root.tag[: root.tag.index("}") + 1] if root.tag.startswith("{") else ""
     if root.tag[len(ns):] != "gpx":
         raise DataError(f"{p}: line 1: root element is <{root.tag[len(ns):]}>, expected <gpx> "
