@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from reader_samples import SAMPLES
 
 from geovo.errors import GeovoError
 from geovo.io.datasets.bumblebee import read_bumblebee_raw
+from reader_samples import SAMPLES
 
 FUZZ = settings(max_examples=40, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
