@@ -103,7 +103,7 @@ def main(
     console = Console(stderr=True)
     progress = Progress(
         TextColumn("[bold]vo"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console,
+        console=console, disable=not console.is_terminal,  # piped stderr: one line per error
     )
     task = None
 
