@@ -126,3 +126,15 @@ def test_rectify_refuses_two_inputs_with_one_output_name(tmp_path: Path):
     with pytest.raises(DataError, match="a.png") as err:
         unique_output_names(find_pairs(tmp_path))
     assert "rename" in str(err.value)
+
+
+def test_run_folder_from_before_manifests_is_still_replaced(tmp_path: Path):
+    from geovo.vo.pipeline import RUN_FILES
+
+    old = tmp_path / "run"
+    old.mkdir()
+    (old / "summary.json").write_text("{}")
+    check_out_dir(old, RUN_FILES)  # only names a run writes: ours to replace
+    (old / "notes.md").write_text("mine")
+    with pytest.raises(ConfigError, match="notes.md"):
+        check_out_dir(old, RUN_FILES)
