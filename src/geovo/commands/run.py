@@ -43,7 +43,8 @@ def _load_config(path: Path | None) -> dict:
         is_yaml = path.suffix.lower() in (".yaml", ".yml")
         data = yaml.safe_load(text) if is_yaml else json.loads(text)
     except (yaml.YAMLError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.')}: {err}") from None
+        why = " ".join(str(getattr(err, "problem", None) or err).split())
+        raise ConfigError(f"{path}: not valid {path.suffix.lstrip('.') or 'JSON'}: {why}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of VO settings, found {type(data).__name__}")
     return data
@@ -81,9 +82,14 @@ def main(
     ] = None,
     right_topic: Annotated[str | None, typer.Option(help="ROS bag: right image topic.")] = None,
 ) -> None:
+    from geovo.io.atomic import check_out_dir
     from geovo.vo.config import VOConfig
-    from geovo.vo.pipeline import run_to_dir
+    from geovo.vo.pipeline import RUN_FILES, run_to_dir
 
+    out_dir = out if out is not None else Path("results") / datetime.now().strftime(
+        "run-%Y%m%d-%H%M%S"
+    )
+    check_out_dir(out_dir, RUN_FILES)  # before any work: `--out FILE` fails now, not after VO
     data = _load_config(config)
     if frame_step is not None:
         data["frame_step"] = frame_step
@@ -100,13 +106,10 @@ def main(
         est["floor_policy"] = floor_policy.value
     data["estimator"] = est
     cfg = VOConfig.model_validate(data)
-    out_dir = out if out is not None else Path("results") / datetime.now().strftime(
-        "run-%Y%m%d-%H%M%S"
-    )
     console = Console(stderr=True)
     progress = Progress(
         TextColumn("[bold]vo"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console,
+        console=console, disable=not console.is_terminal,  # piped stderr: one line per error
     )
     task = None
 

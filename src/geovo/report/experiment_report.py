@@ -18,6 +18,7 @@ import io
 import json
 import math
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,35 +70,75 @@ def _load_json(folder: Store, name: str) -> dict:
         raise DataError(f"{folder.location(name)}: not valid JSON ({err})") from None
 
 
+class ReportWarning(UserWarning):
+    """A run folder was skipped (its files have the wrong shape): worth telling the user."""
+
+
+def _field(where: str, doc: Any, key: str, kind: type | tuple[type, ...], default: Any = None):
+    """doc[key] if it has the expected JSON type (default when absent and given), else DataError."""
+    if not isinstance(doc, dict):
+        raise DataError(f"{where}: expected a JSON object, found {type(doc).__name__}")
+    if key not in doc and default is not None:
+        return default
+    value = doc.get(key)
+    if not isinstance(value, kind):
+        names = kind.__name__ if isinstance(kind, type) else "/".join(k.__name__ for k in kind)
+        raise DataError(f"{where}: field {key!r}: expected {names}, found {value!r:.60}")
+    return value
+
+
+def _result_record(d: Store) -> RunRecord:
+    p = d.location(RESULT)
+    r = _load_json(d, RESULT)
+    return RunRecord(_field(p, r, "name", str), _field(p, r, "dataset", str),
+                     _field(p, r, "swept", dict, {}), _field(p, r, "params", dict, {}), "ok", d,
+                     _field(p, r, "metrics", dict, {}), _field(p, r, "better", dict, {}),
+                     _field(p, r, "outputs", dict, {}))
+
+
+def _unfinished_record(d: Store) -> RunRecord:
+    p = d.location(RUN)
+    run = _load_json(d, RUN)
+    dataset = _field(p, _field(p, run, "dataset", dict), "name", str)
+    status, msg = "unfinished", "no result.json"
+    if d.exists(ERROR):
+        e = _load_json(d, ERROR)
+        if not isinstance(e, dict):
+            e = {}
+        status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
+    return RunRecord(_field(p, run, "name", str), dataset, _field(p, run, "swept", dict, {}),
+                     _field(p, run, "params", dict, {}), status, d, message=msg)
+
+
 def collect(exp_dir: str | Path | Store) -> list[RunRecord]:
     """Every run folder of the experiment, in grid order when experiment.json lists it.
 
     `exp_dir` may be an fsspec URL (s3://bucket/prefix): everything is read through it.
+    A run whose result.json/run.json is valid JSON of the wrong shape is skipped with
+    a ReportWarning naming the file, so one damaged run does not hide the others.
     """
     root = exp_dir if isinstance(exp_dir, Store) else Store(exp_dir)
     if not root.isdir():
         raise DataError(f"{root}: not a folder")
     present = set(root.subdirs())
     if root.exists("experiment.json"):
-        names = _load_json(root, "experiment.json").get("runs", [])
+        doc = _load_json(root, "experiment.json")
+        names = doc.get("runs", []) if isinstance(doc, dict) else None
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise DataError(f"{root.location('experiment.json')}: field 'runs': expected a list "
+                            "of run folder names")
         dirs = [root.child(n) for n in names if n in present]
     else:
         dirs = [root.child(n) for n in sorted(present) if root.exists(f"{n}/{RUN}")]
     records = []
     for d in dirs:
-        if d.exists(RESULT):
-            r = _load_json(d, RESULT)
-            records.append(RunRecord(r["name"], r["dataset"], r.get("swept", {}),
-                                     r.get("params", {}), "ok", d, r.get("metrics", {}),
-                                     r.get("better", {}), r.get("outputs", {})))
-        elif d.exists(RUN):
-            run = _load_json(d, RUN)
-            status, msg = "unfinished", "no result.json"
-            if d.exists(ERROR):
-                e = _load_json(d, ERROR)
-                status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
-            records.append(RunRecord(run["name"], run["dataset"]["name"], run.get("swept", {}),
-                                     run.get("params", {}), status, d, message=msg))
+        try:
+            if d.exists(RESULT):
+                records.append(_result_record(d))
+            elif d.exists(RUN):
+                records.append(_unfinished_record(d))
+        except DataError as err:
+            warnings.warn(f"skipped run {d.name}: {err}", ReportWarning, stacklevel=2)
     if not records:
         raise DataError(f"{root}: no run folders (with run.json/result.json) found")
     return records
