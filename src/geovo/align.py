@@ -38,6 +38,21 @@ class Alignment:
     method: str = ""
     degenerate: bool = False
     warnings: list[str] = field(default_factory=list)
+    window: tuple[int, int] | None = None  # first and last interval of the conditioned window
+    stretch: tuple[int, int] | None = None  # first and last interval of the refinement fit
+    rotation_ci_deg: float | None = None  # 95 % radius of the rotation error (auto)
+    heading_ci_deg: float | None = None
+    tilt_ci_deg: float | None = None
+
+    @property
+    def heading_deg(self) -> float:
+        """Compass heading [deg, 0 = north, 90 = east] of the frame-0 camera's optical axis."""
+        return heading_of(self.rotation)
+
+    @property
+    def tilt_deg(self) -> float:
+        """Angle [deg] between the frame-0 camera's up axis (-y) and the GPS frame's up."""
+        return tilt_of(self.rotation)
 
     @property
     def rotation_deg(self) -> float:
@@ -55,6 +70,27 @@ class Alignment:
         m[:3, :3] = self.scale * self.rotation
         m[:3, 3] = self.translation_m
         return m
+
+
+def heading_of(rotation: np.ndarray) -> float:
+    """Compass heading [deg] of the camera z axis mapped by a VO -> ENU rotation."""
+    z = np.asarray(rotation)[:, 2]
+    return float(np.degrees(np.arctan2(z[0], z[1])) % 360.0)
+
+
+def tilt_of(rotation: np.ndarray) -> float:
+    """Angle [deg] between the camera's up axis (-y) mapped by the rotation and ENU up."""
+    up = -np.asarray(rotation)[:, 1]
+    return float(np.degrees(np.arccos(np.clip(up[2] / np.linalg.norm(up), -1.0, 1.0))))
+
+
+def rotation_errors_deg(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    """(total angle, heading difference, angle between up axes) of two VO -> ENU rotations."""
+    total = float(np.degrees(Rotation.from_matrix(estimate.T @ truth).magnitude()))
+    dh = (heading_of(estimate) - heading_of(truth) + 180.0) % 360.0 - 180.0
+    ue, ut = -estimate[:, 1], -truth[:, 1]
+    tilt = float(np.degrees(np.arccos(np.clip(ue @ ut, -1.0, 1.0))))
+    return total, abs(dh), tilt
 
 
 def _as_points(name: str, p: np.ndarray) -> np.ndarray:
@@ -206,13 +242,19 @@ def align_yaw(vo_p_m: np.ndarray, gps_p_m: np.ndarray) -> Alignment:
 
 
 def align(
-    method: Literal["first-n", "se3", "sim3", "yaw"],
+    method: Literal["auto", "first-n", "se3", "sim3", "yaw"],
     vo_p_m: np.ndarray,
     gps_p_m: np.ndarray,
     cfg: AlignConfig | None = None,
+    **auto_inputs,
 ) -> Alignment:
-    """Dispatch to the alignment named by `method` (cfg supplies the first-n window)."""
+    """Dispatch to the alignment named by `method` (cfg supplies the first-n window).
+
+    auto_inputs (t_s, sigma_rel, low_speed_threshold_m) go to `align_auto`.
+    """
     cfg = cfg or AlignConfig()
+    if method == "auto":
+        return align_auto(vo_p_m, gps_p_m, cfg=cfg, **auto_inputs)
     if method == "first-n":
         return align_first_n(vo_p_m, gps_p_m, cfg.n_intervals, cfg.start_interval,
                              cfg.collinear_threshold_deg)
@@ -220,4 +262,241 @@ def align(
         return umeyama(vo_p_m, gps_p_m, with_scale=method == "sim3")
     if method == "yaw":
         return align_yaw(vo_p_m, gps_p_m)
-    raise AlignmentError(f"unknown alignment method {method!r}; expected first-n, se3, sim3 or yaw")
+    raise AlignmentError(f"unknown alignment method {method!r}; expected auto, first-n, se3, sim3 "
+                         "or yaw")
+
+
+# ----------------------------------------------------------------- auto alignment
+#
+# Why (METHOD §8): four 1 s increments at the start of a drive are a few metres
+# long, so consumer GPS height noise decides the pitch of R, and a straight start
+# leaves the roll about the driving direction unobservable. `align_auto` therefore
+# (1) finds the first window that is well conditioned on its own (it turns, it is
+# long enough, it is driven above the low-speed threshold), and (2) refines R and
+# T on the *positions* of a longer stretch from that window's start: positions
+# rather than 1 s increments, because the slowly wandering GPS bias is then mostly
+# absorbed by T and the lever of the fit is the stretch length, not 1 s of travel.
+# Residuals are divided by each fix's sigma (HDOP-scaled) and the vertical by the
+# vertical factor, under a Huber loss (outlier fixes lose their pull). The stretch
+# trades GPS noise (rotation error ~ sigma / L) against VO drift (grows ~ L): the
+# default 300 m suits VO drift of a few percent; set `refine_distance_m` longer for
+# a good VO, shorter for a poor one.
+#
+# Uncertainty: a parametric bootstrap. The residuals cannot show the part of the
+# GPS bias that looks like a rotation (the fit absorbed it), so a residual
+# bootstrap under-covers; instead each replicate adds the METHOD §8 error model
+# (Gauss-Markov bias sigma_b, tau_b plus white sigma_w, vertical x factor, scaled
+# by HDOP) to the fitted track and refits. sigma_b and sigma_w are the configured
+# values or what the residuals show, whichever is larger, so VO drift widens the
+# interval too. align_rotation_ci_deg is the 95 % quantile of the replicate
+# rotation angles about the estimate (a radius: the truth is inside when the
+# rotation between truth and estimate is smaller).
+
+_HUBER_SCALE = 2.0  # residuals in sigma units beyond this get linear (Huber) weight
+_CI_LEVEL = 0.95
+_X_SCALE = np.array([1e-2, 1e-2, 1e-2, 1.0, 1.0, 1.0])  # rotation vector [rad], T [m]
+
+
+def _forward_fill(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Values at valid positions carried forward over invalid ones (back-filled at the start)."""
+    idx = np.where(valid, np.arange(x.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = x[idx]
+    first = int(np.argmax(valid))
+    out[:first] = x[first]
+    return out
+
+
+def find_window(
+    gps_p_m: np.ndarray,
+    valid: np.ndarray,
+    min_heading_change_deg: float,
+    min_distance_m: float,
+    max_intervals: int,
+) -> tuple[int, int] | None:
+    """First interval window [i, j] that turns, is long enough and is driven (valid).
+
+    Intervals are GPS increments; `valid` marks those above the low-speed threshold.
+    The heading range is taken over the valid intervals' horizontal GPS directions
+    (unwrapped). The first start i whose max_intervals-long window qualifies wins;
+    j is then the shortest end that still qualifies. None when no window does.
+    """
+    d = np.diff(np.asarray(gps_p_m, dtype=np.float64), axis=0)
+    n = d.shape[0]
+    valid = np.asarray(valid, dtype=bool) & (np.hypot(d[:, 0], d[:, 1]) > _MIN_STEP_M)
+    if np.count_nonzero(valid) < 3:
+        return None
+    head = np.zeros(n)
+    head[valid] = np.unwrap(np.arctan2(d[valid, 0], d[valid, 1]))
+    head = _forward_fill(head, valid)
+    dist = np.where(valid, np.linalg.norm(d, axis=1), 0.0)
+    cum_d = np.concatenate([[0.0], np.cumsum(dist)])
+    cum_n = np.concatenate([[0], np.cumsum(valid)])
+    w = min(max_intervals, n)
+    pad = np.concatenate([head, np.full(w - 1, head[-1])])
+    view = np.lib.stride_tricks.sliding_window_view(pad, w)
+    rng = np.degrees(view.max(axis=1) - view.min(axis=1))
+    end = np.minimum(np.arange(n) + w, n)
+    ok = (valid & (rng >= min_heading_change_deg) & (cum_d[end] - cum_d[:n] >= min_distance_m)
+          & (cum_n[end] - cum_n[:n] >= 3))
+    if not ok.any():
+        return None
+    i = int(np.argmax(ok))
+    h = head[i:end[i]]
+    run_rng = np.degrees(np.maximum.accumulate(h) - np.minimum.accumulate(h))
+    run_d = cum_d[i + 1:end[i] + 1] - cum_d[i]
+    run_n = cum_n[i + 1:end[i] + 1] - cum_n[i]
+    good = (run_rng >= min_heading_change_deg) & (run_d >= min_distance_m) & (run_n >= 3)
+    return i, i + int(np.argmax(good))
+
+
+def _fit_positions(vo: np.ndarray, gps: np.ndarray, inv_sigma: np.ndarray, r0: np.ndarray,
+                   t0: np.ndarray, loss: str = "huber") -> tuple[np.ndarray, np.ndarray]:
+    """R, T minimising a robust sum of |diag(1, 1, 1/vf) (R p + T - g)| / sigma (see above)."""
+    def residuals(x: np.ndarray) -> np.ndarray:
+        rot = Rotation.from_rotvec(x[:3]).as_matrix() @ r0
+        return ((vo @ rot.T + x[3:] - gps) * inv_sigma).ravel()
+
+    fit = least_squares(residuals, np.concatenate([np.zeros(3), t0]), loss=loss,
+                        f_scale=_HUBER_SCALE, method="trf", x_scale=_X_SCALE)
+    return Rotation.from_rotvec(fit.x[:3]).as_matrix() @ r0, fit.x[3:]
+
+
+def _gm_replicates(t_s: np.ndarray, n_rep: int, sigma_b: float, tau_s: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """(n_rep, K, 3) stationary Gauss-Markov samples (METHOD §8), vectorised over replicates."""
+    k = t_s.shape[0]
+    out = np.empty((n_rep, k, 3))
+    w = rng.standard_normal((n_rep, k, 3))
+    out[:, 0] = sigma_b * w[:, 0]
+    phi = np.exp(-np.diff(t_s) / tau_s)
+    q = sigma_b * np.sqrt(1.0 - phi * phi)
+    for i in range(1, k):  # a recursion in time; each step is vectorised over replicates
+        out[:, i] = phi[i - 1] * out[:, i - 1] + q[i - 1] * w[:, i]
+    return out
+
+
+def _linear_bootstrap(p, rot, trans, g, inv_sigma, err):
+    """Rotation, heading and tilt deviations [deg] of the refit for each error replicate.
+
+    One Gauss-Newton step from the estimate with the Huber (IRLS) weights held at the
+    solution: delta = (J'WJ)^-1 J'W D e_b, J_k = D_k [-[R p_k]x, I] for a left rotation
+    vector. Exact for the weighted linear problem, and 10^3 replicates cost one product.
+    """
+    q = p @ rot.T
+    n = q.shape[0]
+    jac = np.zeros((n, 3, 6))
+    # -[q]x: d(exp([d]x) q)/dd at d = 0
+    jac[:, 0, 1], jac[:, 0, 2] = q[:, 2], -q[:, 1]
+    jac[:, 1, 0], jac[:, 1, 2] = -q[:, 2], q[:, 0]
+    jac[:, 2, 0], jac[:, 2, 1] = q[:, 1], -q[:, 0]
+    jac[:, :, 3:] = np.eye(3)[None]
+    jac *= inv_sigma[:, :, None]
+    r = np.abs((q + trans - g) * inv_sigma)
+    w = np.where(r <= _HUBER_SCALE, 1.0, _HUBER_SCALE / np.maximum(r, 1e-300))
+    jw = (jac * w[:, :, None]).reshape(3 * n, 6)
+    normal = jw.T @ jac.reshape(3 * n, 6)
+    rhs = (err * inv_sigma[None]).reshape(err.shape[0], 3 * n) @ jw  # (B, 6)
+    delta = np.linalg.solve(normal, rhs.T).T
+    rb = Rotation.from_rotvec(delta[:, :3]).as_matrix() @ rot
+    ang = np.degrees(np.linalg.norm(delta[:, :3], axis=1))
+    z_b, z = rb[:, :, 2], rot[:, 2]
+    dhead = np.abs((np.degrees(np.arctan2(z_b[:, 0], z_b[:, 1]) - np.arctan2(z[0], z[1]))
+                    + 180.0) % 360.0 - 180.0)
+    dtilt = np.degrees(np.arccos(np.clip(rb[:, :, 1] @ rot[:, 1], -1.0, 1.0)))
+    return ang, dhead, dtilt
+
+
+def _robust_sigma(x: np.ndarray) -> float:
+    """Normal-consistent MAD of x (0 for fewer than 2 values)."""
+    if x.size < 2:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def align_auto(
+    vo_p_m: np.ndarray,
+    gps_p_m: np.ndarray,
+    t_s: np.ndarray | None = None,
+    sigma_rel: np.ndarray | None = None,
+    low_speed_threshold_m: float = 1.0,
+    cfg: AlignConfig | None = None,
+    seed: int = 0,
+) -> Alignment:
+    """Well-conditioned window, then a robust weighted position fit over a stretch (see above).
+
+    t_s: GPS times of the matched fixes (for the bias correlation of the CI; default
+    1 Hz). sigma_rel: per-fix error relative to the median (HDOP / median HDOP);
+    NaN or None = 1.
+    """
+    cfg = cfg or AlignConfig()
+    vo, gps = _pair(vo_p_m, gps_p_m)
+    k = vo.shape[0]
+    if k < 3:
+        raise AlignmentError(f"auto alignment needs at least 3 matched GPS fixes, got {k}")
+    t = np.arange(k, dtype=np.float64) if t_s is None else np.asarray(t_s, dtype=np.float64)
+    rel = np.ones(k) if sigma_rel is None else np.asarray(sigma_rel, dtype=np.float64)
+    rel = np.where(np.isfinite(rel) & (rel > 0), rel, 1.0)
+    warnings: list[str] = []
+    d_gps = np.diff(gps, axis=0)
+    d_vo = np.diff(vo, axis=0)
+    valid = ((np.linalg.norm(d_gps, axis=1) >= max(low_speed_threshold_m, _MIN_STEP_M))
+             & (np.linalg.norm(d_vo, axis=1) > _MIN_STEP_M))
+    window = find_window(gps, valid, cfg.window_heading_change_deg, cfg.window_distance_m,
+                         cfg.window_max_intervals)
+    degenerate = False
+    if window is None:
+        window = (0, k - 2)
+        use = valid if valid.any() else np.ones(k - 1, dtype=bool)
+        dh = d_gps[use, :2] / np.maximum(np.linalg.norm(d_gps[use, :2], axis=1, keepdims=True),
+                                         _MIN_STEP_M)
+        spread = _max_off_line_deg(np.column_stack([dh, np.zeros(len(dh))]))
+        degenerate = spread < cfg.collinear_threshold_deg
+        warnings.append(
+            f"align: no well-conditioned window (a turn of {cfg.window_heading_change_deg:g} deg "
+            f"within {cfg.window_max_intervals} intervals and {cfg.window_distance_m:g} m above "
+            f"the low-speed threshold); fitted over the whole overlap, the rotation about the "
+            "driving direction may be poorly determined"
+        )
+    i0, j0 = window
+    # stretch: fixes i0 .. e with e the first fix that reaches refine_distance_m of GPS travel
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(d_gps, axis=1))])
+    e = k - 1
+    if cfg.refine_distance_m is not None:
+        far = np.flatnonzero(cum - cum[i0] >= cfg.refine_distance_m)
+        if far.size:
+            e = int(far[0])
+    e = max(e, j0 + 1)
+
+    # initial rotation: Kabsch on the window's valid increments (length-weighted)
+    sel = np.arange(i0, j0 + 1)
+    sel = sel[valid[sel]] if valid[sel].sum() >= 2 else sel
+    r0 = _kabsch(d_vo[sel], d_gps[sel])
+    stretch = slice(i0, e + 1)
+    p, g = vo[stretch], gps[stretch]
+    inv_sigma = (np.array([1.0, 1.0, 1.0 / cfg.vertical_factor])[None, :]
+                 / (cfg.gps_sigma_m * rel[stretch])[:, None])
+    rot, trans = _fit_positions(p, g, inv_sigma, r0, np.mean(g - p @ r0.T, axis=0))
+
+    # parametric bootstrap of the rotation (see the section comment)
+    res = g - (p @ rot.T + trans)
+    white = max(cfg.gps_white_sigma_m,
+                _robust_sigma(np.diff(res[:, :2], axis=0).ravel()) / np.sqrt(2.0))
+    bias = max(cfg.gps_sigma_m, float(np.sqrt(np.mean(res[:, :2] ** 2))))
+    rng = np.random.default_rng(seed)
+    n_rep = cfg.bootstrap_samples
+    scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel[stretch][None, :, None]
+    err = (_gm_replicates(t[stretch], n_rep, bias, cfg.gps_bias_tau_s, rng)
+           + white * rng.standard_normal((n_rep, p.shape[0], 3))) * scale
+    ang, dhead, dtilt = _linear_bootstrap(p, rot, trans, g, inv_sigma, err)
+    ci, ci_h, ci_t = (float(np.quantile(x, _CI_LEVEL)) for x in (ang, dhead, dtilt))
+    if ci > cfg.max_rotation_ci_deg:
+        warnings.append(
+            f"align: the rotation stays poorly conditioned: its 95 % uncertainty is {ci:.1f} deg "
+            f"(> {cfg.max_rotation_ci_deg:g} deg; heading {ci_h:.1f}, tilt {ci_t:.1f}) over "
+            f"intervals {i0}..{e - 1}; absolute errors and figures are unreliable; try a longer "
+            "--align-distance or a drive with a turn"
+        )
+    return Alignment(rot, trans, 1.0, "auto", degenerate, warnings, window=(i0, j0),
+                     stretch=(i0, e - 1), rotation_ci_deg=ci, heading_ci_deg=ci_h,
+                     tilt_ci_deg=ci_t)

@@ -43,12 +43,28 @@ class SyncConfig(_Strict):
         gt=1,
         description="Warn when a separate local minimum has cost below ratio x the best cost.",
     )
+    clock: Literal["offset", "affine"] = Field(
+        "offset",
+        description="Clock model: offset t_gps = tau + t_cam, or affine t_gps = tau + (1 + rho) "
+        "t_cam with the camera-clock rate error rho estimated too (METHOD §8).",
+    )
+    max_drift_ppm: float = Field(
+        300.0, gt=0, le=10_000, description="Rate search range +-[ppm] of the affine clock."
+    )
+    drift_step_ppm: float = Field(
+        10.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
+    )
 
 
 class AlignConfig(_Strict):
     """Spatial alignment of the VO frame to the local GPS frame (METHOD §4)."""
 
-    method: Literal["first-n", "se3", "sim3", "yaw"] = "first-n"
+    method: Literal["auto", "first-n", "se3", "sim3", "yaw"] = Field(
+        "auto",
+        description="auto: first well-conditioned window, then a robust weighted fit over a "
+        "longer stretch; first-n: the paper's first N increments; se3/sim3: Umeyama over "
+        "all; yaw: levelled camera, heading only.",
+    )
     n_intervals: int = Field(4, ge=1, description="Intervals used by first-n rotation estimate.")
     start_interval: int = Field(
         0, ge=0, description="First GPS interval of the first-n window (to skip a straight start)."
@@ -58,6 +74,40 @@ class AlignConfig(_Strict):
         gt=0,
         description="First-n window counts as degenerate when all increments lie within this "
         "angle of one line.",
+    )
+    window_heading_change_deg: float = Field(
+        20.0, gt=0, le=180,
+        description="auto: the window must turn by at least this much (GPS heading range).",
+    )
+    window_distance_m: float = Field(
+        30.0, gt=0, description="auto: the window must cover at least this GPS distance [m]."
+    )
+    window_max_intervals: int = Field(
+        60, ge=3, description="auto: longest window [GPS intervals] tried from one start."
+    )
+    refine_distance_m: float | None = Field(
+        300.0, gt=0,
+        description="auto: the robust fit uses the fixes from the window start until this GPS "
+        "distance [m] (at least the window; None: the whole overlap). Longer averages GPS "
+        "noise down (~1/L) but lets more VO drift in (~L).",
+    )
+    vertical_factor: float = Field(
+        1.5, gt=0, description="auto: GPS vertical error / horizontal error (weights heights)."
+    )
+    gps_sigma_m: float = Field(
+        1.0, gt=0, description="auto: horizontal GPS error sigma per axis at median HDOP [m]."
+    )
+    gps_bias_tau_s: float = Field(
+        30.0, gt=0, description="auto: correlation time of the GPS bias for the rotation CI [s]."
+    )
+    gps_white_sigma_m: float = Field(
+        0.3, ge=0, description="auto: white GPS noise per axis for the rotation CI [m]."
+    )
+    bootstrap_samples: int = Field(
+        1000, ge=20, le=100_000, description="auto: parametric bootstrap samples (rotation CI)."
+    )
+    max_rotation_ci_deg: float = Field(
+        3.0, gt=0, description="auto: warn (poorly conditioned) when the 95 % CI exceeds this."
     )
 
 
@@ -84,6 +134,11 @@ class EvaluateConfig(_Strict):
     frame_step: int = Field(1, ge=1, description="Pose i belongs to frame i*frame_step.")
     poses_format: Literal["kitti", "tum"] | None = Field(
         None, description="Pose file format; None: detect by column count (12 KITTI, 8 TUM)."
+    )
+    lever_arm_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="GPS antenna position in the camera frame [m] (x right, y down, z forward); "
+        "the VO track becomes p_vo + R_vo l before it is compared with the GPS.",
     )
     sync: SyncConfig = SyncConfig()
     align: AlignConfig = AlignConfig()

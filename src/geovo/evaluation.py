@@ -8,7 +8,7 @@ It ties the pure maths modules together on in-memory data and returns one
 from __future__ import annotations
 
 import warnings as py_warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +17,7 @@ from geovo import align as align_mod
 from geovo import metrics as metrics_mod
 from geovo import sync as sync_mod
 from geovo.config import EvaluateConfig
-from geovo.errors import AlignmentError, DataError
+from geovo.errors import AlignmentError, DataError, SyncError
 from geovo.geo import track_to_local_m
 from geovo.io.gps import GpsDataWarning, read_gps
 from geovo.io.poses import read_poses
@@ -42,10 +42,20 @@ class EvaluationResult:
     position_errors_m: np.ndarray  # (K,) |aligned VO - GPS| at the overlapping fixes
     metrics: dict
     warnings: list[str] = field(default_factory=list)
+    clock: sync_mod.ClockFit | None = None  # tau, rho and their intervals (None: offset only)
 
     @property
     def gps_times_overlap_s(self) -> np.ndarray:
         return self.gps.t_s[self.overlap]
+
+    @property
+    def clock_rate(self) -> float:
+        """rho of t_gps = tau + (1 + rho) t_cam (0 for the offset clock model)."""
+        return 0.0 if self.clock is None else self.clock.rate
+
+    def gps_time_s(self, t_cam_s: np.ndarray) -> np.ndarray:
+        """GPS time of camera times: tau + (1 + rho) t_cam (METHOD §8)."""
+        return self.sync.offset_s + (1.0 + self.clock_rate) * np.asarray(t_cam_s, dtype=float)
 
 
 def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source: str) -> np.ndarray:
@@ -104,13 +114,17 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
     """Synchronise, align and score a timed VO trajectory against a GPS track."""
     _check_trajectory(traj)
     t_vo = traj.timestamps_s
-    p_vo = traj.positions_m
+    p_vo = antenna_positions_m(traj, cfg.lever_arm_m)
     gps_p = track_to_local_m(gps, cfg.geo)
 
     sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+    frame_interval_s = float(np.median(np.diff(t_vo))) / cfg.frame_step
+    clock, clock_warnings = _fit_clock(t_vo, p_vo, gps.t_s, gps_p, sync, cfg, frame_interval_s)
+    if clock.model == "affine":
+        sync = replace(sync, offset_s=clock.offset_s, cost_m2=clock.cost_m2)
     tau = sync.offset_s
 
-    t_cam_at_gps = gps.t_s - tau
+    t_cam_at_gps = clock.camera_time_s(gps.t_s)
     overlap = (t_cam_at_gps >= t_vo[0]) & (t_cam_at_gps <= t_vo[-1])
     k = int(overlap.sum())
     n_needed = cfg.align.start_interval + cfg.align.n_intervals + 1
@@ -127,7 +141,13 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
     vo_at_gps, _ = sync_mod.interpolate_positions(t_cam_at_gps[overlap], t_vo, p_vo)
     gps_ov = gps_p[overlap]
 
-    alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align)
+    auto_inputs = {}
+    if cfg.align.method == "auto":
+        hdop = gps.hdop[overlap]
+        med = np.nanmedian(hdop) if np.isfinite(hdop).any() else np.nan
+        auto_inputs = {"t_s": gps.t_s[overlap], "sigma_rel": hdop / med if med > 0 else None,
+                       "low_speed_threshold_m": cfg.metrics.low_speed_threshold_m}
+    alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align, **auto_inputs)
     vo_at_gps_aligned = alignment.apply(vo_at_gps)
     vo_aligned = alignment.apply(p_vo)
 
@@ -137,7 +157,8 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
     errors = metrics_mod.absolute_position_errors_m(gps_ov, vo_at_gps_aligned)
     drift = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
 
-    warnings = list(sync.warnings) + list(alignment.warnings)
+    # conditioning warnings first: they decide whether the absolute numbers mean anything
+    warnings = list(alignment.warnings) + list(sync.warnings) + clock_warnings
     summary = intervals.summary()
     metrics = {
         "offset_s": float(tau),
@@ -150,6 +171,19 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
         "align_translation_m": [float(x) for x in alignment.translation_m],
         "align_scale": float(alignment.scale),
         "align_degenerate": bool(alignment.degenerate),
+        "align_window": None if alignment.window is None else list(alignment.window),
+        "align_stretch": None if alignment.stretch is None else list(alignment.stretch),
+        "align_rotation_ci_deg": _opt_float(alignment.rotation_ci_deg),
+        "align_heading_deg": float(alignment.heading_deg),
+        "align_heading_ci_deg": _opt_float(alignment.heading_ci_deg),
+        "align_tilt_deg": float(alignment.tilt_deg),
+        "align_tilt_ci_deg": _opt_float(alignment.tilt_ci_deg),
+        "offset_ci_s": [float(x) for x in clock.offset_ci_s],
+        "clock_model": clock.model,
+        "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
+        "clock_drift_ci_ppm": (None if clock.rate_ci_ppm is None
+                               else [float(x) for x in clock.rate_ci_ppm]),
+        "lever_arm_m": [float(x) for x in cfg.lever_arm_m],
         "geo": cfg.geo,
         "n_gps_fixes": len(gps),
         "n_gps_fixes_overlap": k,
@@ -177,7 +211,69 @@ def evaluate(traj: Trajectory, gps: GpsTrack, cfg: EvaluateConfig) -> Evaluation
         position_errors_m=errors,
         metrics=metrics,
         warnings=warnings,
+        clock=clock,
     )
+
+
+def antenna_positions_m(traj: Trajectory, lever_arm_m) -> np.ndarray:
+    """p_vo + R_vo l: where the GPS antenna was, l given in the camera frame (METHOD §8)."""
+    lever = np.asarray(lever_arm_m, dtype=np.float64)
+    if not np.any(lever):
+        return traj.positions_m
+    return traj.positions_m + traj.rotations @ lever
+
+
+def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval_s: float):
+    """The clock model of cfg.sync.clock with its 95 % intervals, and the warnings it raises.
+
+    Offset model: the interval of tau alone, and a trend check: the affine fit's rate
+    interval excluding 0 with a drift over the drive of at least half a frame means the
+    residuals trend in time.
+    """
+    sc = cfg.sync
+    warnings: list[str] = []
+    span = float(t_vo[-1] - t_vo[0])
+    affine = None
+    try:
+        affine = sync_mod.estimate_offset_affine(t_vo, p_vo, g_t, gps_p, sync.offset_s,
+                                                 sc.max_drift_ppm, sc.drift_step_ppm)
+    except SyncError as err:
+        if sc.clock == "affine":
+            raise
+        warnings.append(f"sync: clock trend check skipped: {err}")
+    if sc.clock == "affine":
+        clock = affine
+        if abs(clock.drift_ppm) >= sc.max_drift_ppm - sc.drift_step_ppm:
+            warnings.append(
+                f"sync: the clock rate {clock.drift_ppm:.1f} ppm is at the edge of the search "
+                f"range +-{sc.max_drift_ppm:g} ppm; the true rate may lie outside it"
+            )
+    else:
+        ci, _ = sync_mod.offset_confidence(t_vo, p_vo, g_t, gps_p, sync.offset_s)
+        curve = (np.array([]), np.array([])) if affine is None else (
+            affine.rate_curve_ppm, affine.rate_curve_cost_m2)
+        clock = sync_mod.ClockFit(sync.offset_s, 0.0, sync.cost_m2, sync.n_intervals, ci,
+                                  None, curve[0], curve[1], "offset")
+        if affine is not None and affine.rate_ci_ppm is not None:
+            lo, hi = affine.rate_ci_ppm
+            drift_s = abs(affine.rate) * span
+            if (lo > 0 or hi < 0) and drift_s >= 0.5 * frame_interval_s:
+                warnings.append(
+                    f"sync: the Δs residuals trend in time: the camera clock seems to run "
+                    f"{affine.drift_ppm:+.0f} ppm (95 % {lo:+.0f}..{hi:+.0f}), {drift_s * 1e3:.0f} "
+                    f"ms over the drive; try --clock affine"
+                )
+    lo, hi = clock.offset_ci_s
+    if hi - lo > frame_interval_s:
+        warnings.append(
+            f"sync: the offset is uncertain: its 95 % interval [{lo:.3f}, {hi:.3f}] s is wider "
+            f"than one frame interval ({frame_interval_s * 1e3:.0f} ms)"
+        )
+    return clock, warnings
+
+
+def _opt_float(x) -> float | None:
+    return None if x is None else float(x)
 
 
 def _jsonable(v):

@@ -617,3 +617,180 @@ def estimate_offset(
             f"is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
         )
     return SyncResult(tau, cost, n_best, off, curve, rng, h, warnings, gaps)
+
+
+# ------------------------------------------------------- clock drift, confidence
+#
+# Affine clock (METHOD §8): t_gps = tau + (1 + rho) t_cam, so the VO position at GPS
+# time g is p_vo((g - tau) / (1 + rho)). tau keeps its meaning (GPS time of camera
+# frame 0). J(tau, rho) is the same mean squared Δs residual on the warped times.
+# It is minimised as a profile: for each rho on a grid, the best tau near
+# tau0 - rho t_mid (tau0 the offset-only estimate, which fits the drive's middle);
+# then a bounded refinement of rho around the best grid cell. All costs of one fit
+# use one fixed set of intervals (inside the VO span for every rho and tau tried),
+# so the mean cannot jump when an interval enters or leaves.
+#
+# Confidence (`offset_confidence`): a sandwich (Gauss-Newton) covariance of the
+# least-squares estimate with a heteroscedasticity- and autocorrelation-consistent
+# (Newey-West, Bartlett weights) middle term. With residuals r_j (Δs_vo - Δs_gps)
+# and their derivatives G_j = d r_j / d(tau[, rho]) (central differences),
+#   Cov = (G'G)^-1 [sum_l w_l sum_j (G_j r_j)(G_{j+l} r_{j+l})' + transpose] (G'G)^-1,
+# w_l = 1 - l / (L + 1). The noise level is the residuals' own (no assumed GPS
+# sigma), and correlation between neighbouring intervals (a GPS fix shared by two
+# intervals, a wandering bias) enters through the lags. The interval is
+# estimate +- t_{0.975, n-p} sqrt(Cov). Calibration was checked on 50 simulated
+# seeds (benchmarks/bench_alignment.py).
+
+_CLOCK_TAU_HALF_S = 0.25  # tau bracket around tau0 - rho t_mid per profile point
+_CLOCK_TAU_STEP_S = 0.01
+_DERIV_TAU_S = 0.02
+_DERIV_RHO = 2e-5
+
+
+@dataclass(frozen=True)
+class ClockFit:
+    """Offset, rate and their 95 % intervals; the rate profile is the J(rho) figure."""
+
+    offset_s: float
+    rate: float  # rho: camera clock rate error, dimensionless (1e-6 = 1 ppm)
+    cost_m2: float
+    n_intervals: int
+    offset_ci_s: tuple[float, float]
+    rate_ci_ppm: tuple[float, float] | None
+    rate_curve_ppm: np.ndarray
+    rate_curve_cost_m2: np.ndarray
+    model: str  # "offset" or "affine"
+
+    @property
+    def drift_ppm(self) -> float:
+        return 1e6 * self.rate
+
+    def gps_time_s(self, t_cam_s: np.ndarray) -> np.ndarray:
+        """g = tau + (1 + rho) t_cam (METHOD §8), for georeferencing frames."""
+        return self.offset_s + (1.0 + self.rate) * np.asarray(t_cam_s, dtype=np.float64)
+
+    def camera_time_s(self, t_gps_s: np.ndarray) -> np.ndarray:
+        """Inverse of gps_time_s."""
+        return (np.asarray(t_gps_s, dtype=np.float64) - self.offset_s) / (1.0 + self.rate)
+
+
+def _fixed_intervals(vo_t, g_t, tau, rho, margin_s) -> np.ndarray:
+    """Indices of intervals whose both fixes map inside the VO span with a margin."""
+    tc = (g_t - tau) / (1.0 + rho)
+    ins = (tc >= vo_t[0] + margin_s) & (tc <= vo_t[-1] - margin_s)
+    return np.flatnonzero(ins[:-1] & ins[1:])
+
+
+def _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx) -> np.ndarray:
+    """Δs_vo - Δs_gps on intervals idx at clock (tau, rho); VO clamped at its ends."""
+    p, _ = _interp((g_t - tau) / (1.0 + rho), vo_t, vo_c, np.inf)
+    a = _norm0(p[:, idx + 1] - p[:, idx])
+    return a - d_gps[idx]
+
+
+def _profile_tau(rho, centre, vo_t, vo_c, g_t, d_gps, idx) -> tuple[float, float]:
+    """(best tau, J) at a fixed rho: scan around centre, then bounded refinement."""
+    taus = centre + np.arange(-_CLOCK_TAU_HALF_S, _CLOCK_TAU_HALF_S + 1e-12, _CLOCK_TAU_STEP_S)
+
+    def j(tau: float) -> float:
+        r = _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx)
+        return float(np.mean(r * r))
+
+    costs = np.array([j(t) for t in taus])
+    b = int(np.argmin(costs))
+    res = minimize_scalar(j, bounds=(taus[b] - _CLOCK_TAU_STEP_S, taus[b] + _CLOCK_TAU_STEP_S),
+                          method="bounded", options={"xatol": 1e-5})
+    if res.fun <= costs[b]:
+        return float(res.x), float(res.fun)
+    return float(taus[b]), float(costs[b])
+
+
+def offset_confidence(
+    vo_t_s: np.ndarray,
+    vo_p_m: np.ndarray,
+    gps_t_s: np.ndarray,
+    gps_p_m: np.ndarray,
+    offset_s: float,
+    rate: float = 0.0,
+    fit_rate: bool = False,
+    level: float = 0.95,
+) -> tuple[tuple[float, float], tuple[float, float] | None]:
+    """95 % intervals of tau [s] (and rho [ppm] when fit_rate): HAC sandwich (see above)."""
+    from scipy.stats import t as student_t
+
+    vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    d_gps = step_lengths_m(g_p)
+    idx = _fixed_intervals(vo_t, g_t, offset_s, rate, _DERIV_TAU_S + abs(_DERIV_RHO) * vo_t[-1])
+    n_par = 2 if fit_rate else 1
+    if idx.size < n_par + 3:
+        raise SyncError(f"offset confidence needs at least {n_par + 3} GPS intervals inside the "
+                        f"VO span, found {idx.size}")
+
+    def r_at(tau: float, rho: float) -> np.ndarray:
+        return _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx)
+
+    r = r_at(offset_s, rate)
+    cols = [(r_at(offset_s + _DERIV_TAU_S, rate) - r_at(offset_s - _DERIV_TAU_S, rate))
+            / (2 * _DERIV_TAU_S)]
+    if fit_rate:
+        cols.append((r_at(offset_s, rate + _DERIV_RHO) - r_at(offset_s, rate - _DERIV_RHO))
+                    / (2 * _DERIV_RHO))
+    g = np.column_stack(cols)
+    n = r.size
+    score = g * r[:, None]
+    lags = max(5, int(np.ceil(4.0 * (n / 100.0) ** (2.0 / 9.0))))
+    meat = score.T @ score
+    for lag in range(1, min(lags, n - 1) + 1):
+        c = score[lag:].T @ score[:-lag]
+        meat += (1.0 - lag / (lags + 1.0)) * (c + c.T)
+    bread = np.linalg.pinv(g.T @ g)
+    cov = bread @ meat @ bread
+    q = float(student_t.ppf(0.5 + level / 2.0, max(1, n - n_par)))
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    tau_ci = (float(offset_s - q * se[0]), float(offset_s + q * se[0]))
+    rho_ci = None
+    if fit_rate:
+        rho_ci = (float(1e6 * (rate - q * se[1])), float(1e6 * (rate + q * se[1])))
+    return tau_ci, rho_ci
+
+
+def estimate_offset_affine(
+    vo_t_s: np.ndarray,
+    vo_p_m: np.ndarray,
+    gps_t_s: np.ndarray,
+    gps_p_m: np.ndarray,
+    offset0_s: float,
+    max_drift_ppm: float = 300.0,
+    step_ppm: float = 10.0,
+) -> ClockFit:
+    """tau and rho minimising J(tau, rho) near the offset-only estimate offset0_s (see above)."""
+    vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    d_gps = step_lengths_m(g_p)
+    rho_max = 1e-6 * max_drift_ppm
+    margin = _CLOCK_TAU_HALF_S + 2 * _CLOCK_TAU_STEP_S + rho_max * vo_t[-1]
+    idx = _fixed_intervals(vo_t, g_t, offset0_s, 0.0, margin)
+    if idx.size < 5:
+        raise SyncError(
+            f"affine clock fit needs at least 5 GPS intervals inside the VO span with a "
+            f"{margin:.2f} s margin, found {idx.size}; narrow the rate range (max_drift_ppm)"
+        )
+    t_mid = float(np.mean(0.5 * (g_t[idx] + g_t[idx + 1]) - offset0_s))
+    grid = np.arange(-max_drift_ppm, max_drift_ppm + 1e-9, step_ppm)
+    prof = [_profile_tau(1e-6 * ppm, offset0_s - 1e-6 * ppm * t_mid, vo_t, vo_c, g_t, d_gps, idx)
+            for ppm in grid]
+    costs = np.array([c for _, c in prof])
+    b = int(np.argmin(costs))
+
+    def profile(ppm: float) -> float:
+        return _profile_tau(1e-6 * ppm, offset0_s - 1e-6 * ppm * t_mid, vo_t, vo_c, g_t,
+                            d_gps, idx)[1]
+
+    lo, hi = max(grid[0], grid[b] - step_ppm), min(grid[-1], grid[b] + step_ppm)
+    ppm = float(grid[b])
+    res = minimize_scalar(profile, bounds=(lo, hi), method="bounded", options={"xatol": 0.05})
+    if res.fun <= costs[b]:
+        ppm = float(res.x)
+    rho = 1e-6 * ppm
+    tau, cost = _profile_tau(rho, offset0_s - rho * t_mid, vo_t, vo_c, g_t, d_gps, idx)
+    tau_ci, rho_ci = offset_confidence(vo_t, vo_p_m, g_t, g_p, tau, rho, fit_rate=True)
+    return ClockFit(tau, rho, cost, int(idx.size), tau_ci, rho_ci, grid, costs, "affine")

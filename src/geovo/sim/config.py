@@ -70,6 +70,11 @@ class MotionConfig(_Strict):
         description="Turns in driving order, positive = left; only for kind=turns.",
     )
     straight_m: float = Field(40.0, ge=0, description="Straight between two turns [m].")
+    start_straight_m: float = Field(
+        0.0, ge=0,
+        description="kind=turns: a straight of this length before the first turn [m] (a "
+        "straight start makes the paper's first-N alignment degenerate, METHOD §8).",
+    )
     heading_deg: float = Field(
         60.0, description="Initial direction of travel, compass degrees (0 = north, 90 = east)."
     )
@@ -219,6 +224,11 @@ class GpsConfig(_Strict):
         description="Correlation time of the wandering error [s] (atmosphere and orbit errors "
         "change over tens of minutes; fix-to-fix noise is the jitter below).",
     )
+    bias_sigma_m: float | None = Field(
+        None, ge=0,
+        description="Gauss-Markov bias sigma per axis [m]; overrides error_sigma_m when given "
+        "(the horizontal RMS is then sqrt(2) x this).",
+    )
     jitter_sigma_m: float = Field(0.02, ge=0, description="White fix-to-fix noise sigma [m].")
     vertical_factor: float = Field(1.5, ge=0, description="Vertical error / horizontal error.")
     dropped_fixes: int = Field(2, ge=0, description="Fixes removed at random (not the ends).")
@@ -228,6 +238,11 @@ class GpsConfig(_Strict):
     )
     lever_arm_m: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0), description="Antenna position in the left-camera frame [m]."
+    )
+    clock_drift_ppm: float = Field(
+        0.0, ge=-10_000, le=10_000,
+        description="Camera-clock rate error rho [ppm]: frame i is taken at GPS time "
+        "tau + (1 + rho) t_cam,i (METHOD §8).",
     )
     start_utc: str = Field("2026-06-01T10:00:00Z", description="UTC time of the first fix.")
 

@@ -138,6 +138,8 @@ def synthetic_gps(
     lever = np.asarray(cfg.lever_arm_m)
     p_true = poses[:, :3, 3] + poses[:, :3, :3] @ lever
     sigma_h = float(rng.uniform(*cfg.error_sigma_m))
+    if cfg.bias_sigma_m is not None:
+        sigma_h = math.sqrt(2.0) * cfg.bias_sigma_m
     per_axis = sigma_h / math.sqrt(2.0)  # horizontal RMS = sigma_h
     err = np.column_stack([
         _gauss_markov(m, dt, cfg.error_correlation_s, per_axis, rng),
@@ -174,9 +176,11 @@ def simulate_drive(cfg: DriveConfig) -> DriveData:
     street = make_street(cfg.street, motion, _rng(seed, STREAM_WORLD))
     n = frame_count(motion.duration_s, cfg.motion.frame_rate_hz)
     t = frame_times(n, cfg.motion.frame_rate_hz, cfg.timing, _rng(seed, STREAM_TIMING))
-    poses = motion.poses(t)
+    # camera clock t runs (1 + rho) slow: frame i is taken at true time (1 + rho) t_i
+    t_true = t * (1.0 + 1e-6 * cfg.gps.clock_drift_ppm)
+    poses = motion.poses(t_true)
     gps, gps_local, sigma_h, dropped = synthetic_gps(
-        motion, float(t[-1]), offset_s, cfg.gps, _rng(seed, STREAM_GPS)
+        motion, float(t_true[-1]), offset_s, cfg.gps, _rng(seed, STREAM_GPS)
     )
     return DriveData(
         config=cfg, camera=make_camera(cfg.rig), motion=motion, street=street,
@@ -225,13 +229,21 @@ def truth_document(data: DriveData, files: dict[str, str]) -> dict:
             "lat_deg": cfg.gps.origin_lat_deg, "lon_deg": cfg.gps.origin_lon_deg,
             "height_m": cfg.gps.origin_height_m, "geo": "enu",
         },
+        "clock_drift_ppm": cfg.gps.clock_drift_ppm,
+        "clock_meaning": "frame i was taken at GPS time offset_s + (1 + clock_drift_ppm 1e-6) "
+        "t_cam,i (METHOD §8)",
         "gps": {
             "error_sigma_m": data.gps_error_sigma_m,
+            "bias_sigma_per_axis_m": data.gps_error_sigma_m / math.sqrt(2.0),
+            "bias_tau_s": cfg.gps.error_correlation_s,
+            "white_sigma_m": cfg.gps.jitter_sigma_m,
+            "vertical_factor": cfg.gps.vertical_factor,
             "dropped_fix_indices": list(data.dropped_fix_indices),
             "n_fixes": len(data.gps),
             "lever_arm_m": list(cfg.gps.lever_arm_m),
         },
-        "drive": {"length_m": data.motion.length_m, "duration_s": data.motion.duration_s},
+        "drive": {"length_m": data.motion.length_m, "duration_s": data.motion.duration_s,
+                  "start_straight_m": cfg.motion.start_straight_m},
         "files": files,
     }
 

@@ -128,6 +128,9 @@ def _curvature_segments(cfg: MotionConfig, total_m: float) -> list[tuple[float, 
         return [(total_m, 0.0)]
     pieces: list[tuple[float, float]] = []
     covered, i = 0.0, 0
+    if cfg.start_straight_m > 0:
+        pieces.append((cfg.start_straight_m, 0.0))
+        covered = cfg.start_straight_m
     while covered < total_m:
         ang = math.radians(cfg.turn_angles_deg[i % len(cfg.turn_angles_deg)])
         arc = abs(ang) * cfg.turn_radius_m
