@@ -243,6 +243,13 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
         warnings.append(f"sync: clock trend check skipped: {err}")
     if sc.clock == "affine":
         clock = affine
+        lo, hi = clock.rate_ci_ppm
+        if hi - lo > sc.max_drift_ppm:
+            warnings.append(
+                f"sync: this drive hardly constrains the clock rate: its 95 % interval is "
+                f"{lo:+.0f}..{hi:+.0f} ppm; a longer drive with speed changes is needed "
+                "(or use --clock offset)"
+            )
         if abs(clock.drift_ppm) >= sc.max_drift_ppm - sc.drift_step_ppm:
             warnings.append(
                 f"sync: the clock rate {clock.drift_ppm:.1f} ppm is at the edge of the search "

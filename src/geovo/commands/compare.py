@@ -90,7 +90,7 @@ def main(
     geo: GeoOpt = Geo.enu,
     align_n: AlignNOpt = 4,
     align_start: AlignStartOpt = 0,
-    align: AlignOpt = AlignMethod.first_n,
+    align: AlignOpt = AlignMethod.auto,
     low_speed: LowSpeedOpt = 1.0,
     out: OutOpt = None,
 ) -> None:

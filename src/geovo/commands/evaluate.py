@@ -1,4 +1,4 @@
-"""Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
+"""Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5, §8)."""
 
 from __future__ import annotations
 
@@ -19,12 +19,18 @@ class PosesFormat(StrEnum):
     tum = "tum"
 
 
+class Clock(StrEnum):
+    offset = "offset"
+    affine = "affine"
+
+
 class Geo(StrEnum):
     enu = "enu"
     spherical = "spherical"
 
 
 class AlignMethod(StrEnum):
+    auto = "auto"
     first_n = "first-n"
     se3 = "se3"
     sim3 = "sim3"
@@ -46,14 +52,21 @@ def build_config(
     align: AlignMethod,
     low_speed: float,
     poses: Path | None = None,
+    lever_arm: tuple[float, float, float] | None = None,
+    clock: Clock = Clock.offset,
+    align_distance: float | None = 300.0,
+    max_drift_ppm: float = 300.0,
 ) -> EvaluateConfig:
     fmt = poses_format.value if poses_format else None
     return EvaluateConfig(
         geo=geo.value,
         frame_step=frame_step,
         poses_format=fmt,
-        sync=SyncConfig(offset_s=offset, offset_range_s=offset_range),
-        align=AlignConfig(method=align.value, n_intervals=align_n, start_interval=align_start),
+        lever_arm_m=lever_arm or (0.0, 0.0, 0.0),
+        sync=SyncConfig(offset_s=offset, offset_range_s=offset_range, clock=clock.value,
+                        max_drift_ppm=max_drift_ppm),
+        align=AlignConfig(method=align.value, n_intervals=align_n, start_interval=align_start,
+                          refine_distance_m=align_distance or None),
         metrics=MetricsConfig(low_speed_threshold_m=low_speed),
     )
 
@@ -91,7 +104,46 @@ AlignNOpt = Annotated[
 AlignStartOpt = Annotated[
     int, typer.Option("--align-start", min=0, help="First interval of the first-n window.")
 ]
-AlignOpt = Annotated[AlignMethod, typer.Option("--align", help="Spatial alignment method.")]
+AlignOpt = Annotated[
+    AlignMethod,
+    typer.Option(
+        "--align",
+        help="Spatial alignment. auto (default): the first window that turns by 20 deg over "
+        ">= 30 m above the low-speed threshold, then a robust fit (Huber, HDOP weights, heights "
+        "weighted 1/1.5) of the positions over --align-distance; writes align_window, "
+        "align_rotation_ci_deg (95 %, bootstrap), align_heading_deg, align_tilt_deg. first-n: "
+        "the paper's first --align-n increments. se3/sim3: Umeyama over all. yaw: heading only.",
+    ),
+]
+AlignDistanceOpt = Annotated[
+    float,
+    typer.Option(
+        "--align-distance", min=0.0,
+        help="auto: metres of GPS track (from the window start) in the robust fit; longer "
+        "averages GPS noise, shorter lets in less VO drift; 0 = the whole overlap.",
+    ),
+]
+LeverArmOpt = Annotated[
+    tuple[float, float, float] | None,
+    typer.Option(
+        "--lever-arm", metavar="X Y Z",
+        help="GPS antenna position in the camera frame, metres (x right, y down, z forward); the "
+        "VO is compared as p_vo + R_vo l. E.g. 0 -0.5 -1.2 = 0.5 m above, 1.2 m behind.",
+    ),
+]
+ClockOpt = Annotated[
+    Clock,
+    typer.Option(
+        "--clock",
+        help="offset (default): t_gps = tau + t_cam, warns when the residuals trend in time. "
+        "affine: t_gps = tau + (1 + rho) t_cam, writes clock_drift_ppm and its 95 % interval. "
+        "offset_s is tau either way; offset_ci_s is always its 95 % interval.",
+    ),
+]
+MaxDriftOpt = Annotated[
+    float,
+    typer.Option("--max-drift-ppm", min=1.0, help="affine: rate search range +- this many ppm."),
+]
 LowSpeedOpt = Annotated[
     float,
     typer.Option("--low-speed", min=0.0, help="Δs_gps below this [m] flags a low-speed interval."),
@@ -126,15 +178,24 @@ def main(
     geo: GeoOpt = Geo.enu,
     align_n: AlignNOpt = 4,
     align_start: AlignStartOpt = 0,
-    align: AlignOpt = AlignMethod.first_n,
+    align: AlignOpt = AlignMethod.auto,
+    align_distance: AlignDistanceOpt = 300.0,
+    lever_arm: LeverArmOpt = None,
+    clock: ClockOpt = Clock.offset,
+    max_drift_ppm: MaxDriftOpt = 300.0,
     low_speed: LowSpeedOpt = 1.0,
     out: OutOpt = None,
 ) -> None:
-    """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5)."""
+    """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5, §8).
+
+    Beyond the paper: a conditioned alignment (--align auto), the antenna lever arm, a
+    drifting camera clock (--clock affine) and a 95 % interval for the offset.
+    """
     from geovo.report.evaluation_output import evaluate_files
 
     cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
-                       align_start, align, low_speed, poses)
+                       align_start, align, low_speed, poses, lever_arm, clock, align_distance,
+                       max_drift_ppm)
     out_dir = out or default_out_dir()
     with Console(stderr=True).status("reading, synchronising, aligning, scoring, writing"):
         metrics = evaluate_files(poses, gps, frame_times, cfg, out_dir)

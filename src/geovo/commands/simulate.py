@@ -165,6 +165,39 @@ def drive(
     config: Annotated[
         Path | None, typer.Option(help="YAML/JSON file with DriveConfig fields (options win).")
     ] = None,
+    # --- GPS error model, antenna, clock and straight start (METHOD §8), kept together
+    gps_bias_sigma: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="GPS Gauss-Markov bias sigma per axis, metres "
+                     "(default: drawn per drive, horizontal RMS 0.5..2 m)."),
+    ] = None,
+    gps_bias_tau: Annotated[
+        float | None,
+        typer.Option(min=0.01, help="Correlation time of the GPS bias, seconds (default 1800)."),
+    ] = None,
+    gps_white_sigma: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="White GPS noise sigma per axis, metres (default 0.02)."),
+    ] = None,
+    gps_vertical_factor: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="GPS vertical error / horizontal error (default 1.5)."),
+    ] = None,
+    lever_arm: Annotated[
+        tuple[float, float, float] | None,
+        typer.Option(metavar="X Y Z", help="GPS antenna in the left-camera frame, metres "
+                     "(x right, y down, z forward; default 0 0 0)."),
+    ] = None,
+    clock_drift_ppm: Annotated[
+        float | None,
+        typer.Option(help="Camera clock rate error in ppm: frame i at GPS time "
+                     "tau + (1 + rho) t_cam,i (default 0)."),
+    ] = None,
+    start_straight: Annotated[
+        float | None,
+        typer.Option(min=0.0, help="Metres of straight road before the first turn (default 0: "
+                     "the drive starts in a turn)."),
+    ] = None,
 ) -> None:
     """A synthetic recording: stereo images, frame times, 1 Hz GPS (GPX), truth.json."""
     from geovo.sim.config import DriveConfig
@@ -178,7 +211,14 @@ def drive(
         motion.update(duration_s=duration_s, length_m=None)
     if frame_rate_hz is not None:
         motion["frame_rate_hz"] = frame_rate_hz
+    if start_straight is not None:
+        motion["start_straight_m"] = start_straight
     data["motion"] = motion
+    _merge(data, "gps", {
+        "bias_sigma_m": gps_bias_sigma, "error_correlation_s": gps_bias_tau,
+        "jitter_sigma_m": gps_white_sigma, "vertical_factor": gps_vertical_factor,
+        "lever_arm_m": lever_arm, "clock_drift_ppm": clock_drift_ppm,
+    })
     _merge(data, "rig", {"baseline_m": baseline_m})
     if not render:
         _merge(data, "render", {"enabled": False})

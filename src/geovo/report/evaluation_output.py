@@ -20,6 +20,8 @@ from geovo.report import figures, html
 
 SUMMARY_KEYS = (
     "offset_s",
+    "offset_ci_s",
+    "clock_drift_ppm",
     "sync_cost",
     "n_intervals",
     "mse_trans_m2",
@@ -28,17 +30,21 @@ SUMMARY_KEYS = (
     "mae_rot_deg",
     "scale_error_median",
     "align_rotation_deg",
+    "align_rotation_ci_deg",
     "ape_rmse_m",
     "final_drift_percent",
 )
 
 REPORT_KEYS = (
-    "offset_s", "sync_cost", "n_intervals", "n_low_speed",
+    "offset_s", "offset_ci_s", "clock_model", "clock_drift_ppm", "clock_drift_ci_ppm",
+    "sync_cost", "n_intervals", "n_low_speed",
     "mse_trans_m2", "mae_trans_m", "mse_rot_deg2", "mae_rot_deg",
     "mse_trans_m2_highspeed", "mae_trans_m_highspeed",
     "mse_rot_deg2_highspeed", "mae_rot_deg_highspeed",
     "scale_error_median", "scale_error_iqr",
-    "align_method", "align_rotation_deg", "align_scale", "align_degenerate",
+    "align_method", "align_rotation_deg", "align_rotation_ci_deg", "align_heading_deg",
+    "align_heading_ci_deg", "align_tilt_deg", "align_tilt_ci_deg", "align_window",
+    "align_stretch", "align_scale", "align_degenerate", "lever_arm_m",
     "ape_rmse_m", "ape_mean_m", "ape_max_m", "final_drift_percent",
     "gps_distance_m", "vo_distance_m", "geo", "n_gps_fixes", "n_gps_fixes_overlap", "n_poses",
 )
@@ -72,7 +78,7 @@ def intervals_csv(res: EvaluationResult) -> str:
 
 def aligned_vo_csv(res: EvaluationResult) -> str:
     t_cam = res.vo_times_s
-    t_gps = t_cam + res.sync.offset_s
+    t_gps = res.gps_time_s(t_cam)
     p = res.vo_aligned_m
     return _csv(["t_camera_s", "t_gps_s", "x_east_m", "y_north_m", "z_up_m"],
                 zip(t_cam, t_gps, p[:, 0], p[:, 1], p[:, 2], strict=True))
@@ -85,19 +91,23 @@ def sync_curve_csv(res: EvaluationResult) -> str:
 
 def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str]) -> str:
     m = res.metrics
+    # warnings first: a poorly conditioned alignment or an uncertain offset decides what
+    # every number below means
     body = [
+        "<h2>Warnings</h2>",
+        html.warnings_block(m.get("warnings", [])),
         "<h2>Inputs</h2>",
         html.table(inputs.items(), ("input", "file")),
         "<h2>Summary</h2>",
         html.mapping_table(m, REPORT_KEYS),
-        "<h2>Warnings</h2>",
-        html.warnings_block(m.get("warnings", [])),
     ]
     captions = {
-        "trajectory": "Trajectory from above: GPS vs aligned VO",
+        "trajectory": "Trajectory from above: GPS vs aligned VO (green: conditioned alignment "
+        "window, orange: stretch of the robust fit)",
         "distance": "Travelled distance per GPS interval and scale error",
         "rotation": "Incremental rotation angle Δφ",
         "sync_curve": "Time synchronisation cost J(τ)",
+        "sync_rate": "Clock rate: min over τ of J(τ, ρ) against the rate error ρ",
         "gps_hdop": "GPS track coloured by HDOP",
     }
     for name, png in pngs.items():

@@ -25,6 +25,7 @@ def trajectory_figure(res: EvaluationResult, title: str = "") -> Figure:
             label=f"VO aligned ({res.alignment.method})")
     start = res.vo_at_gps_aligned_m[0]
     ax.plot(*start[:2], "o", ms=9, mfc="none", mec="k", label="start")
+    _draw_align_window(ax, res)
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -33,6 +34,25 @@ def trajectory_figure(res: EvaluationResult, title: str = "") -> Figure:
     ax.set_title(title or "Trajectory from above")
     fig.tight_layout()
     return fig
+
+
+def _draw_align_window(ax, res: EvaluationResult) -> None:
+    """Mark the GPS fixes the alignment used: the conditioned window and the fit stretch."""
+    a = res.alignment
+    g = res.gps_local_m[res.overlap]
+    if a.stretch is not None:
+        i, j = a.stretch
+        ax.plot(g[i:j + 2, 0], g[i:j + 2, 1], "-", color="tab:orange", lw=6, alpha=0.3,
+                zorder=0, label=f"alignment fit, intervals {i}..{j}")
+    if a.window is not None:
+        i, j = a.window
+        ax.plot(g[i:j + 2, 0], g[i:j + 2, 1], "-", color="tab:green", lw=3, alpha=0.8,
+                zorder=1, label=f"conditioned window, intervals {i}..{j}")
+    elif a.method == "first-n":
+        i = res.config.align.start_interval
+        j = i + res.config.align.n_intervals - 1
+        ax.plot(g[i:j + 2, 0], g[i:j + 2, 1], "-", color="tab:green", lw=3, alpha=0.8,
+                zorder=1, label=f"first-n window, intervals {i}..{j}")
 
 
 def _interval_times(res: EvaluationResult) -> np.ndarray:
@@ -114,6 +134,32 @@ def sync_curve_figure(res: EvaluationResult) -> Figure:
     return fig
 
 
+def sync_rate_figure(res: EvaluationResult) -> Figure:
+    """Companion of J(tau): the profile min over tau of J(tau, rho) against the clock rate."""
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    c = res.clock
+    if c is None or c.rate_curve_ppm.size == 0:
+        ax.set_title("no clock-rate profile (too few intervals)", fontsize=9)
+    else:
+        ax.plot(c.rate_curve_ppm, c.rate_curve_cost_m2, ".-", lw=1)
+        if c.model == "affine":
+            lo = max(c.rate_ci_ppm[0], float(c.rate_curve_ppm[0]))
+            hi = min(c.rate_ci_ppm[1], float(c.rate_curve_ppm[-1]))
+            ax.axvspan(lo, hi, color="tab:red", alpha=0.15, label="95 % interval")
+            ax.axvline(c.drift_ppm, color="tab:red", lw=0.8,
+                       label=f"ρ = {c.drift_ppm:.1f} ppm, τ = {c.offset_s:.4f} s")
+            ax.legend(fontsize=8)
+        else:
+            ax.axvline(0.0, color="k", lw=0.8)
+            ax.set_title("offset clock model (ρ = 0); a minimum away from 0 means drift",
+                         fontsize=9)
+    ax.set_xlabel("camera clock rate error ρ [ppm]")
+    ax.set_ylabel("min over τ of J(τ, ρ) [m²]")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def hdop_figure(res: EvaluationResult) -> Figure:
     """GPS track coloured by HDOP (grey when the log has none)."""
     g = res.gps_local_m
@@ -140,5 +186,6 @@ ALL_FIGURES = {
     "distance": distance_figure,
     "rotation": rotation_figure,
     "sync_curve": sync_curve_figure,
+    "sync_rate": sync_rate_figure,
     "gps_hdop": hdop_figure,
 }
