@@ -81,7 +81,7 @@ def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
     for f in ("metrics.json", "intervals.csv", "aligned_vo.csv", "sync_curve.csv",
               "report.html", "config.json"):
         assert (out / f).is_file(), f
-    for f in ("trajectory", "distance", "rotation", "sync_curve", "gps_hdop"):
+    for f in ("trajectory", "distance", "rotation", "sync_curve", "sync_rate", "gps_hdop"):
         assert (out / "figures" / f"{f}.png").stat().st_size > 1000
     m = json.loads((out / "metrics.json").read_text())
     for k in ("offset_s", "sync_cost", "n_intervals", "mse_trans_m2", "mae_trans_m",
@@ -93,7 +93,7 @@ def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
     assert len(rows) - 1 == m["n_intervals"]
     assert "offset_s" in r.stdout
     html = (out / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 5
+    assert html.count("data:image/png;base64,") == 6
 
 
 def test_given_offset_skips_search(fer_bumble, tmp_path):

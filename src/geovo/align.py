@@ -397,9 +397,14 @@ def _linear_bootstrap(p, rot, trans, g, inv_sigma, err):
     jw = (jac * w[:, :, None]).reshape(3 * n, 6)
     normal = jw.T @ jac.reshape(3 * n, 6)
     rhs = (err * inv_sigma[None]).reshape(err.shape[0], 3 * n) @ jw  # (B, 6)
+    if np.linalg.cond(normal) > 1e12:
+        # a straight stretch: the rotation about the driving direction is not observable
+        full = np.full(err.shape[0], 180.0)
+        return full, full, full
     delta = np.linalg.solve(normal, rhs.T).T
-    rb = Rotation.from_rotvec(delta[:, :3]).as_matrix() @ rot
-    ang = np.degrees(np.linalg.norm(delta[:, :3], axis=1))
+    rv = Rotation.from_rotvec(delta[:, :3])
+    rb = rv.as_matrix() @ rot
+    ang = np.degrees(rv.magnitude())
     z_b, z = rb[:, :, 2], rot[:, 2]
     dhead = np.abs((np.degrees(np.arctan2(z_b[:, 0], z_b[:, 1]) - np.arctan2(z[0], z[1]))
                     + 180.0) % 360.0 - 180.0)
@@ -448,9 +453,9 @@ def align_auto(
     if window is None:
         window = (0, k - 2)
         use = valid if valid.any() else np.ones(k - 1, dtype=bool)
-        dh = d_gps[use, :2] / np.maximum(np.linalg.norm(d_gps[use, :2], axis=1, keepdims=True),
-                                         _MIN_STEP_M)
-        spread = _max_off_line_deg(np.column_stack([dh, np.zeros(len(dh))]))
+        # like first-n: the less noisy of the two tracks decides whether it is one line
+        spread = min(_max_off_line_deg(x[use] / np.maximum(
+            np.linalg.norm(x[use], axis=1, keepdims=True), _MIN_STEP_M)) for x in (d_vo, d_gps))
         degenerate = spread < cfg.collinear_threshold_deg
         warnings.append(
             f"align: no well-conditioned window (a turn of {cfg.window_heading_change_deg:g} deg "
