@@ -207,7 +207,8 @@ def test_too_few_fixes_for_first_n(fer_bumble, tmp_path):
     # 7.2 s of VO overlaps 7 or 8 fixes: enough for sync, not for first-n with N=8 (needs 9).
     p, times = _short_vo(tmp_path, 7.2)
     r = run_geovo("evaluate", "--poses", p, "--frame-times", times,
-                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0, "--align-n", 8)
+                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0, "--align", "first-n",
+                  "--align-n", 8)
     assert_one_line_error(r, "GPS fixes", "at least 9")
 
 

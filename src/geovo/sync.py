@@ -635,11 +635,15 @@ def estimate_offset(
 # (Newey-West, Bartlett weights) middle term. With residuals r_j (Δs_vo - Δs_gps)
 # and their derivatives G_j = d r_j / d(tau[, rho]) (central differences),
 #   Cov = (G'G)^-1 [sum_l w_l sum_j (G_j r_j)(G_{j+l} r_{j+l})' + transpose] (G'G)^-1,
-# w_l = 1 - l / (L + 1). The noise level is the residuals' own (no assumed GPS
-# sigma), and correlation between neighbouring intervals (a GPS fix shared by two
-# intervals, a wandering bias) enters through the lags. The interval is
-# estimate +- t_{0.975, n-p} sqrt(Cov). Calibration was checked on 50 simulated
-# seeds (benchmarks/bench_alignment.py).
+# w_l = 1 - l / (L + 1), L = max(5, ceil(4 (n/100)^(2/9))). The noise level is the
+# residuals' own (no assumed GPS sigma), and correlation between neighbouring
+# intervals (a GPS fix shared by two intervals, a wandering bias) enters through the
+# lags. On short drives (n ~ 25 intervals) the HAC middle term is itself noisy and
+# biased low, so the interval is estimate +- c(b) sqrt(Cov) with the fixed-b critical
+# value of the Bartlett kernel, b = L / n (Kiefer & Vogelsang 2005, Econometric
+# Theory 21: c(b) = 1.96 + 2.9694 b + 0.4160 b^2 - 0.5324 b^3 for a two-sided 95 %
+# interval); c -> 1.96 on long drives. Calibration was checked on 50 simulated seeds
+# (benchmarks/bench_alignment.py).
 
 _CLOCK_TAU_HALF_S = 0.25  # tau bracket around tau0 - rho t_mid per profile point
 _CLOCK_TAU_STEP_S = 0.01
@@ -713,11 +717,8 @@ def offset_confidence(
     offset_s: float,
     rate: float = 0.0,
     fit_rate: bool = False,
-    level: float = 0.95,
 ) -> tuple[tuple[float, float], tuple[float, float] | None]:
     """95 % intervals of tau [s] (and rho [ppm] when fit_rate): HAC sandwich (see above)."""
-    from scipy.stats import t as student_t
-
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
     d_gps = step_lengths_m(g_p)
     idx = _fixed_intervals(vo_t, g_t, offset_s, rate, _DERIV_TAU_S + abs(_DERIV_RHO) * vo_t[-1])
@@ -745,7 +746,8 @@ def offset_confidence(
         meat += (1.0 - lag / (lags + 1.0)) * (c + c.T)
     bread = np.linalg.pinv(g.T @ g)
     cov = bread @ meat @ bread
-    q = float(student_t.ppf(0.5 + level / 2.0, max(1, n - n_par)))
+    b = lags / n
+    q = 1.96 + 2.9694 * b + 0.4160 * b**2 - 0.5324 * b**3  # fixed-b, Bartlett, 95 %
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     tau_ci = (float(offset_s - q * se[0]), float(offset_s + q * se[0]))
     rho_ci = None
