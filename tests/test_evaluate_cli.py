@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from geovo import sync
-from geovo.config import EvaluateConfig
+from geovo.config import AlignConfig, EvaluateConfig
 from geovo.evaluation import evaluate, load_inputs
 from geovo.geo import track_to_local_m
 
@@ -38,7 +38,8 @@ def fer_result(request):
     from conftest import require_data
 
     root = require_data("fer-bumble")
-    cfg = EvaluateConfig(frame_step=3)
+    # the paper's alignment, kept exactly (issue 10); auto is tested in test_evaluate_beyond_paper
+    cfg = EvaluateConfig(frame_step=3, align=AlignConfig(method="first-n"))
     traj, gps, _ = load_inputs(
         root / "vo" / "libviso2_lcd_corrected.txt", root / "gps_track.gpx",
         root / "frame_times.txt", cfg,
