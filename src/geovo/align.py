@@ -294,6 +294,7 @@ def align(
 
 _HUBER_SCALE = 2.0  # residuals in sigma units beyond this get linear (Huber) weight
 _CI_LEVEL = 0.95
+_BOOT_MAX_FIXES = 2000
 _X_SCALE = np.array([1e-2, 1e-2, 1e-2, 1.0, 1.0, 1.0])  # rotation vector [rad], T [m]
 
 
@@ -490,10 +491,14 @@ def align_auto(
     bias = max(cfg.gps_sigma_m, float(np.sqrt(np.mean(res[:, :2] ** 2))))
     rng = np.random.default_rng(seed)
     n_rep = cfg.bootstrap_samples
-    scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel[stretch][None, :, None]
-    err = (_gm_replicates(t[stretch], n_rep, bias, cfg.gps_bias_tau_s, rng)
-           + white * rng.standard_normal((n_rep, p.shape[0], 3))) * scale
-    ang, dhead, dtilt = _linear_bootstrap(p, rot, trans, g, inv_sigma, err)
+    # long stretches: the bootstrap runs on evenly spaced fixes (fewer fixes = a wider,
+    # i.e. conservative, interval) so memory stays ~n_rep x _BOOT_MAX_FIXES x 3
+    sub = np.unique(np.linspace(0, p.shape[0] - 1, min(p.shape[0], _BOOT_MAX_FIXES)).astype(int))
+    rel_s, t_s_sub = rel[stretch][sub], t[stretch][sub]
+    scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel_s[None, :, None]
+    err = (_gm_replicates(t_s_sub, n_rep, bias, cfg.gps_bias_tau_s, rng)
+           + white * rng.standard_normal((n_rep, sub.size, 3))) * scale
+    ang, dhead, dtilt = _linear_bootstrap(p[sub], rot, trans, g[sub], inv_sigma[sub], err)
     ci, ci_h, ci_t = (float(np.quantile(x, _CI_LEVEL)) for x in (ang, dhead, dtilt))
     if ci > cfg.max_rotation_ci_deg:
         warnings.append(

@@ -52,7 +52,7 @@ class SyncConfig(_Strict):
         300.0, gt=0, le=10_000, description="Rate search range +-[ppm] of the affine clock."
     )
     drift_step_ppm: float = Field(
-        10.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
+        20.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
     )
 
 

@@ -649,6 +649,7 @@ _CLOCK_TAU_HALF_S = 0.25  # tau bracket around tau0 - rho t_mid per profile poin
 _CLOCK_TAU_STEP_S = 0.01
 _DERIV_TAU_S = 0.02
 _DERIV_RHO = 2e-5
+_CLOCK_MAX_INTERVALS = 5000
 
 
 @dataclass(frozen=True)
@@ -777,6 +778,11 @@ def estimate_offset_affine(
             f"{margin:.2f} s margin, found {idx.size}; narrow the rate range (max_drift_ppm)"
         )
     t_mid = float(np.mean(0.5 * (g_t[idx] + g_t[idx + 1]) - offset0_s))
+    all_idx = idx
+    if idx.size > _CLOCK_MAX_INTERVALS:
+        # the profile runs on evenly spaced intervals (the same time span); ~100 cost
+        # evaluations per rate would otherwise dominate `evaluate` on 10^5 fixes
+        idx = idx[np.linspace(0, idx.size - 1, _CLOCK_MAX_INTERVALS).astype(int)]
     grid = np.arange(-max_drift_ppm, max_drift_ppm + 1e-9, step_ppm)
     prof = [_profile_tau(1e-6 * ppm, offset0_s - 1e-6 * ppm * t_mid, vo_t, vo_c, g_t, d_gps, idx)
             for ppm in grid]
@@ -795,4 +801,4 @@ def estimate_offset_affine(
     rho = 1e-6 * ppm
     tau, cost = _profile_tau(rho, offset0_s - rho * t_mid, vo_t, vo_c, g_t, d_gps, idx)
     tau_ci, rho_ci = offset_confidence(vo_t, vo_p_m, g_t, g_p, tau, rho, fit_rate=True)
-    return ClockFit(tau, rho, cost, int(idx.size), tau_ci, rho_ci, grid, costs, "affine")
+    return ClockFit(tau, rho, cost, int(all_idx.size), tau_ci, rho_ci, grid, costs, "affine")
