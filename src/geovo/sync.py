@@ -646,10 +646,10 @@ def estimate_offset(
 # (benchmarks/bench_alignment.py).
 
 _CLOCK_TAU_HALF_S = 0.25  # tau bracket around tau0 - rho t_mid per profile point
-_CLOCK_TAU_STEP_S = 0.01
+_CLOCK_TAU_STEP_S = 0.05
 _DERIV_TAU_S = 0.02
 _DERIV_RHO = 2e-5
-_CLOCK_MAX_INTERVALS = 5000
+_CLOCK_MAX_INTERVALS = 2000
 
 
 @dataclass(frozen=True)
@@ -687,9 +687,13 @@ def _fixed_intervals(vo_t, g_t, tau, rho, margin_s) -> np.ndarray:
 
 
 def _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx) -> np.ndarray:
-    """Δs_vo - Δs_gps on intervals idx at clock (tau, rho); VO clamped at its ends."""
-    p, _ = _interp((g_t - tau) / (1.0 + rho), vo_t, vo_c, np.inf)
-    a = _norm0(p[:, idx + 1] - p[:, idx])
+    """Δs_vo - Δs_gps on intervals idx at clock (tau, rho); VO clamped at its ends.
+
+    Only the fixes of idx are interpolated (one query array of starts then ends).
+    """
+    ends = np.concatenate([g_t[idx], g_t[idx + 1]])
+    p, _ = _interp((ends - tau) / (1.0 + rho), vo_t, vo_c, np.inf)
+    a = _norm0(p[:, idx.size:] - p[:, :idx.size])
     return a - d_gps[idx]
 
 
@@ -704,7 +708,7 @@ def _profile_tau(rho, centre, vo_t, vo_c, g_t, d_gps, idx) -> tuple[float, float
     costs = np.array([j(t) for t in taus])
     b = int(np.argmin(costs))
     res = minimize_scalar(j, bounds=(taus[b] - _CLOCK_TAU_STEP_S, taus[b] + _CLOCK_TAU_STEP_S),
-                          method="bounded", options={"xatol": 1e-5})
+                          method="bounded", options={"xatol": 2e-5})
     if res.fun <= costs[b]:
         return float(res.x), float(res.fun)
     return float(taus[b]), float(costs[b])
@@ -780,7 +784,7 @@ def estimate_offset_affine(
     t_mid = float(np.mean(0.5 * (g_t[idx] + g_t[idx + 1]) - offset0_s))
     all_idx = idx
     if idx.size > _CLOCK_MAX_INTERVALS:
-        # the profile runs on evenly spaced intervals (the same time span); ~100 cost
+        # the profile runs on evenly spaced intervals (the same time span); ~25 cost
         # evaluations per rate would otherwise dominate `evaluate` on 10^5 fixes
         idx = idx[np.linspace(0, idx.size - 1, _CLOCK_MAX_INTERVALS).astype(int)]
     grid = np.arange(-max_drift_ppm, max_drift_ppm + 1e-9, step_ppm)
