@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from geovo import sync
-from geovo.config import EvaluateConfig
+from geovo.config import AlignConfig, EvaluateConfig
 from geovo.evaluation import evaluate, load_inputs
 from geovo.geo import track_to_local_m
 
@@ -38,7 +38,8 @@ def fer_result(request):
     from conftest import require_data
 
     root = require_data("fer-bumble")
-    cfg = EvaluateConfig(frame_step=3)
+    # the paper's alignment, kept exactly (issue 10); auto is tested in test_evaluate_beyond_paper
+    cfg = EvaluateConfig(frame_step=3, align=AlignConfig(method="first-n"))
     traj, gps, _ = load_inputs(
         root / "vo" / "libviso2_lcd_corrected.txt", root / "gps_track.gpx",
         root / "frame_times.txt", cfg,
@@ -81,7 +82,7 @@ def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
     for f in ("metrics.json", "intervals.csv", "aligned_vo.csv", "sync_curve.csv",
               "report.html", "config.json"):
         assert (out / f).is_file(), f
-    for f in ("trajectory", "distance", "rotation", "sync_curve", "gps_hdop"):
+    for f in ("trajectory", "distance", "rotation", "sync_curve", "sync_rate", "gps_hdop"):
         assert (out / "figures" / f"{f}.png").stat().st_size > 1000
     m = json.loads((out / "metrics.json").read_text())
     for k in ("offset_s", "sync_cost", "n_intervals", "mse_trans_m2", "mae_trans_m",
@@ -93,7 +94,7 @@ def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
     assert len(rows) - 1 == m["n_intervals"]
     assert "offset_s" in r.stdout
     html = (out / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 5
+    assert html.count("data:image/png;base64,") == 6
 
 
 def test_given_offset_skips_search(fer_bumble, tmp_path):
@@ -207,7 +208,8 @@ def test_too_few_fixes_for_first_n(fer_bumble, tmp_path):
     # 7.2 s of VO overlaps 7 or 8 fixes: enough for sync, not for first-n with N=8 (needs 9).
     p, times = _short_vo(tmp_path, 7.2)
     r = run_geovo("evaluate", "--poses", p, "--frame-times", times,
-                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0, "--align-n", 8)
+                  "--gps", fer_bumble / "gps_track.gpx", "--offset", 20.0, "--align", "first-n",
+                  "--align-n", 8)
     assert_one_line_error(r, "GPS fixes", "at least 9")
 
 

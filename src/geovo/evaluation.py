@@ -16,7 +16,7 @@ Errors from the maths layer are re-raised naming the pose file and the GPS log.
 from __future__ import annotations
 
 import warnings as py_warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -55,10 +55,22 @@ class EvaluationResult:
     metrics: dict
     warnings: list[str] = field(default_factory=list)
     gps_dims: int = 3  # 2: no (complete) GPS heights, evaluated in the horizontal plane
+    clock: sync_mod.ClockFit | None = None  # tau, rho and their intervals (None: offset only)
 
     @property
     def gps_times_overlap_s(self) -> np.ndarray:
         return self.gps.t_s[self.overlap]
+
+    @property
+    def clock_rate(self) -> float:
+        """rho of t_gps = tau + (1 + rho) t_cam (0 for the offset clock model)."""
+        return 0.0 if self.clock is None else self.clock.rate
+
+    def gps_time_s(self, t_cam_s: np.ndarray) -> np.ndarray:
+        """GPS time of camera times: tau + (1 + rho) t_cam (METHOD §8)."""
+        if self.clock is None:
+            return self.sync.offset_s + np.asarray(t_cam_s, dtype=float)
+        return self.clock.gps_time_s(t_cam_s)
 
 
 def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source: str) -> np.ndarray:
@@ -177,17 +189,22 @@ def evaluate(
     gps_name = gps.source or "GPS log"
     _check_trajectory(traj, poses_name)
     t_vo = traj.timestamps_s
-    p_vo = traj.positions_m
+    p_vo = antenna_positions_m(traj, cfg.lever_arm_m)
     gps_p, gps_dims, dim_warnings = _local_positions(gps, cfg.geo, gps_name)
     _check_moves(gps_p, gps_name, "")
 
     try:
         sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+        frame_interval_s = float(np.median(np.diff(t_vo))) / cfg.frame_step
+        clock, clock_warnings = _fit_clock(t_vo, p_vo, gps.t_s, gps_p, sync, cfg,
+                                           frame_interval_s)
     except SyncError as err:
         raise SyncError(f"{poses_name} vs {gps_name}: {err}") from None
+    if clock.model == "affine":
+        sync = replace(sync, offset_s=clock.offset_s, cost_m2=clock.cost_m2)
     tau = sync.offset_s
 
-    t_cam_at_gps = gps.t_s - tau
+    t_cam_at_gps = clock.camera_time_s(gps.t_s)
     overlap = (t_cam_at_gps >= t_vo[0]) & (t_cam_at_gps <= t_vo[-1])
     k = int(overlap.sum())
     n_needed = cfg.align.start_interval + cfg.align.n_intervals + 1
@@ -205,8 +222,15 @@ def evaluate(
     gps_ov = gps_p[overlap]
     _check_moves(gps_ov, gps_name, f" while the VO runs (offset {tau:.3f} s)")
 
+    auto_inputs = {}
+    if cfg.align.method == "auto":
+        hdop = gps.hdop[overlap]
+        med = np.nanmedian(hdop) if np.isfinite(hdop).any() else np.nan
+        auto_inputs = {"t_s": gps.t_s[overlap], "sigma_rel": hdop / med if med > 0 else None,
+                       "low_speed_threshold_m": cfg.metrics.low_speed_threshold_m}
     try:
-        alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align)
+        alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align,
+                                    **auto_inputs)
     except AlignmentError as err:
         raise AlignmentError(
             f"{poses_name} vs {gps_name}, {k} GPS fixes inside the VO span at offset "
@@ -226,7 +250,8 @@ def evaluate(
     errors = metrics_mod.absolute_position_errors_m(gps_ov, vo_at_gps_aligned)
     drift = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
 
-    warnings = dim_warnings + list(sync.warnings) + list(alignment.warnings)
+    # conditioning warnings first: they decide whether the absolute numbers mean anything
+    warnings = list(alignment.warnings) + dim_warnings + list(sync.warnings) + clock_warnings
     summary = intervals.summary()
     metrics = {
         "offset_s": float(tau),
@@ -240,6 +265,21 @@ def evaluate(
         "align_translation_m": [float(x) for x in alignment.translation_m],
         "align_scale": float(alignment.scale),
         "align_degenerate": bool(alignment.degenerate),
+        "align_window": None if alignment.window is None else list(alignment.window),
+        "align_stretch": None if alignment.stretch is None else list(alignment.stretch),
+        "align_rotation_ci_deg": _opt_float(alignment.rotation_ci_deg),
+        "align_heading_deg": float(alignment.heading_deg),
+        "align_heading_ci_deg": _opt_float(alignment.heading_ci_deg),
+        "align_tilt_deg": float(alignment.tilt_deg),
+        "align_tilt_ci_deg": _opt_float(alignment.tilt_ci_deg),
+        "offset_ci_s": [float(x) for x in clock.offset_ci_s],
+        "clock_model": clock.model,
+        "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
+        "clock_rate": float(clock.rate),  # rho, for georeferencing (geovo georef --from)
+        "clock_t0_s": float(clock.t0_cam_s),  # camera time the rate counts from
+        "clock_drift_ci_ppm": (None if clock.rate_ci_ppm is None
+                               else [float(x) for x in clock.rate_ci_ppm]),
+        "lever_arm_m": [float(x) for x in cfg.lever_arm_m],
         "geo": cfg.geo,
         "n_gps_fixes": len(gps),
         "n_gps_fixes_overlap": k,
@@ -268,7 +308,83 @@ def evaluate(
         metrics=metrics,
         warnings=warnings,
         gps_dims=gps_dims,
+        clock=clock,
     )
+
+
+def antenna_positions_m(traj: Trajectory, lever_arm_m) -> np.ndarray:
+    """p_vo + R_vo l: where the GPS antenna was, l given in the camera frame (METHOD §8)."""
+    lever = np.asarray(lever_arm_m, dtype=np.float64)
+    if not np.any(lever):
+        return traj.positions_m
+    return traj.positions_m + traj.rotations @ lever
+
+
+def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval_s: float):
+    """The clock model of cfg.sync.clock with its 95 % intervals, and the warnings it raises.
+
+    Offset model: the interval of tau alone, and a trend check: the affine fit's rate
+    interval excluding 0 with a drift over the drive of at least half a frame means the
+    residuals trend in time.
+    """
+    sc = cfg.sync
+    warnings: list[str] = []
+    span = float(t_vo[-1] - t_vo[0])
+    # The clock fits run on camera time since frame 0 (tau's meaning, METHOD §8), so an
+    # epoch-second camera clock neither breaks the rate model nor loses precision.
+    t0 = float(t_vo[0])
+    t_rel = t_vo - t0
+    affine = None
+    try:
+        affine = sync_mod.estimate_offset_affine(t_rel, p_vo, g_t, gps_p, sync.offset_s + t0,
+                                                 sc.max_drift_ppm, sc.drift_step_ppm)
+        affine = replace(affine, offset_s=affine.offset_s - t0, t0_cam_s=t0,
+                         offset_ci_s=tuple(x - t0 for x in affine.offset_ci_s))
+    except SyncError as err:
+        if sc.clock == "affine":
+            raise
+        warnings.append(f"sync: clock trend check skipped: {err}")
+    if sc.clock == "affine":
+        clock = affine
+        lo, hi = clock.rate_ci_ppm
+        if hi - lo > sc.max_drift_ppm:
+            warnings.append(
+                f"sync: this drive hardly constrains the clock rate: its 95 % interval is "
+                f"{lo:+.0f}..{hi:+.0f} ppm; a longer drive with speed changes is needed "
+                "(or use --clock offset)"
+            )
+        if abs(clock.drift_ppm) >= sc.max_drift_ppm - sc.drift_step_ppm:
+            warnings.append(
+                f"sync: the clock rate {clock.drift_ppm:.1f} ppm is at the edge of the search "
+                f"range +-{sc.max_drift_ppm:g} ppm; the true rate may lie outside it"
+            )
+    else:
+        ci, _ = sync_mod.offset_confidence(t_rel, p_vo, g_t, gps_p, sync.offset_s + t0)
+        ci = (ci[0] - t0, ci[1] - t0)
+        curve = (np.array([]), np.array([])) if affine is None else (
+            affine.rate_curve_ppm, affine.rate_curve_cost_m2)
+        clock = sync_mod.ClockFit(sync.offset_s, 0.0, sync.cost_m2, sync.n_intervals, ci,
+                                  None, curve[0], curve[1], "offset", t0)
+        if affine is not None and affine.rate_ci_ppm is not None:
+            lo, hi = affine.rate_ci_ppm
+            drift_s = abs(affine.rate) * span
+            if (lo > 0 or hi < 0) and drift_s >= 0.5 * frame_interval_s:
+                warnings.append(
+                    f"sync: the Δs residuals trend in time: the camera clock seems to run "
+                    f"{affine.drift_ppm:+.0f} ppm (95 % {lo:+.0f}..{hi:+.0f}), {drift_s * 1e3:.0f} "
+                    f"ms over the drive; try --clock affine"
+                )
+    lo, hi = clock.offset_ci_s
+    if hi - lo > frame_interval_s:
+        warnings.append(
+            f"sync: the offset is uncertain: its 95 % interval [{lo:.3f}, {hi:.3f}] s is wider "
+            f"than one frame interval ({frame_interval_s * 1e3:.0f} ms)"
+        )
+    return clock, warnings
+
+
+def _opt_float(x) -> float | None:
+    return None if x is None else float(x)
 
 
 def _jsonable(v):

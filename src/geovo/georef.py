@@ -33,13 +33,15 @@ class Timing:
     """The camera-to-GPS clock model and the alignment window used by an evaluation."""
 
     offset_s: float  # τ: GPS time (s after the first fix) of camera frame 0
-    clock_rate: float = 0.0  # ρ: g = τ + (1 + ρ) t_cam
+    clock_rate: float = 0.0  # ρ: g = τ + t_cam + ρ (t_cam - t0); t0 = 0: τ + (1 + ρ) t_cam
     # First and last GPS interval of the alignment; interval j joins the j-th and (j+1)-th
     # fix inside the VO time span (the numbering of --align-start).
     align_window: tuple[int, int] | None = None
+    clock_t0_s: float = 0.0  # camera time of frame 0, where the rate counts from
 
     def gps_time_s(self, t_camera_s: np.ndarray) -> np.ndarray:
-        return self.offset_s + (1.0 + self.clock_rate) * np.asarray(t_camera_s, np.float64)
+        t = np.asarray(t_camera_s, np.float64)
+        return self.offset_s + t + self.clock_rate * (t - self.clock_t0_s)
 
 
 def timing_from_metrics(metrics: dict, align_method: str, n_intervals: int = 4,
@@ -57,7 +59,8 @@ def timing_from_metrics(metrics: dict, align_method: str, n_intervals: int = 4,
         window = (int(window[0]), int(window[1]))
     elif align_method == "first-n":
         window = (start_interval, start_interval + n_intervals - 1)
-    return Timing(float(metrics["offset_s"]), float(rate or 0.0), window)
+    return Timing(float(metrics["offset_s"]), float(rate or 0.0), window,
+                  float(metrics.get("clock_t0_s") or 0.0))
 
 
 @dataclass(frozen=True)
