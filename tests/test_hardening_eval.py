@@ -467,7 +467,7 @@ def test_maths_errors_name_the_files(tmp_path):
     short = Trajectory(traj.poses[:100], traj.timestamps_s[:100])  # 12 s: ~12 fixes
     with pytest.raises(AlignmentError, match=r"^p\.txt vs .*gps\.gpx \(GPX.*\): only \d+ GPS "
                                              r"fixes .*first-n alignment needs at least 21"):
-        evaluate(short, track, EvaluateConfig(align=AlignConfig(n_intervals=20)),
+        evaluate(short, track, EvaluateConfig(align=AlignConfig(method="first-n", n_intervals=20)),
                  poses_name="p.txt")
     # a drive along one straight line: Umeyama cannot fix the roll about it; say which data
     def dist_m(t):

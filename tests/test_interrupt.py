@@ -55,8 +55,9 @@ RENDER_LOOP = textwrap.dedent("""
     big = replace(cam, f_px=cam.f_px * 6, cx_px=cam.cx_px * 6, cy_px=cam.cy_px * 6,
                   width_px=cam.width_px * 6, height_px=cam.height_px * 6)
     render_view_depth(scene, data.poses_world[0], cam)  # compile/load before "ready"
-    print("ready", flush=True)
     try:
+        # "ready" inside the try: the parent's SIGINT may land while print returns
+        print("ready", flush=True)
         while True:
             render_view_depth(scene, data.poses_world[0], big)
     except KeyboardInterrupt:

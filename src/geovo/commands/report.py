@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Annotated
 
 import typer
@@ -20,7 +21,15 @@ def main(
                      help="Also write map_<dataset>.html (Leaflet inlined, works offline)."),
     ] = True,
 ) -> None:
-    from geovo.report.experiment_report import write_report
+    from geovo.report.experiment_report import ReportWarning, write_report
 
-    out = write_report(directory, with_map=web_map)
+    # Skipped runs are told as one line each, whatever the warnings filters say.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ReportWarning)
+        out = write_report(directory, with_map=web_map)
+    for w in caught:
+        if issubclass(w.category, ReportWarning):
+            print(f"geovo: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     print(f"wrote {out} and summary.csv beside it", file=sys.stderr)
