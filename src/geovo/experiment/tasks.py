@@ -84,10 +84,8 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
         # Dask may execute a task twice (its result was lost with a dying worker): keep it.
         return {"name": run.name, "status": "ok", "message": ""}
     folder.makedirs()
-    for stale in (ERROR, RESULT):
-        folder.remove(stale)
-    for name in folder.listdir():  # left by a process killed mid-write
-        if name.startswith(".") and name.endswith(".tmp"):
+    for name in folder.listdir():  # an old outcome, or left by a process killed mid-write
+        if name in (ERROR, RESULT) or (name.startswith(".") and name.endswith(".tmp")):
             folder.remove(name)
     # the attempt id lets the parent tell a run that started on a dying worker from one that
     # only waited in its queue (geovo.experiment.runner)
@@ -134,7 +132,7 @@ def execute(run_json: dict[str, Any], out_dir: str) -> dict[str, Any]:
 
 
 def _already_finished(run: Run, folder: Store) -> bool:
-    if not folder.exists(RESULT) or not folder.exists(RUN):
+    if not folder.exists(RESULT):
         return False
     try:
         old = Run.from_json(json.loads(folder.read_text(RUN)))

@@ -164,12 +164,17 @@ class Store:
         # object stores have no folders: a key's prefix exists once a file is written
 
     def upload(self, local_dir: Path, rel: str = "", skip: tuple[str, ...] = ()) -> None:
-        """Copy every file of `local_dir` to `rel/...` (each atomically), except names in skip."""
+        """Copy every file of `local_dir` to `rel/...`, except names in skip.
+
+        For bulk outputs whose folder is committed by a marker written afterwards (a
+        run's result.json, a drive's .geovo-synthetic): on object storage one PUT each,
+        which is itself all-or-nothing, instead of the temporary key and move.
+        """
         for p in sorted(local_dir.rglob("*")):
             if p.is_file() and p.name not in skip:
                 key = "/".join(x for x in (rel, str(p.relative_to(local_dir))) if x)
                 if self.remote:
-                    self.write_bytes(key, p.read_bytes())
+                    self.fs.pipe_file(self._key(key), p.read_bytes())
                 else:
                     target = self.local_path(key)
                     target.parent.mkdir(parents=True, exist_ok=True)
