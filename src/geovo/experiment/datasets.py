@@ -74,7 +74,7 @@ def drive_config(ds: DatasetSpec):
         raise ConfigError(f"dataset {ds.name}: synthetic.{loc}: {e['msg']}") from None
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=1)  # a scene is ~50 MB of textures
 def _drive(config_json: str):
     """(DriveData, scene) of a config, once per process: chunks on one worker share it."""
     from geovo.sim.config import DriveConfig
