@@ -8,7 +8,7 @@
 Clusters are started before the clock starts, so grid numbers measure the grid
 (scheduling, run folders, atomic result files), not process start-up.
 
-    .venv/bin/python benchmarks/bench_experiment.py [--dataset] [--no-s3]
+    .venv/bin/python benchmarks/bench_experiment.py [--dataset] [--no-s3] [--no-grid]
 """
 
 from __future__ import annotations
@@ -120,7 +120,9 @@ def dataset(tmp: Path) -> None:
 def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        if "--no-s3" in argv:
+        if "--no-grid" in argv:
+            pass
+        elif "--no-s3" in argv:
             grid(tmp, None)
         else:
             with s3_server() as s3:
