@@ -221,16 +221,25 @@ def _render_kernel(
 ):
     """Ray casting: nearest hit (road, then each quad over its image box), then shading.
 
-    Rows are independent (prange): each row does the road, then every quad whose box
-    covers it in quad order, then shading, so the image is the same bit for bit on any
-    number of threads. Returns the image and the hit parameter t, which is the camera
-    z-depth (rays K^-1 (u,v,1)).
+    Rows are independent (prange, interleaved over the threads): each row does the road,
+    then every quad whose box covers it in quad order, then shading, so the image is the
+    same bit for bit on any number of threads. Returns the image and the hit parameter t,
+    which is the camera z-depth (rays K^-1 (u,v,1)).
     """
     best = np.empty((height, width))
     out = np.empty((height, width), np.float32)
     sky_h, sky_w = sky.shape
     n_q = q_origin.shape[0]
-    for r in prange(height):
+    # prange hands each thread one contiguous block of i; row r = i * stride mod height
+    # (stride coprime to height) spreads every block over the whole image, so no thread
+    # gets only the cheap sky rows or only the busy facade rows
+    stride = 1
+    for s in (7, 11, 13, 17, 19, 23):
+        if math.gcd(s, height) == 1 and s < height:
+            stride = s
+            break
+    for i in prange(height):
+        r = (i * stride) % height
         hit = np.empty(width, np.int64)  # -1 sky, -2 road, >= 0 quad
         for c in range(width):
             best[r, c] = 1e30
