@@ -8,6 +8,12 @@ for every front end / estimator / floor requested. One core by default:
     taskset -c 0 .venv/bin/python benchmarks/bench_vo.py            # default config
     taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --grid     # 2x2x2 grid
     .venv/bin/python benchmarks/bench_vo.py --cold                  # numba compile time
+    taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --issue13 \
+        --drive /work/cache/i13/drive --drive-truth /work/cache/i13/truth_k1/poses_true.txt
+
+--issue13 prints the table of issue 13's variants (feature tracks, windowed BA,
+key-frame policy) against today's default, interleaved in one process, on
+KITTI 06 0-50 and, with --drive, a rendered `geovo simulate drive` recording.
 
 Targets (libviso2, -O3 SSE, same machine): 22 ms/frame, RPE 0.9 % and
 0.027 deg/m over all 10-frame windows, ATE after SE(3) 0.13 m.
@@ -106,6 +112,146 @@ def bench(seq, cfg: VOConfig, repeats: int) -> dict:
     }
 
 
+# Variants of issue 13, each a dict of VOConfig fields over the default (today's = {}).
+VARIANTS = {
+    "today": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": False}},
+    "old-tracks": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": True}},
+    "ba5": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": False}},
+    "ba5-old": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": True}},
+    "ba8": {"ba": {"enabled": True, "window": 8}, "matcher": {"prefer_old_tracks": False}},
+    "ba5-parallax": {"ba": {"enabled": True, "window": 5},
+                     "matcher": {"prefer_old_tracks": False},
+                     "keyframes": {"policy": "parallax"}},
+    "ba5-scipy": {"ba": {"enabled": True, "window": 5, "solver": "scipy"},
+                  "matcher": {"prefer_old_tracks": False}},
+}
+
+
+def _cfg(name: str, **extra) -> VOConfig:
+    return VOConfig.model_validate({**VARIANTS[name], **extra})
+
+
+def _drive(path: Path, truth: Path):
+    """The rendered drive with the truth of every frame (poses_true.txt of a keyframe_step=1
+    --no-render run of the same config: the rendered run keeps only every 3rd pose)."""
+    from geovo.io.poses import read_kitti_poses
+
+    seq = open_sequence(path)
+    gt = read_kitti_poses(truth)
+    if len(gt) != len(seq):
+        sys.exit(f"{truth}: {len(gt)} poses for {len(seq)} frames of {path}")
+    seq.ground_truth = gt.with_timestamps(seq.timestamps_s)
+    return seq
+
+
+def _row(name: str, r: dict, ev: dict) -> str:
+    s = r["cpu_stage"]
+    seg = ev.get("kitti_segments", {})
+    seg_t = seg.get("translation_percent")
+    seg_txt = f"{seg_t:5.2f}" if seg_t is not None else "  n/a"
+    return (f"{name:13} | {r['cpu_ms']:5.1f} {s['detection_ms']:5.1f} "
+            f"{s['matching_ms']:5.1f} {s['estimation_ms']:5.1f} {s['ba_ms']:5.1f} | "
+            f"{r['failures']:4d} {r['rematches']:4d} {r['key_frames']:5d} | "
+            f"{r['rpe_pct']:5.2f} {r['rpe_deg_m']:6.4f} {r['ate_m']:6.3f} {r['drift_pct']:6.2f} "
+            f"{seg_txt} | {r['rss_growth_mb']:6.1f}")
+
+
+HEADER = (f"{'variant':13} | {'cpu':>5} {'det':>5} {'match':>5} {'est':>5} "
+          f"{'ba':>5} | {'fail':>4} {'rem':>4} {'keys':>5} | {'RPE%':>5} {'deg/m':>6} "
+          f"{'ATE m':>6} {'drift%':>6} {'seg%':>5} | {'dRSS':>6}")
+
+
+def bench_variants(seq, names: list[str], repeats: int, max_frames: int | None) -> dict:
+    """Every variant, `repeats` rounds interleaved (variant order rotates per round)."""
+    for name in names:  # warm numba and the caches outside the timing
+        run_vo(seq, _cfg(name, max_frames=4))
+    out: dict[str, list] = {n: [] for n in names}
+    for rep in range(repeats):
+        order = names[rep % len(names):] + names[:rep % len(names)]
+        for name in order:
+            out[name].append(bench_one(seq, _cfg(name, max_frames=max_frames)))
+    best = {}
+    for name, runs in out.items():
+        k = int(np.argsort([r[0]["cpu_ms"] for r in runs])[len(runs) // 2])
+        best[name] = runs[k]
+    return best
+
+
+def bench_one(seq, cfg: VOConfig):
+    rss: list[float] = []
+    cpu_res, cpu_ms = _runs(seq, cfg, 1, True, rss)
+    ev = evaluate_against(seq, cpu_res)
+    q = len(rss) // 5
+    r = {
+        "cpu_ms": cpu_ms,
+        "cpu_stage": {n: float(np.median(getattr(cpu_res, n)[1:]))
+                      for n in ("detection_ms", "matching_ms", "estimation_ms", "ba_ms")},
+        "failures": cpu_res.failures,
+        "rematches": cpu_res.rematches,
+        "key_frames": int(cpu_res.key_frame.sum()),
+        "rss_growth_mb": float(np.median(rss[-q:]) - np.median(rss[q:2 * q])) if q else 0.0,
+        "rpe_pct": ev["rpe_translation_percent"]["mean"],
+        "rpe_deg_m": ev["rpe_rotation_deg_per_m"]["mean"],
+        "ate_m": ev["ate_se3_m"]["rmse"],
+        "drift_pct": ev["final_drift_percent"],
+        "per_length": _per_length(seq, cpu_res),
+    }
+    return r, ev
+
+
+def _per_length(seq, res) -> dict:
+    """KITTI segment error per length (100-800 m) where the drive is long enough, else {}."""
+    from geovo import metrics
+    from geovo.errors import DataError
+
+    g = seq.ground_truth.poses[res.frame_index]
+    g = np.linalg.inv(g[0]) @ g
+    dist_m = float(np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1).sum())
+    lengths = tuple(L for L in (100, 200, 300, 400, 500, 600, 700, 800) if L < dist_m)
+    if not lengths:
+        return {}
+    try:
+        return metrics.kitti_segment_errors(g, res.trajectory.poses, lengths, 10).per_length
+    except DataError:
+        return {}
+
+
+def issue13(args) -> None:
+    """Table of every variant on KITTI 06 0-50 and the rendered drive, ratios to today."""
+    names = args.variants.split(",")
+    sets = [("KITTI 06 frames 0-50", open_sequence(args.data / "kitti-odometry" / "06"), 51,
+             args.repeats)]
+    if args.drive is not None:
+        sets.append((f"rendered drive {args.drive}", _drive(args.drive, args.drive_truth),
+                     args.drive_frames, 1))
+    print("cpu = this thread's CPU ms per frame (median over frames; stages det/match/est/ba "
+          "likewise); keys = key-frames; seg% = mean KITTI segment error over the lengths "
+          "the drive allows; dRSS = RSS growth from the 2nd to the last 5th of the run [MB]")
+    for title, seq, n, reps in sets:
+        # the scipy solver is the slow reference: timed on KITTI only
+        use = [v for v in names if not (v.endswith("scipy") and title.startswith("rendered"))]
+        res = bench_variants(seq, use, reps, n)
+        print(f"\n{title}: {seq!r}, {reps} interleaved round(s)")
+        print(HEADER)
+        print("-" * len(HEADER))
+        for name, (r, ev) in res.items():
+            print(_row(name, r, ev))
+        if "today" in res:
+            t = res["today"][0]
+            for name, (r, _ev) in res.items():
+                if name == "today":
+                    continue
+                print(f"  {name:13} / today: cpu ms x{r['cpu_ms'] / t['cpu_ms']:.2f}, RPE "
+                      f"x{r['rpe_pct'] / t['rpe_pct']:.2f}, ATE x{r['ate_m'] / t['ate_m']:.2f}, "
+                      f"drift x{r['drift_pct'] / t['drift_pct']:.2f}")
+        for name, (r, _ev) in res.items():
+            if r["per_length"]:
+                vals = " ".join(f"{L:.0f}m:{e[0]:.2f}%" for L, e in r["per_length"].items())
+                print(f"  segments {name:13} {vals}")
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS of the process {peak_mb:.0f} MB")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, default=Path(os.environ.get(
@@ -113,8 +259,19 @@ def main() -> None:
     ap.add_argument("--grid", action="store_true", help="all front ends x estimators x floors")
     ap.add_argument("--repeats", type=int, default=3, help="runs per configuration (median)")
     ap.add_argument("--cold", action="store_true", help="fresh numba cache (compile time)")
+    ap.add_argument("--issue13", action="store_true",
+                    help="table of the issue-13 variants (tracks, BA, key-frames) vs today")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variants")
+    ap.add_argument("--drive", type=Path, default=None,
+                    help="a `geovo simulate drive` output folder (rendered)")
+    ap.add_argument("--drive-truth", type=Path, default=None,
+                    help="poses_true.txt with one pose per frame of --drive")
+    ap.add_argument("--drive-frames", type=int, default=None, help="frames of the drive used")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.issue13:
+        issue13(args)
+        return
     seq = open_sequence(args.data / "kitti-odometry" / "06")
     affinity = sorted(os.sched_getaffinity(0))
     print(f"{seq!r}; cores {affinity}; numba/BLAS threads 1; cv2 threads {cv2.getNumThreads()}")

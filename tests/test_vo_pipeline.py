@@ -85,7 +85,10 @@ def test_frame_step_uses_every_kth_frame(kitti06):
 
 def test_black_frame_is_a_failed_frame_and_the_run_goes_on(kitti06):
     base = open_sequence(kitti06)
-    res = run_vo(_Edited(base, 6, black={3}), VOConfig())
+    # frame-to-frame only: with the BA the causal poses of frames 1-2 are not the
+    # refined ones the constant velocity repeats (checked in the BA case below)
+    f2f = {"ba": {"enabled": False}}
+    res = run_vo(_Edited(base, 6, black={3}), VOConfig.model_validate(f2f))
     assert len(res.trajectory) == 6
     assert res.failed[3] and "too few matches" in res.reasons[3]
     assert res.failed[4]  # black -> real frame has nothing to match either
@@ -95,8 +98,15 @@ def test_black_frame_is_a_failed_frame_and_the_run_goes_on(kitti06):
     rel = _rel(res.trajectory.poses)
     np.testing.assert_allclose(rel[2], rel[1], atol=1e-12)
     np.testing.assert_allclose(rel[3], rel[1], atol=1e-12)
-    ident = run_vo(_Edited(base, 5, black={3}), VOConfig(failure_motion="identity"))
+    ident = run_vo(_Edited(base, 5, black={3}),
+                   VOConfig.model_validate({**f2f, "failure_motion": "identity"}))
     np.testing.assert_allclose(_rel(ident.trajectory.poses)[2], np.eye(4), atol=1e-12)
+    # with the BA (default) both failed steps repeat one motion: the refined last one
+    ba = run_vo(_Edited(base, 6, black={3}), VOConfig())
+    assert ba.failures == 2 and ba.failed[3] and ba.failed[4]
+    rel = _rel(ba.trajectory.poses)
+    np.testing.assert_allclose(rel[3], rel[2], atol=1e-12)
+    np.testing.assert_allclose(rel[2], rel[1], atol=0.01)  # 1.2 m steps, refined by mm
 
 
 def test_one_frame_sequence_is_an_error(kitti06):

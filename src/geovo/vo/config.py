@@ -151,7 +151,10 @@ class EstimatorConfig(_Strict):
 class BAConfig(_Strict):
     """Windowed bundle adjustment over the last key-frames (geovo.vo.window_ba)."""
 
-    enabled: bool = Field(False, description="Refine the last `window` key-frames together.")
+    enabled: bool = Field(
+        True, description="Refine the last `window` key-frames together (False: frame-to-frame "
+        "only, geovo's VO before issue 13). Viso front end only: klt keeps no tracks."
+    )
     window: int = Field(
         5, ge=3, le=20, description="Key-frames in the window (issue 13: 5-10); the oldest "
         "is held fixed (gauge)."

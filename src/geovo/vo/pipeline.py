@@ -1,8 +1,17 @@
 """The VO frame loop: key-frames in, chained poses and per-frame bookkeeping out.
 
-`run_vo` walks key-frames 0, K, 2K, ..., asks the front end for quad matches
-against the previous key-frame (predicting with the last motion), asks the
-estimator for the motion, chains it, and records timings and counts. When the
+`run_vo` walks frames 0, K, 2K, ..., asks the front end for quad matches
+against the reference key-frame (predicting with the last motion), asks the
+estimator for the motion, chains it, and records timings and counts. With the
+windowed bundle adjustment (BAConfig, on by default, viso front end only) every
+key-frame's pose is then refined together with the last window-1 key-frames
+and the points their tracks share; the pose written for a frame is the one
+known when it was processed (causal), the later refinements are available as
+the optional smoothed trajectory. The key-frame policy "step" makes every
+processed frame a key-frame (the paper); "parallax" keeps matching new frames
+to the last key-frame until the image motion is large enough, so a stopped or
+slow car does not chain many tiny noisy motions while turns get dense
+key-frames. When the
 predicted matches give no trustworthy motion (failure, or a low inlier ratio:
 the prediction was wrong, e.g. a turn began between key-frames) the frame is
 matched again without prediction and the better estimate kept. A failed
@@ -123,10 +132,9 @@ def run_vo(
     camera = sequence.camera
     frontend = make_frontend(camera, cfg)
     estimator = make_estimator(cfg.estimator)
-    ba = WindowBA(cfg.ba, camera, cfg.estimator) if cfg.ba.enabled else None
-    if ba is not None and cfg.frontend != "viso":
-        raise ConfigError("ba.enabled: the windowed bundle adjustment needs the tracks of the "
-                          f"'viso' front end, found frontend={cfg.frontend!r}")
+    # the BA feeds on the viso front end's tracks; klt re-detects every frame (no tracks)
+    use_ba = cfg.ba.enabled and cfg.frontend == "viso"
+    ba = WindowBA(cfg.ba, camera, cfg.estimator) if use_ba else None
     kf_cfg = cfg.keyframes
     rng = np.random.default_rng(cfg.estimator.seed)
     n = frames.size
