@@ -118,6 +118,8 @@ VARIANTS = {
     "old-tracks": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": True}},
     "ba5": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": False}},
     "ba5-old": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": True}},
+    "ba5-p1000": {"ba": {"enabled": True, "window": 5, "max_points": 1000},
+                  "matcher": {"prefer_old_tracks": False}},
     "ba8": {"ba": {"enabled": True, "window": 8}, "matcher": {"prefer_old_tracks": False}},
     "ba5-parallax": {"ba": {"enabled": True, "window": 5},
                      "matcher": {"prefer_old_tracks": False},

@@ -60,6 +60,9 @@ def main(
     ] = None,
     frontend: Annotated[FrontendName | None, typer.Option(help="Feature front end.")] = None,
     estimator: Annotated[EstimatorName | None, typer.Option(help="Motion estimator.")] = None,
+    ba: Annotated[bool | None, typer.Option(
+        "--ba/--no-ba", help="Windowed bundle adjustment of the last key-frames (default on; "
+        "--no-ba: frame-to-frame only, as before issue 13).")] = None,
     max_frames: Annotated[
         int | None, typer.Option(help="Process at most N key-frames.")
     ] = None,
@@ -83,6 +86,8 @@ def main(
         data["max_frames"] = max_frames
     if frontend is not None:
         data["frontend"] = frontend.value
+    if ba is not None:
+        data["ba"] = {**(data.get("ba") or {}), "enabled": ba}
     est = dict(data.get("estimator") or {})
     if estimator is not None:
         est["kind"] = estimator.value

@@ -1,4 +1,4 @@
-"""geovo's own libviso2-class stereo visual odometry: features, matching, motion, frame loop."""
+"""geovo's stereo visual odometry: features, tracks, matching, motion, windowed BA, frame loop."""
 
 from geovo.vo.config import EstimatorConfig, VOConfig
 from geovo.vo.estimate import MotionEstimate, MotionEstimator, make_estimator, triangulate

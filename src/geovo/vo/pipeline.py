@@ -389,7 +389,9 @@ def run_to_dir(
         write_tum_trajectory(out / "poses_smoothed_tum.txt", result.smoothed)
     atomic_write_text(out / "frames.csv", frames_csv(result))
     summary = {"dataset": str(dataset_dir), "camera": result.camera.to_dict(),
-               "frontend": cfg.frontend, "estimator": cfg.estimator.kind, **result.summary()}
+               "frontend": cfg.frontend, "estimator": cfg.estimator.kind,
+               "ba_window": cfg.ba.window if cfg.ba.enabled and cfg.frontend == "viso" else 0,
+               **result.summary()}
     if evaluate:
         summary["evaluation"] = evaluate_against(seq, result)
     atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")
