@@ -132,3 +132,21 @@ def test_window_stays_bounded_and_returns_leaving_frames():
         assert len(ba.frames) <= 4
     assert gone_all == list(range(6))
     assert [g[0] for g in ba.flush()] == [6, 7, 8, 9]
+
+
+def test_point_cap_keeps_tracks_linking_the_fixed_frame():
+    # 100 short tracks seen in frames 0-1 and 100 long ones in frames 1-4: capping at 40
+    # by length alone would keep only the long ones, leaving frame 0 (the gauge)
+    # unconnected and the window free to slide
+    rng = np.random.default_rng(4)
+    poses, X, _ = _window(rng, n_points=200)
+    ba = WindowBA(BAConfig(enabled=True, window=5, max_points=40), CAM, EstimatorConfig())
+    for j, P in enumerate(poses):
+        o, _ = _project(np.linalg.inv(P), X)
+        ids = np.arange(200)
+        sel = ids < 100 if j == 0 else (ids < 100) | (j >= 1) if j == 1 else ids >= 100
+        ba.frames.append(_Frame(j, P, ids[sel].astype(np.int64), o[sel]))
+    R, t, Xw, pt_start, obs_f, obs, wt = ba.problem()
+    assert Xw.shape[0] == 40
+    first = obs_f[pt_start[:-1]]
+    assert np.sum(first == 0) >= 15 and np.sum(first == 1) >= 15

@@ -162,13 +162,17 @@ class BAConfig(_Strict):
     huber_px: float = Field(
         1.0, gt=0, description="Huber threshold of the robust loss on the 4-residual norm [px]."
     )
-    max_iterations: int = Field(6, ge=1, le=100, description="Levenberg-Marquardt iterations.")
+    max_iterations: int = Field(
+        4, ge=1, le=100, description="Levenberg-Marquardt iterations (the window starts from "
+        "the previous solve, so a few suffice: 6 gave no better accuracy on KITTI 06)."
+    )
     solver: Literal["numba", "scipy"] = Field(
         "numba", description="numba: Schur-complement Gauss-Newton; scipy: least_squares "
         "with jac_sparsity (slower, kept as the reference)."
     )
     max_points: int = Field(
-        600, ge=10, description="Longest-lived tracks kept per solve (bounds the time)."
+        1000, ge=10, description="Tracks kept per solve, round-robin over the key-frame "
+        "they start in, longest first (bounds the time)."
     )
     write_smoothed: bool = Field(
         False, description="Also write poses_smoothed_*.txt: each key-frame's pose when it "

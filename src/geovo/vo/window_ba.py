@@ -408,11 +408,20 @@ class WindowBA:
         multi = count >= 2
         if not multi.any():
             return None
-        if multi.sum() > self.cfg.max_points:  # the longest tracks, then the newest ids
-            rank = np.lexsort((-uniq, -count))
-            keep_pts = np.zeros(uniq.size, bool)
-            keep_pts[rank[: self.cfg.max_points]] = True
-            multi &= keep_pts
+        if multi.sum() > self.cfg.max_points:
+            # Round-robin over the frame a track starts in, longest tracks first within
+            # each: a plain "longest first" cap can drop every track linking the fixed
+            # oldest frame to the next, which leaves the whole window free to slide
+            # (seen as 1 m jumps on the rendered drive with window 8).
+            cand = np.flatnonzero(multi)
+            first_f = fidx[start[cand]]
+            o = np.lexsort((-count[cand], first_f))
+            grp = first_f[o]
+            grp_start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
+            within = np.arange(o.size) - np.repeat(grp_start, np.diff(np.r_[grp_start, o.size]))
+            pick = o[np.argsort(within, kind="stable")[: self.cfg.max_points]]
+            multi = np.zeros(uniq.size, bool)
+            multi[cand[pick]] = True
         start, count = start[multi], count[multi]
         # rows start[p] .. start[p] + count[p] - 1 of every kept point, in order
         rows = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count) + np.arange(
