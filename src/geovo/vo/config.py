@@ -151,7 +151,10 @@ class EstimatorConfig(_Strict):
 class BAConfig(_Strict):
     """Windowed bundle adjustment over the last key-frames (geovo.vo.window_ba)."""
 
-    enabled: bool = Field(False, description="Refine the last `window` key-frames together.")
+    enabled: bool = Field(
+        True, description="Refine the last `window` key-frames together (False: frame-to-frame "
+        "only, geovo's VO before issue 13). Viso front end only: klt keeps no tracks."
+    )
     window: int = Field(
         5, ge=3, le=20, description="Key-frames in the window (issue 13: 5-10); the oldest "
         "is held fixed (gauge)."
@@ -159,13 +162,17 @@ class BAConfig(_Strict):
     huber_px: float = Field(
         1.0, gt=0, description="Huber threshold of the robust loss on the 4-residual norm [px]."
     )
-    max_iterations: int = Field(6, ge=1, le=100, description="Levenberg-Marquardt iterations.")
+    max_iterations: int = Field(
+        4, ge=1, le=100, description="Levenberg-Marquardt iterations (the window starts from "
+        "the previous solve, so a few suffice: 6 gave no better accuracy on KITTI 06)."
+    )
     solver: Literal["numba", "scipy"] = Field(
         "numba", description="numba: Schur-complement Gauss-Newton; scipy: least_squares "
         "with jac_sparsity (slower, kept as the reference)."
     )
     max_points: int = Field(
-        600, ge=10, description="Longest-lived tracks kept per solve (bounds the time)."
+        1000, ge=10, description="Tracks kept per solve, round-robin over the key-frame "
+        "they start in, longest first (bounds the time)."
     )
     write_smoothed: bool = Field(
         False, description="Also write poses_smoothed_*.txt: each key-frame's pose when it "
