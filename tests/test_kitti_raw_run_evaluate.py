@@ -119,8 +119,13 @@ def test_run_evaluate_uses_oxts_ground_truth(kitti06, kitti_raw, tmp_path):
     np.testing.assert_allclose(np.loadtxt(tmp_path / "raw" / "poses_kitti.txt"),
                                np.loadtxt(tmp_path / "odo" / "poses_kitti.txt"), atol=1e-9)
     a, b = s_raw["evaluation"], s_odo["evaluation"]
+    # Same VO poses, two ground truths that differ by at most max |dt| per pose: a relative
+    # error over one step of length d moves by at most 2 max|dt| / d, i.e. the RPE in
+    # percent by 100 * 2 max|dt| / min d (~0.03 points here), whatever the VO does.
+    step_m = np.linalg.norm(np.diff(want[:, :, 3], axis=0), axis=1)
+    tol_pct = 100 * 2 * np.abs(gt[:, :, 3] - want[:, :, 3]).max() / step_m[step_m > 0].min()
     assert a["rpe_translation_percent"]["mean"] == pytest.approx(
-        b["rpe_translation_percent"]["mean"], rel=1e-3)
+        b["rpe_translation_percent"]["mean"], abs=tol_pct)
     assert a["ate_se3_m"]["rmse"] == pytest.approx(b["ate_se3_m"]["rmse"], abs=1e-3)
     summary = json.loads((tmp_path / "raw" / "summary.json").read_text())
     assert summary["evaluation"]["distance_m"] > 5

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from geovo.config import EvaluateConfig
+from geovo.config import AlignConfig, EvaluateConfig
 from geovo.evaluation import evaluate, load_inputs
 from geovo.io.bag_write import BagWriter, write_stereo_bag
 from geovo.io.datasets import open_sequence
@@ -174,7 +174,9 @@ def test_navsatfix_and_sentence_bags_evaluate_like_files(fer_bumble, tmp_path):
                                   gpx.lat_deg[i], gpx.lon_deg[i], gpx.height_m[i]):
                     wr.add_sentence("/nmea_sentence", t_ns, s)
                     sentences.append(s)
-    cfg = EvaluateConfig(frame_step=3)
+    # first-n: the default auto alignment weights fixes by their quality, which the GPX
+    # gives as HDOP and NavSatFix as a covariance, so it may differ by design
+    cfg = EvaluateConfig(frame_step=3, align=AlignConfig(method="first-n"))
     vo, times = fer_bumble / "vo" / "libviso2_lcd_corrected.txt", fer_bumble / "frame_times.txt"
     traj, g_file, _ = load_inputs(vo, fer_bumble / "gps_track.gpx", times, cfg)
     _, g_bag, _ = load_inputs(vo, bag, times, cfg, gps_topic="/fix")

@@ -224,9 +224,14 @@ def evaluate(
 
     auto_inputs = {}
     if cfg.align.method == "auto":
-        hdop = gps.hdop[overlap]
-        med = np.nanmedian(hdop) if np.isfinite(hdop).any() else np.nan
-        auto_inputs = {"t_s": gps.t_s[overlap], "sigma_rel": hdop / med if med > 0 else None,
+        # fix quality: the receiver's own accuracy in metres (OXTS, NavSatFix, a CSV
+        # accuracy column) where given, else HDOP; only ratios to the median matter
+        quality = gps.accuracy_m[overlap]
+        if not np.isfinite(quality).any():
+            quality = gps.hdop[overlap]
+        med = np.nanmedian(quality) if np.isfinite(quality).any() else np.nan
+        auto_inputs = {"t_s": gps.t_s[overlap],
+                       "sigma_rel": quality / med if med > 0 else None,
                        "low_speed_threshold_m": cfg.metrics.low_speed_threshold_m}
     try:
         alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align,

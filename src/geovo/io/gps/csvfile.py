@@ -6,6 +6,7 @@ in the horizontal plane (geovo.evaluation).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -21,6 +22,7 @@ _CSV_NAMES = {
     "h": ("h", "h_m", "height", "height_m", "alt", "alt_m", "altitude", "ele", "elevation"),
     "hdop": ("hdop",),
     "sats": ("sats", "sat", "satellites", "num_sats", "nsat"),
+    "accuracy": ("accuracy", "accuracy_m", "acc", "acc_m", "pos_accuracy", "hacc", "h_acc"),
 }
 _CSV_ALIAS = {alias: key for key, names in _CSV_NAMES.items() for alias in names}
 
@@ -29,7 +31,8 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
     """CSV `t,lat,lon,h` (seconds, any origin; degrees; metres); optional header.
 
     A header (first data line that is not all numbers) names the columns, which
-    may then be in any order and may add `hdop` and `sats`; unknown columns are
+    may then be in any order and may add `hdop`, `sats` and `accuracy` (the
+    receiver's 1-sigma position accuracy, m; weights the auto alignment); unknown columns are
     ignored. Lines starting with `#` and blank lines are skipped. Without a header,
     three columns are `t,lat,lon`. The height may be absent, empty or NaN (NaN in
     the track).
@@ -76,7 +79,7 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
                             f"({','.join(names)}), found {len(fields)}")
         for key, j in cols.items():
             s = fields[j]
-            if s == "" and key in ("h", "hdop", "sats"):
+            if s == "" and key in ("h", "hdop", "sats", "accuracy"):
                 continue
             try:
                 out[key][i] = float(s)
@@ -86,8 +89,15 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
     bad_t = ~np.isfinite(out["t"])
     if bad_t.any():
         raise DataError(f"{p}: line {int(line_no[int(np.argmax(bad_t))])}: time is not finite")
-    return _finish(p, "CSV", out["t"], out["lat"], out["lon"], out["h"], out["hdop"],
-                   out["sats"], line_no, None)
+    acc = out["accuracy"]
+    bad_acc = np.isfinite(acc) & (acc <= 0) | np.isinf(acc)
+    if bad_acc.any():
+        i = int(np.argmax(bad_acc))
+        raise DataError(f"{p}: line {int(line_no[i])}: accuracy {float(acc[i])}: expected a "
+                        "positive position accuracy in metres")
+    track = _finish(p, "CSV", out["t"], out["lat"], out["lon"], out["h"], out["hdop"],
+                    out["sats"], line_no, None)
+    return dataclasses.replace(track, accuracy_m=acc) if "accuracy" in cols else track
 
 
 def _all_numbers(fields: list[str]) -> bool:
