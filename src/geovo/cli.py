@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from geovo.errors import GeovoError
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts write units as [s], [m], [px]: not markup
     name="geovo",
     help="Stereo visual odometry testbed: run, synchronise with GPS, align, score, report.",
     no_args_is_help=True,

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts write units as [s], [m], [px]: not markup
     name="bag",
     help=__doc__,
     no_args_is_help=True,

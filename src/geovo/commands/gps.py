@@ -12,6 +12,7 @@ from rich.console import Console
 from geovo.errors import ConfigError
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts write units as [s], [m], [px]: not markup
     name="gps",
     help=__doc__,
     no_args_is_help=True,

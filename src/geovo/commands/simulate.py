@@ -16,6 +16,7 @@ from geovo.io.atomic import check_out_dir, replace_dir
 from geovo.io.text import read_text
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts write units as [s], [m], [px]: not markup
     name="simulate",
     help=__doc__,
     no_args_is_help=True,
