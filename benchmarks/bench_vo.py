@@ -119,8 +119,8 @@ VARIANTS = {
     "ba5": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": False}},
     # ba5 is the new default (VOConfig()); the others vary one thing
     "ba5-old": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": True}},
-    "ba5-p600": {"ba": {"enabled": True, "window": 5, "max_points": 600},
-                 "matcher": {"prefer_old_tracks": False}},
+    "ba5-p1000": {"ba": {"enabled": True, "window": 5, "max_points": 1000},
+                  "matcher": {"prefer_old_tracks": False}},
     "ba8": {"ba": {"enabled": True, "window": 8}, "matcher": {"prefer_old_tracks": False}},
     "ba5-parallax": {"ba": {"enabled": True, "window": 5},
                      "matcher": {"prefer_old_tracks": False},

@@ -171,8 +171,9 @@ class BAConfig(_Strict):
         "with jac_sparsity (slower, kept as the reference)."
     )
     max_points: int = Field(
-        1000, ge=10, description="Tracks kept per solve, round-robin over the key-frame "
-        "they start in, longest first (bounds the time)."
+        600, ge=10, description="Tracks kept per solve, round-robin over the key-frame "
+        "they start in, longest first (bounds the time; 1000 was no better on the drive "
+        "and 1.2x the BA time)."
     )
     write_smoothed: bool = Field(
         False, description="Also write poses_smoothed_*.txt: each key-frame's pose when it "
