@@ -15,9 +15,9 @@ few Levenberg-Marquardt steps of a Huber-robust reprojection cost. The normal
 equations are solved by the Schur complement (points eliminated, a dense
 <= 6(k-1) square system for the poses) in numba; `solver="scipy"` does the same
 with scipy.optimize.least_squares and a jac_sparsity pattern, as a reference
-(benchmarks/bench_vo.py --issue13, variant ba5-scipy: ~80x slower per solve). The pose output for a key-frame is
-the one of the solve at that key-frame (causal); the smoothed pose is the one
-it has when it leaves the window.
+(benchmarks/bench_vo.py --issue13, variant ba5-scipy: ~80x slower per solve).
+The pose output for a key-frame is the one of the solve at that key-frame
+(causal); the smoothed pose is the one it has when it leaves the window.
 """
 
 from __future__ import annotations
