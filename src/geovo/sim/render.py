@@ -311,6 +311,11 @@ def max_threads() -> int:
     return int(numba.config.NUMBA_NUM_THREADS)
 
 
+def active_threads() -> int:
+    """Threads the renderer uses now (inside `render_threads(n)`: n)."""
+    return int(numba.get_num_threads())
+
+
 @contextlib.contextmanager
 def render_threads(n: int | None) -> Iterator[int]:
     """Render with `n` threads (None: all) inside the block; the images do not depend on n."""
@@ -449,11 +454,28 @@ def render_stereo(
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """uint8 (left, right) images; the right camera is baseline_m along the left x axis."""
+    return finish_pair(*render_pair(scene, pose_wc, cam), noise_sigma, rng)
+
+
+def render_pair(
+    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free float32 (left, right): the parallel numba part of `render_stereo`."""
     right = pose_wc.copy()
     right[:3, 3] = pose_wc[:3, 3] + cam.baseline_m * pose_wc[:3, 0]
+    return render_view(scene, pose_wc, cam), render_view(scene, right, cam)
+
+
+def finish_pair(
+    left: np.ndarray, right: np.ndarray, noise_sigma: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor noise (left first, then right, from `rng`) and 8-bit quantisation.
+
+    Split from the rendering so a writer thread can do it while the next frame renders;
+    the frame's own `rng` makes the result independent of which thread runs it.
+    """
     out = []
-    for pose in (pose_wc, right):
-        img = render_view(scene, pose, cam)
+    for img in (left, right):
         if noise_sigma > 0:
             img = img + np.float32(noise_sigma) * rng.standard_normal(img.shape, np.float32)
         out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
