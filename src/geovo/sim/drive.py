@@ -38,7 +38,7 @@ from geovo.sim.camera import make_camera, rectified_calibration
 from geovo.sim.config import DriveConfig, GpsConfig, TimingConfig
 from geovo.sim.gps_noise import gauss_markov
 from geovo.sim.motion import Motion, frame_count, make_motion
-from geovo.sim.project import iter_matches
+from geovo.sim.project import iter_matches, unoccluded_masks
 from geovo.sim.study import chain
 from geovo.sim.world import Street, make_street
 from geovo.types import GpsTrack, StereoCamera, Trajectory
@@ -197,11 +197,14 @@ def simulated_vo(data: DriveData) -> np.ndarray:
     est = make_estimator(EstimatorConfig(seed=cfg.seed))
     pw = data.poses_world[data.key_indices]
     rng = _rng(cfg.seed, STREAM_RANSAC)
+    # occlusion tests (most of the cost) for all key-frames at once, on every core
+    unoccluded = unoccluded_masks(data.street, pw, data.camera)
     rel = [
         est.estimate(m, data.camera, rng).T_prev_cur
         for m in iter_matches(
             data.street, pw, data.camera, cfg.observation,
             _rng(cfg.seed, STREAM_NOISE), _rng(cfg.seed, STREAM_TRACK),
+            unoccluded=unoccluded,
         )
     ]
     return chain(rel)

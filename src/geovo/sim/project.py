@@ -13,7 +13,9 @@ v_r_cur], the estimator's input.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,7 +114,8 @@ def observe(
     return Observation(uvl, uvr, vis)
 
 
-def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera) -> np.ndarray:
+def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera,
+                     workers: int | None = None) -> np.ndarray:
     """(K, N) occlusion-free flags per pose, tested for the points inside the left image.
 
     A match needs the point in both images, so the left image bounds the set to
@@ -120,7 +123,9 @@ def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera) ->
     """
     out = np.zeros((poses_wc.shape[0], street.points_h.shape[0]), dtype=bool)
     p = street.points_h
-    for k, pose in enumerate(poses_wc):
+
+    def one(k: int) -> None:
+        pose = poses_wc[k]
         r_cw, o = pose[:3, :3].T, pose[:3, 3]
         xc = (p[:, :3] - o[None, :] * p[:, 3:4]) @ r_cw.T
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -130,6 +135,16 @@ def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera) ->
         cand &= (v >= 0) & (v <= cam.height_px - 1)
         idx = np.flatnonzero(cand)
         out[k, idx] = ~occluded(p[idx], o, street.facades)
+
+    # Poses are independent and numpy's array work releases the GIL: threads share the
+    # cores; each writes its own row, so the result does not depend on the thread count.
+    n_threads = max(1, min(workers or os.cpu_count() or 1, poses_wc.shape[0]))
+    if n_threads == 1:
+        for k in range(poses_wc.shape[0]):
+            one(k)
+    else:
+        with ThreadPoolExecutor(max_workers=n_threads) as pool:
+            list(pool.map(one, range(poses_wc.shape[0])))
     return out
 
 
