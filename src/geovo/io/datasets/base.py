@@ -255,14 +255,5 @@ def read_times(path: Path, n_expected: int | None = None) -> np.ndarray:
         raise DataError(
             f"{path}: expected {n_expected} timestamps (one per frame), found {t.shape[0]}"
         )
-    step = np.flatnonzero(np.diff(t) <= 0)
-    if step.size:
-        k = int(step[0]) + 1
-        kind = "repeats" if t[k] == t[k - 1] else "goes back from"
-        raise DataError(
-            f"{path}: timestamp {k + 1} ({float(t[k])!r} s) {kind} timestamp {k} "
-            f"({float(t[k - 1])!r} s); "
-            "times must strictly increase"
-        )
-    return t
+    return check_timestamps(t, str(path))
 
