@@ -66,7 +66,7 @@ def read_gps_csv(path: str | os.PathLike) -> GpsTrack:
         missing = [k for k in ("t", "lat", "lon") if k not in cols]
         if missing:
             raise DataError(f"{p}: line {first_ln}: header {','.join(first)!r} lacks column(s) "
-                            f"{', '.join(missing)}; expected t,lat,lon[,h,hdop,sats]")
+                            f"{', '.join(missing)}; expected t,lat,lon[,h,hdop,sats,accuracy]")
         ncols = len(first)
         rows = rows[1:]
     n = len(rows)
