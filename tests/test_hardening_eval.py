@@ -493,3 +493,11 @@ def test_range_errors_print_plain_numbers(tmp_path):
         estimate_offset(np.array([0.0, 2.0, 1.0]), np.zeros((3, 3)), np.arange(5.0),
                         np.zeros((5, 3)))
     assert "has 1.0 after 2.0" in str(err.value)
+
+
+def test_reports_print_epoch_scale_offsets_to_the_millisecond():
+    """An epoch camera clock gives offset_s ~ -1.7e9 s: 6 significant digits would hide it."""
+    from geovo.report.html import fmt_value
+
+    assert fmt_value(-1699999996.9462) == "-1699999996.946"
+    assert fmt_value(3.0538123) == "3.05381"  # ordinary values keep 6 significant digits

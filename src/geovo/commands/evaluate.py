@@ -205,10 +205,11 @@ def print_summary(metrics: dict, console: Console, title: str) -> None:
     t.add_column("metric")
     t.add_column("value", justify="right")
     from geovo.report.evaluation_output import SUMMARY_KEYS
+    from geovo.report.html import fmt_number
 
     for k in SUMMARY_KEYS:
         v = metrics.get(k)
-        t.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
+        t.add_row(k, fmt_number(v) if isinstance(v, float) else str(v))
     console.print(t)
     if metrics.get("gps_dims") == 2:
         console.print("note: the GPS log has no (complete) heights; evaluated in the horizontal "

@@ -32,9 +32,17 @@ def img_tag(png: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}">'
 
 
+def fmt_number(v: float) -> str:
+    """6 significant digits, but never fewer than ms for clock-sized values: an offset of
+    an epoch-second camera clock (-1.7e9 s) must still read to the millisecond."""
+    if abs(v) >= 1e5 and v == v and abs(v) != float("inf"):
+        return f"{v:.3f}"
+    return f"{v:.6g}"
+
+
 def fmt_value(v) -> str:
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return fmt_number(v)
     if v is None:
         return "–"
     return html.escape(str(v))
