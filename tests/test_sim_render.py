@@ -126,3 +126,35 @@ def test_same_inputs_same_pixels(drive):
     b = render_stereo(scene, data.poses_world[5], cam, 1.0, np.random.default_rng(3))
     assert a[0].dtype == np.uint8 and a[0].shape == (480, 640)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_mip_levels_keep_the_texture_in_place():
+    """Every pyramid level samples the same texture position as level 0.
+
+    A texture that slides when the mip level changes (pyrDown centres texel i of a level on
+    texel 2i of the level below) makes surfaces creep across the image as the camera nears
+    them: ~0.03 px per frame of motion no geometry explains, a steady VO pitch drift. A
+    low-frequency sinusoid survives pyrDown almost unattenuated, so its phase measured at
+    each level must match level 0's; the slide would be (2^l - 1) / 2 texels (0.5, 1.5,
+    3.5 at levels 1-3). Tolerance 0.05 texel: sampling 256 points of a 64-texel period
+    fits the phase to far better than that.
+    """
+    from geovo.sim.render import _mip, _trilinear
+
+    n = 256
+    x = np.arange(n)
+    period = 64.0
+    tile = np.tile(np.sin(2 * np.pi * (x + 0.5) / period), (n, 1))  # texel j centred j + 0.5
+    tex = _mip(tile, 40.0)
+    u = np.linspace(0.0, float(n), 512, endpoint=False) + 0.3
+    basis = np.column_stack([np.sin(2 * np.pi * u / period), np.cos(2 * np.pi * u / period),
+                             np.ones_like(u)])
+
+    def phase(level: float) -> float:
+        vals = np.array([_trilinear(tex.data, tex.meta, ui, 100.5, level) for ui in u])
+        a, b, _ = np.linalg.lstsq(basis, vals, rcond=None)[0]
+        return float(np.arctan2(b, a)) * period / (2 * np.pi)  # texels
+
+    p0 = phase(0.0)
+    for level in (1.0, 2.0, 3.0, 1.5):
+        assert abs(phase(level) - p0) < 0.05, level

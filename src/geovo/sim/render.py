@@ -162,9 +162,15 @@ def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> S
 @njit(cache=True, inline="always", error_model="numpy", fastmath=True)
 def _bilinear(data, meta, lvl, u, v):
     off, w, h = meta[lvl, 0], meta[lvl, 1], meta[lvl, 2]
+    # Texel i of level l is centred at i + 0.5 / 2^l (in level-l texels): cv2.pyrDown
+    # centres its output texel i on input texel 2i, not between 2i and 2i+1, so each level
+    # sits half a texel of the level below further left. Without this the texture slides
+    # by (2^l - 1) / 2 level-0 texels as the mip level changes with distance: image motion
+    # no geometry explains, which a VO reads as a steady pitch drift (~0.03 px per frame).
+    c = 0.5 / (1 << lvl)
     # power-of-two tiles: wrap with a bit mask (no division or modulo in the hot loop)
-    x = u - 0.5
-    y = v - 0.5
+    x = u - c
+    y = v - c
     x0 = math.floor(x)
     y0 = math.floor(y)
     fx = x - x0
