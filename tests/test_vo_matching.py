@@ -50,3 +50,78 @@ def test_bucketing_keeps_the_cheapest_per_cell():
     sel = matching.bucket(pos, cost, cfg)
     # cell (0,0) holds 0-3: the two cheapest are 1 (10) and 3 (20); cells (1,0), (0,1) keep all
     np.testing.assert_array_equal(sel, [1, 3, 4, 5, 6])
+
+
+def _band_limited_pair(shift_u: float, shift_v: float, seed: int = 3):
+    """A periodic band-limited random texture and a copy moved by an exact sub-pixel shift.
+
+    Periodic (filtered in the Fourier domain), so the Fourier shift is exact everywhere,
+    not only away from the borders.
+    """
+    rng = np.random.default_rng(seed)
+    k_v = np.fft.fftfreq(240)[:, None]
+    k_u = np.fft.fftfreq(320)[None, :]
+    spec = np.fft.fft2(rng.normal(0.0, 1.0, (240, 320))) * np.exp(
+        -2 * (np.pi * 0.8) ** 2 * (k_u**2 + k_v**2))  # Gaussian blur sigma 0.8 px
+    img = np.real(np.fft.ifft2(spec))
+    img = 128.0 + 35.0 * img / img.std()
+    moved = np.real(np.fft.ifft2(np.fft.fft2(img) * np.exp(-2j * np.pi * (k_u * shift_u
+                                                                            + k_v * shift_v))))
+    q = lambda a: np.clip(np.rint(a), 0, 255).astype(np.uint8)  # noqa: E731
+    return q(img), q(moved)
+
+
+def _refined_shift(method: str, shift_u: float, shift_v: float) -> np.ndarray:
+    from geovo.vo.config import DetectorConfig
+    from geovo.vo.features import detect
+
+    a, b = _band_limited_pair(shift_u, shift_v)
+    fa, fb = detect(a, DetectorConfig()), detect(b, DetectorConfig())
+    inner = (fa.u_px > 30) & (fa.u_px < 290) & (fa.v_px > 30) & (fa.v_px < 210)
+    uv = np.column_stack([fa.u_px[inner], fa.v_px[inner]]).astype(float)
+    pos = np.tile(uv, (1, 4))  # every target starts at the reference's whole pixel
+    out = matching.refine(pos, fa, fb, fb, fb, MatcherConfig(subpixel_method=method))
+    return out[:, 4:6] - uv
+
+
+def test_lk_refinement_has_no_pixel_locking_and_scatters_less_than_the_parabola():
+    """Sub-pixel refinement of an exactly known shift of a band-limited image.
+
+    The parabola through the SSD at -1/0/+1 px pulls estimates towards the whole pixel
+    (pixel locking: here -0.01 to -0.035 px at 0.1-0.4 px shifts), so slow motion comes
+    out short. Lucas-Kanade with Lanczos-4 resampling has no such pull: bound 0.005 px
+    on the mean, the kernel's worst phase error over 0.5-2 rad/px (0.004 px; bilinear or
+    cubic samples would be off by ~0.015 px at 1 rad/px); the mean's own sampling error
+    is ~0.0003 px (0.01 px spread, ~1000 features). Its spread is smaller too: at most
+    3/4 of the parabola's (~1/5 at 0.1 px, ~1/2 at 0.4 px here).
+    """
+    for s in (0.1, 0.25, 0.4):
+        for su, sv in ((s, 0.0), (0.0, s)):
+            lk = _refined_shift("lk", su, sv)
+            par = _refined_shift("parabola", su, sv)
+            axis = 0 if su else 1
+            assert abs(lk[:, axis].mean() - s) < 0.005, (s, lk.mean(axis=0))
+            assert abs(lk[:, 1 - axis].mean()) < 0.005
+            assert par[:, axis].mean() - s < -0.005  # the locking lk removes
+            assert lk[:, axis].std() < 0.75 * par[:, axis].std(), (s, lk.std(0), par.std(0))
+
+
+def test_lk_refinement_keeps_a_whole_pixel_match_and_falls_back_on_flat_patches():
+    from geovo.vo.config import DetectorConfig
+    from geovo.vo.features import detect
+
+    a, _ = _band_limited_pair(0.0, 0.0)
+    fa = detect(a, DetectorConfig())
+    inner = (fa.u_px > 30) & (fa.u_px < 290) & (fa.v_px > 30) & (fa.v_px < 210)
+    pos = np.tile(np.column_stack([fa.u_px[inner], fa.v_px[inner]]).astype(float), (1, 4))
+    same = matching.refine(pos, fa, fa, fa, fa, MatcherConfig(subpixel_method="lk"))
+    assert np.abs(same - pos).max() < 0.01  # the image itself: stays at the whole pixel
+
+    flat = np.full((240, 320), 128, np.uint8)
+    f = detect(a, DetectorConfig())
+    g = detect(flat, DetectorConfig())
+    pos = np.array([[100.0, 100.0] * 4])
+    out = matching.refine(pos, g, g, g, g, MatcherConfig(subpixel_method="lk"))
+    assert np.array_equal(out, pos)  # no texture: no movement, no NaN
+    out = matching.refine(pos, f, g, g, g, MatcherConfig(subpixel_method="lk"))
+    assert np.all(np.isfinite(out)) and np.abs(out - pos).max() <= 1.0

@@ -69,8 +69,16 @@ def drive(kitti06) -> _PlaneDrive:
     return _PlaneDrive(texture, [_T(0.0, [0, 0, -0.8]), _T(3.0, [0, 0, -0.8])])
 
 
-def test_turn_onset_between_key_frames_is_recovered(drive):
-    res = run_vo(drive, VOConfig())
+@pytest.mark.parametrize("rematch", ["wide", "rotation", "5-point"])
+@pytest.mark.parametrize("yaw_deg", [3.0, 8.0])
+def test_turn_onset_between_key_frames_is_recovered(kitti06, rematch, yaw_deg):
+    """Every rematch mode: the wide search, the rotation-first homography at infinity and
+    the rotation-first 5-point prediction (a plane 12 m away: no far points; the rotation
+    fit may fail and fall back to the wide search, but the result must hold)."""
+    texture = open_sequence(kitti06).load_pair(0)[0]
+    drive = _PlaneDrive(texture, [_T(0.0, [0, 0, -0.8]), _T(yaw_deg, [0, 0, -0.8])])
+    cfg = VOConfig.model_validate({"matcher": {"rematch": rematch}})
+    res = run_vo(drive, cfg)
     assert not res.failed.any()
     est = np.linalg.inv(res.trajectory.poses[1]) @ res.trajectory.poses[2]  # T_prev_cur
     true = np.linalg.inv(drive.T_k0[2] @ np.linalg.inv(drive.T_k0[1]))

@@ -150,3 +150,36 @@ def test_point_cap_keeps_tracks_linking_the_fixed_frame():
     assert Xw.shape[0] == 40
     first = obs_f[pt_start[:-1]]
     assert np.sum(first == 0) >= 15 and np.sum(first == 1) >= 15
+
+
+def test_chained_output_is_the_previous_output_times_the_refined_motion(kitti06, monkeypatch):
+    """ba.output = "chained": pose_k = pose_(k-1) inv(P'_(k-1)) P'_k with P' the window's
+    refined poses right after the solve at key-frame k (checked against a recorder of every
+    solve); "latest" writes P'_k itself. Both are causal, and differ once the window solves."""
+    from geovo.io.datasets import open_sequence
+    from geovo.vo import window_ba
+    from geovo.vo.config import VOConfig
+    from geovo.vo.pipeline import run_vo
+
+    seq = open_sequence(kitti06)
+    seen: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    add = window_ba.WindowBA.add
+
+    def recording_add(self, key, pose, ids, obs_prev, obs_cur):
+        out = add(self, key, pose, ids, obs_prev, obs_cur)
+        if len(self.frames) >= 2:
+            seen[key] = (self.frames[-2].pose.copy(), self.frames[-1].pose.copy())
+        return out
+
+    monkeypatch.setattr(window_ba.WindowBA, "add", recording_add)
+    chained = run_vo(seq, VOConfig.model_validate({"max_frames": 8, "ba": {"output": "chained"}}))
+    rec = dict(seen)
+    seen.clear()
+    latest = run_vo(seq, VOConfig.model_validate({"max_frames": 8, "ba": {"output": "latest"}}))
+    P = chained.trajectory.poses
+    for k in range(1, 8):
+        prev_ref, new = rec[k]
+        expect = P[k - 1] @ np.linalg.inv(prev_ref) @ new
+        np.testing.assert_allclose(P[k], expect, atol=1e-9)
+        np.testing.assert_allclose(latest.trajectory.poses[k], seen[k][1], atol=1e-9)
+    assert not np.allclose(P[7], latest.trajectory.poses[7], atol=1e-6)

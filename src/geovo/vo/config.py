@@ -64,6 +64,16 @@ class MatcherConfig(_Strict):
         "close many cycles: ~5 percent inliers against >= 65 percent on good frames. "
         "0 = only on failure.",
     )
+    rematch: Literal["wide", "rotation", "5-point"] = Field(
+        "wide",
+        description="How a frame whose predicted matches gave no trustworthy motion is "
+        "matched again. wide: the match_radius_px search without prediction. rotation: "
+        "rotation-first, the small window centred on the rotation measured from the left "
+        "images (LK tracks, homography at infinity) plus the constant-velocity translation. "
+        "5-point: the same with the rotation and translation direction of the essential "
+        "matrix (Nister's 5-point RANSAC), which near points do not bias. Both fall back "
+        "to wide when the images give no motion.",
+    )
     stereo_row_tolerance_px: int = Field(
         2, ge=0, description="Stereo matches lie on the same row +- this [px]."
     )
@@ -71,7 +81,25 @@ class MatcherConfig(_Strict):
     max_cost: int = Field(
         10_000, ge=0, description="Largest descriptor SAD accepted for a match (32 bytes)."
     )
-    subpixel: bool = Field(True, description="Parabola-fit sub-pixel refinement.")
+    subpixel: bool = Field(True, description="Sub-pixel refinement (see subpixel_method).")
+    subpixel_method: Literal["parabola", "lk", "lk-slow"] = Field(
+        "parabola",
+        description="parabola: a parabola through the patch SSD at -1/0/+1 px per axis "
+        "(libviso2's way); it pulls estimates towards whole pixels (pixel locking: a 0.1 px "
+        "shift reads ~0.087 px on a KITTI image), so slow motion comes out short. lk: the "
+        "parabola result refined by inverse-compositional Lucas-Kanade on the same du/dv "
+        "patch with Lanczos-4 resampling: no pull either way (< 0.005 px) and 3-5x less "
+        "scatter on synthetic shifts, but no better on KITTI 06's large motions (RPE "
+        "0.63 vs 0.57 %) and +3 ms. lk-slow: lk only for matches whose left temporal flow "
+        "is under lk_max_flow_px, where the locking is a large part of the motion.",
+    )
+    lk_max_flow_px: float = Field(
+        3.0, gt=0, description="lk-slow: temporal flow [px] below which a match gets lk.",
+    )
+    lk_iterations: int = Field(
+        5, ge=1, le=20, description="Gauss-Newton steps of the lk refinement (stops earlier "
+        "once a step is below 0.01 px).",
+    )
     refine_max_steps_px: int = Field(
         1, ge=1, le=8, description="Integer 1-px hill-climb moves before the parabola fit "
         "(half-resolution features can sit 1-2 px off the best full-resolution position)."
@@ -174,6 +202,13 @@ class BAConfig(_Strict):
         600, ge=10, description="Tracks kept per solve, round-robin over the key-frame "
         "they start in, longest first (bounds the time; 1000 was no better on the drive "
         "and 1.2x the BA time)."
+    )
+    output: Literal["latest", "chained"] = Field(
+        "latest", description="The causal pose written for a key-frame. latest: its pose "
+        "as refined by the window just solved (absolute: corrections of the older poses "
+        "carry over as a jump). chained: the previous output times the refined motion "
+        "from the previous key-frame, so the track stays smooth frame to frame and only "
+        "the motion estimates gain from the window."
     )
     write_smoothed: bool = Field(
         False, description="Also write poses_smoothed_*.txt: each key-frame's pose when it "

@@ -60,7 +60,7 @@ class FrontEnd(Protocol):
         self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
     ) -> FrontEndOutput: ...
 
-    def rematch(self) -> FrontEndOutput | None: ...
+    def rematch(self, wide: bool = False) -> FrontEndOutput | None: ...
 
     def adopt(self, out: FrontEndOutput) -> None: ...
 
@@ -106,11 +106,17 @@ class VisoFrontEnd:
         self._tracks_cur: TrackState | None = None  # of the frame just processed
         self._next_id = 0
         self._ref = None  # (previous key-frame pair, its tracks) while processing a frame
+        # left images for the rotation-first rematch: of self._prev, of the reference
+        self._img_prev: np.ndarray | None = None
+        self._img_ref: np.ndarray | None = None
+        self._pred_images = None  # (left(t-1), left(t), prediction) of _predicted_pair
+        self._rng = np.random.default_rng(cfg.estimator.seed)  # rotation-first RANSAC
 
     def reset(self) -> None:
         self._prev = None
         self._predicted_pair = None
         self._tracks_prev = self._tracks_cur = None
+        self._img_prev = self._img_ref = self._pred_images = None
 
     def adopt(self, out: FrontEndOutput) -> None:
         """Continue the tracks of `out` (e.g. the rematch the frame loop preferred)."""
@@ -121,6 +127,7 @@ class VisoFrontEnd:
         """The frame just processed is not a key-frame: match the next one to the old one."""
         if self._ref is not None:
             self._prev, self._tracks_cur = self._ref
+            self._img_prev = self._img_ref
 
     def _detect(self, img: np.ndarray) -> matching.BinnedFeatures:
         c = self.camera
@@ -138,6 +145,8 @@ class VisoFrontEnd:
         det_ms = timing.ms_since(t0)
         self._ref = (self._prev, self._tracks_cur)  # for keep_reference()
         prev, self._prev = self._prev, cur
+        self._img_ref = img_prev = self._img_prev
+        self._img_prev = left
         self._tracks_prev = self._tracks_cur
         self._predicted_pair = None
         if prev is None:
@@ -147,20 +156,39 @@ class VisoFrontEnd:
         out, predicted = self._match(prev, cur, T_prev_cur_pred)
         if predicted:
             self._predicted_pair = (prev, cur)
+            self._pred_images = (img_prev, left, T_prev_cur_pred)
         self._tracks_cur = out.state
         return _with_ms(out, det_ms, timing.ms_since(t1))
 
-    def rematch(self) -> FrontEndOutput | None:
-        """The last pair matched again with the wide (match_radius_px) search, no prediction.
+    def rematch(self, wide: bool = False) -> FrontEndOutput | None:
+        """The last pair matched again without the constant-velocity prediction.
 
-        Its tracks are continued only if the caller adopt()s it.
+        matcher.rematch "wide" (or wide=True): the wide (match_radius_px) search.
+        "rotation" / "5-point": the small window again, centred on the motion measured
+        from the left images (see geovo.vo.rotation_first); the wide search when those
+        images give no motion. After a rotation-first rematch the caller may still ask
+        for the wide one (wide=True) if the result is no better; after a wide one there
+        is nothing left to try (None). Tracks are continued only if the caller adopt()s.
         """
         if self._predicted_pair is None:
             return None
         prev, cur = self._predicted_pair
-        self._predicted_pair = None
+        images = self._pred_images
+        mode = self.cfg.matcher.rematch
+        first = not wide and mode != "wide" and images is not None and images[0] is not None
         t1 = timing.now()
-        out, _ = self._match(prev, cur, None)
+        pred = None
+        if first:
+            from geovo.vo import rotation_first
+
+            model = "essential" if mode == "5-point" else "rotation"
+            pred = rotation_first.predict(images[0], images[1], self.camera, images[2],
+                                          self._rng, model)
+        if pred is None:  # the wide search: nothing further to try after it
+            self._predicted_pair = self._pred_images = None
+        else:
+            self._pred_images = None  # the next call is the wide search
+        out, _ = self._match(prev, cur, pred)
         return _with_ms(out, 0.0, timing.ms_since(t1))
 
     def _match(self, prev, cur, T_prev_cur_pred) -> tuple[FrontEndOutput, bool]:
@@ -253,7 +281,7 @@ class KltFrontEnd:
     def reset(self) -> None:
         self._prev = self._ref = None
 
-    def rematch(self) -> FrontEndOutput | None:
+    def rematch(self, wide: bool = False) -> FrontEndOutput | None:
         """LK tracking uses no motion prediction: nothing different to try."""
         return None
 

@@ -17,6 +17,7 @@ of the matches (VisoFrontEnd.rematch, MatcherConfig.retry_min_inlier_ratio).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -216,16 +217,140 @@ def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w, steps):
     return bu + _parabola(cl, bc, cr), bv + _parabola(ct, bc, cb)
 
 
+_LANCZOS_A = 4  # taps per axis: 2 * a
+
+
+@njit(cache=True, inline="always")
+def _lanczos(x):
+    """Lanczos kernel sinc(x) sinc(x / a), a = 4, at |x| < a."""
+    if abs(x) < 1e-12:
+        return 1.0
+    px = np.pi * x
+    return _LANCZOS_A * np.sin(px) * np.sin(px / _LANCZOS_A) / (px * px)
+
+
 @njit(cache=True)
-def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, steps):
-    """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch."""
+def _lk_one(tg, gx, gy, hinv, du, dv, u0, v0, r, iters, tmp):
+    """Inverse-compositional Lucas-Kanade from (u0, v0) against a prepared template.
+
+    tg/gx/gy are the template's du/dv values and central-difference gradients on its
+    (2r+1)^2 patch, hinv the inverse of their 2x2 Gauss-Newton matrix. The target is
+    resampled separably (rows, then columns) with an 8-tap Lanczos kernel. The kernel
+    matters: the Sobel images carry much of their energy near 1 rad/px, where bilinear
+    and Keys-cubic samples lag the true position by ~12 % of the fraction (a 0.1 px
+    shift reads ~0.113 px, a push away from whole pixels that mirrors the parabola's
+    pull towards them); Lanczos-4 is within 0.004 px up to 2 rad/px.
+    Returns (u, v); (u0, v0) when a step leaves the image or the estimate moves more
+    than 1 px from the start (then the start was the better guess).
+    """
+    h, w = du.shape
+    n = 2 * r + 1
+    ta = _LANCZOS_A
+    nt = 2 * ta
+    u = u0
+    v = v0
+    wx = np.empty(nt)
+    wy = np.empty(nt)
+    for _ in range(iters):
+        x0 = int(np.floor(u))
+        y0 = int(np.floor(v))
+        if x0 - r - ta + 1 < 0 or y0 - r - ta + 1 < 0 or x0 + r + ta >= w or y0 + r + ta >= h:
+            return u0, v0
+        fx = u - x0
+        fy = v - y0
+        sx_w = 0.0
+        sy_w = 0.0
+        for i in range(nt):
+            wx[i] = _lanczos(fx - (i - ta + 1))
+            wy[i] = _lanczos(fy - (i - ta + 1))
+            sx_w += wx[i]
+            sy_w += wy[i]
+        for i in range(nt):  # unit DC gain
+            wx[i] /= sx_w
+            wy[i] /= sy_w
+        b1 = 0.0
+        b2 = 0.0
+        for c in range(2):
+            img = du if c == 0 else dv
+            for a in range(n + nt - 1):  # horizontal pass over the rows the patch needs
+                y = uint64(y0 - r - ta + 1 + a)
+                for b in range(n):
+                    x = uint64(x0 - r - ta + 1 + b)
+                    acc = 0.0
+                    for i in range(nt):
+                        acc += wx[i] * img[y, x + i]
+                    tmp[a, b] = acc
+            for a in range(n):
+                for b in range(n):
+                    val = 0.0
+                    for i in range(nt):
+                        val += wy[i] * tmp[a + i, b]
+                    e = val - tg[c, a, b]
+                    b1 += gx[c, a, b] * e
+                    b2 += gy[c, a, b] * e
+        sx = hinv[0, 0] * b1 + hinv[0, 1] * b2
+        sy = hinv[1, 0] * b1 + hinv[1, 1] * b2
+        u -= sx
+        v -= sy
+        if abs(u - u0) > 1.0 or abs(v - v0) > 1.0:
+            return u0, v0
+        if sx * sx + sy * sy < 1e-4:
+            break
+    return u, v
+
+
+@njit(cache=True)
+def _template(rdu, rdv, ur, vr, r, tg, gx, gy, hinv) -> bool:
+    """Fill the lk template of the (2r+1)^2 patch at (ur, vr); False if it has no texture."""
+    n = 2 * r + 1
+    h11 = 0.0
+    h12 = 0.0
+    h22 = 0.0
+    for c in range(2):
+        img = rdu if c == 0 else rdv
+        for a in range(n):
+            y = vr - r + a
+            for b in range(n):
+                x = ur - r + b
+                tg[c, a, b] = img[y, x]
+                g1 = 0.5 * (float(img[y, x + 1]) - float(img[y, x - 1]))
+                g2 = 0.5 * (float(img[y + 1, x]) - float(img[y - 1, x]))
+                gx[c, a, b] = g1
+                gy[c, a, b] = g2
+                h11 += g1 * g1
+                h12 += g1 * g2
+                h22 += g2 * g2
+    det = h11 * h22 - h12 * h12
+    if det <= 1e-6 * (h11 + h22) ** 2 or det <= 0.0:
+        return False
+    hinv[0, 0] = h22 / det
+    hinv[0, 1] = -h12 / det
+    hinv[1, 0] = -h12 / det
+    hinv[1, 1] = h11 / det
+    return True
+
+
+@njit(cache=True)
+def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, steps, lk_iters,
+            lk_max_flow_px):
+    """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch.
+
+    lk_iters > 0 adds the Lucas-Kanade stage after the parabola, on the matches whose
+    left temporal flow is below lk_max_flow_px (all of them when it is infinite).
+    """
     n = pos.shape[0]
     out = pos.copy()
     h, w = du_rp.shape
+    m = 2 * r + 1
+    tg = np.empty((2, m, m))
+    gx = np.empty((2, m, m))
+    gy = np.empty((2, m, m))
+    hinv = np.empty((2, 2))
+    tmp = np.empty((m + 2 * _LANCZOS_A - 1, m))
     for i in range(n):
         ur = int(pos[i, 0])
         vr = int(pos[i, 1])
-        if ur < r or vr < r or ur >= w - r or vr >= h - r:
+        if ur < r + 1 or vr < r + 1 or ur >= w - r - 1 or vr >= h - r - 1:
             continue
         out[i, 2], out[i, 3] = _refine_one(du_lp, dv_lp, ur, vr, du_rp, dv_rp,
                                            int(pos[i, 2]), int(pos[i, 3]), r, h, w, steps)
@@ -233,6 +358,15 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
                                            int(pos[i, 4]), int(pos[i, 5]), r, h, w, steps)
         out[i, 6], out[i, 7] = _refine_one(du_lp, dv_lp, ur, vr, du_rc, dv_rc,
                                            int(pos[i, 6]), int(pos[i, 7]), r, h, w, steps)
+        flow = math.hypot(pos[i, 4] - pos[i, 0], pos[i, 5] - pos[i, 1])
+        if lk_iters > 0 and flow < lk_max_flow_px and _template(du_lp, dv_lp, ur, vr, r, tg,
+                                                                   gx, gy, hinv):
+            out[i, 2], out[i, 3] = _lk_one(tg, gx, gy, hinv, du_rp, dv_rp,
+                                           out[i, 2], out[i, 3], r, lk_iters, tmp)
+            out[i, 4], out[i, 5] = _lk_one(tg, gx, gy, hinv, du_lc, dv_lc,
+                                           out[i, 4], out[i, 5], r, lk_iters, tmp)
+            out[i, 6], out[i, 7] = _lk_one(tg, gx, gy, hinv, du_rc, dv_rc,
+                                           out[i, 6], out[i, 7], r, lk_iters, tmp)
     return out
 
 
@@ -275,17 +409,26 @@ def positions(idx: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Fea
 
 def refine(pos: np.ndarray, lp: Features, rp: Features, lc: Features, rc: Features,
            cfg: MatcherConfig) -> np.ndarray:
-    """Sub-pixel positions: integer hill-climb, then a parabola through the patch SSD per axis.
+    """Sub-pixel positions: integer hill-climb, then a parabola through the patch SSD per axis,
+    then (subpixel_method "lk") Lucas-Kanade on the same patch.
 
-    The cost is the sum of squared Sobel differences over a dense
-    (2r+1)^2 patch around the left(t-1) feature: denser than the sparse matching
-    descriptor and quadratic near its minimum, so the parabola vertex is an
-    unbiased sub-pixel estimate (a SAD cost is V-shaped and pulls to integers).
+    The cost is the sum of squared Sobel differences over a dense (2r+1)^2 patch around
+    the left(t-1) feature: denser than the sparse matching descriptor, and nearer to
+    quadratic than a SAD cost (V-shaped, which pulls hard to integers). The parabola
+    through three samples still pulls towards the whole pixel on sharp textures (pixel
+    locking: ~-10 % of a 0.1-0.3 px shift on a KITTI image) and scatters ~0.03-0.06 px.
+    That matters most where image motion is sub-pixel: slow driving, whose steps then
+    come out short (on a rendered drive, -5.8 % scale over 10-frame windows under 0.5 m).
+    The Lucas-Kanade stage minimises the same SSD over continuous shifts (cubic samples of
+    the target), which scatters 3-5x less and leaves ~+0.01 px of bias.
     """
     if pos.shape[0] == 0 or not cfg.subpixel:
         return pos
+    lk_iters = cfg.lk_iterations if cfg.subpixel_method != "parabola" else 0
+    max_flow = cfg.lk_max_flow_px if cfg.subpixel_method == "lk-slow" else math.inf
     return _refine(np.ascontiguousarray(pos), lp.du, lp.dv, rp.du, rp.dv, lc.du, lc.dv,
-                   rc.du, rc.dv, cfg.refine_radius_px, cfg.refine_max_steps_px)
+                   rc.du, rc.dv, cfg.refine_radius_px, cfg.refine_max_steps_px, lk_iters,
+                   max_flow)
 
 
 def _delaunay_triangles(pts: np.ndarray) -> np.ndarray:

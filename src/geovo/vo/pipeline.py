@@ -150,6 +150,8 @@ def run_vo(
     pose_ref = np.eye(4)  # pose of the reference key-frame
     T_ref_last = np.eye(4)  # previous processed frame in reference coordinates
     pose_last = np.eye(4)
+    chained = ba is not None and cfg.ba.output == "chained"
+    out_ref = np.eye(4)  # written pose of the reference key-frame (chained output)
     ref_k, skipped = 0, 0
     last_motion: np.ndarray | None = None  # between consecutive processed frames
     for k, fi in enumerate(frames):
@@ -171,8 +173,9 @@ def run_vo(
         est = estimator.estimate(out.matches, camera, rng)
         rec["est"][k] = timing.ms_since(t1)
         if _untrustworthy(est, cfg):
+            # rotation-first (if configured), then the wide search while still untrustworthy
             again = frontend.rematch()
-            if again is not None:
+            while again is not None:
                 rematched[k] = True
                 rec["mat"][k] += again.matching_ms
                 t1 = timing.now()
@@ -181,6 +184,7 @@ def run_vo(
                 if _better(est2, est):
                     est, out = est2, again
                     frontend.adopt(again)
+                again = frontend.rematch(wide=True) if _untrustworthy(est, cfg) else None
         n_matches[k] = est.n_matches
         n_inliers[k] = est.n_inliers
         if est.success:
@@ -190,6 +194,7 @@ def run_vo(
             reasons[k] = est.reason
             use_cv = cfg.failure_motion == "constant-velocity" and last_motion is not None
             pose = pose_last @ (last_motion if use_cv else np.eye(4))
+        ref_before = ref_k
         key = (
             not est.success
             or kf_cfg.policy == "step"
@@ -222,10 +227,19 @@ def run_vo(
             last_motion = _relative(pose_last if ba is None else _latest(ba, k, pose_last), pose)
         else:
             last_motion = None
+        out_pose = pose
+        if chained:  # the refined motion from the reference, on the written reference
+            ref_now = pose_ref
+            if key and len(ba.frames) >= 2 and ba.frames[-1].key == k \
+                    and ba.frames[-2].key == ref_before:
+                ref_now = ba.frames[-2].pose
+            out_pose = out_ref @ np.linalg.inv(ref_now) @ pose
+            if key:
+                out_ref = out_pose
         if key:
             pose_ref = pose
         pose_last = pose
-        poses[k] = pose
+        poses[k] = out_pose
         if progress is not None:
             progress(k + 1, n)
     smoothed = None
