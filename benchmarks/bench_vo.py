@@ -143,6 +143,25 @@ VARIANTS = {
                       "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
     "ba5-lks": {"ba": {"enabled": True, "window": 5},
                 "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
+    "ba5-chain-px2": {"ba": {"enabled": True, "window": 5, "output": "chained"},
+                      "matcher": {"prefer_old_tracks": False},
+                      "keyframes": {"policy": "parallax", "parallax_px": 2.0,
+                                    "min_motion_m": 0.3}},
+    "ba5-chain-px4": {"ba": {"enabled": True, "window": 5, "output": "chained"},
+                      "matcher": {"prefer_old_tracks": False},
+                      "keyframes": {"policy": "parallax", "parallax_px": 4.0,
+                                    "min_motion_m": 0.5}},
+    "ba8-chain-px4": {"ba": {"enabled": True, "window": 8, "output": "chained"},
+                      "matcher": {"prefer_old_tracks": False},
+                      "keyframes": {"policy": "parallax", "parallax_px": 4.0,
+                                    "min_motion_m": 0.5}},
+    "ba8-chain": {"ba": {"enabled": True, "window": 8, "output": "chained"},
+                  "matcher": {"prefer_old_tracks": False}},
+    "ba5-chain-lks": {"ba": {"enabled": True, "window": 5, "output": "chained"},
+                      "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
+    "ba5-chain-lks4": {"ba": {"enabled": True, "window": 5, "output": "chained"},
+                       "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow",
+                                   "lk_max_flow_px": 4.0}},
     "ba8-lk": {"ba": {"enabled": True, "window": 8},
                "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk"}},
     "ba5-scipy": {"ba": {"enabled": True, "window": 5, "solver": "scipy"},
@@ -244,9 +263,10 @@ def issue13(args) -> None:
     names = args.variants.split(",")
     sets = [("KITTI 06 frames 0-50", open_sequence(args.data / "kitti-odometry" / "06"), 51,
              args.repeats)]
-    if args.drive is not None:
-        sets.append((f"rendered drive {args.drive}", _drive(args.drive, args.drive_truth),
-                     args.drive_frames, 1))
+    if len(args.drive) != len(args.drive_truth):
+        sys.exit("give one --drive-truth per --drive")
+    for drive, truth in zip(args.drive, args.drive_truth):
+        sets.append((f"rendered drive {drive}", _drive(drive, truth), args.drive_frames, 1))
     print("cpu = this thread's CPU ms per frame (median over frames; stages det/match/est/ba "
           "likewise); keys = key-frames; seg% = mean KITTI segment error over the lengths "
           "the drive allows; dRSS = RSS growth from the 2nd to the last 5th of the run [MB]")
@@ -285,10 +305,10 @@ def main() -> None:
     ap.add_argument("--issue13", action="store_true",
                     help="table of the issue-13 variants (tracks, BA, key-frames) vs today")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variants")
-    ap.add_argument("--drive", type=Path, default=None,
-                    help="a `geovo simulate drive` output folder (rendered)")
-    ap.add_argument("--drive-truth", type=Path, default=None,
-                    help="poses_true.txt with one pose per frame of --drive")
+    ap.add_argument("--drive", type=Path, action="append", default=[],
+                    help="a `geovo simulate drive` output folder (rendered); repeatable")
+    ap.add_argument("--drive-truth", type=Path, action="append", default=[],
+                    help="poses_true.txt with one pose per frame of --drive (same order)")
     ap.add_argument("--drive-frames", type=int, default=None, help="frames of the drive used")
     args = ap.parse_args()
     cv2.setNumThreads(1)

@@ -31,6 +31,23 @@ class FloorPolicy(StrEnum):
     drop = "drop"
 
 
+class KeyframePolicy(StrEnum):
+    step = "step"
+    parallax = "parallax"
+
+
+class SubpixelMethod(StrEnum):
+    parabola = "parabola"
+    lk = "lk"
+    lk_slow = "lk-slow"
+
+
+class RematchMode(StrEnum):
+    wide = "wide"
+    rotation = "rotation"
+    five_point = "5-point"
+
+
 def _load_config(path: Path | None) -> dict:
     if path is None:
         return {}
@@ -68,6 +85,17 @@ def main(
     ba: Annotated[bool | None, typer.Option(
         "--ba/--no-ba", help="Windowed bundle adjustment of the last key-frames (default on; "
         "--no-ba: frame-to-frame only, as before issue 13).")] = None,
+    keyframes: Annotated[KeyframePolicy | None, typer.Option(
+        help="step: every K-th frame is a key-frame (the paper; default); parallax: every "
+        "frame is matched to the last key-frame, which moves on once the image motion or "
+        "the translation is large enough (steadier when creeping or stopped).")] = None,
+    subpixel: Annotated[SubpixelMethod | None, typer.Option(
+        help="Sub-pixel refinement: parabola (libviso2), lk (Lucas-Kanade, no pixel "
+        "locking), lk-slow (lk only in slow frames; see VOConfig.matcher).")] = None,
+    rematch: Annotated[RematchMode | None, typer.Option(
+        help="When the predicted matches give no trustworthy motion (a turn starting "
+        "between key-frames): wide search, or rotation-first from the left images "
+        "(rotation: homography at infinity; 5-point: essential matrix), then wide.")] = None,
     max_frames: Annotated[
         int | None, typer.Option(help="Process at most N key-frames.")
     ] = None,
@@ -102,6 +130,15 @@ def main(
         data["frontend"] = frontend.value
     if ba is not None:
         data["ba"] = {**(data.get("ba") or {}), "enabled": ba}
+    if keyframes is not None:
+        data["keyframes"] = {**(data.get("keyframes") or {}), "policy": keyframes.value}
+    matcher = dict(data.get("matcher") or {})
+    if subpixel is not None:
+        matcher["subpixel_method"] = subpixel.value
+    if rematch is not None:
+        matcher["rematch"] = rematch.value
+    if matcher:
+        data["matcher"] = matcher
     est = dict(data.get("estimator") or {})
     if estimator is not None:
         est["kind"] = estimator.value

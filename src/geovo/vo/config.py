@@ -90,11 +90,13 @@ class MatcherConfig(_Strict):
         "parabola result refined by inverse-compositional Lucas-Kanade on the same du/dv "
         "patch with Lanczos-4 resampling: no pull either way (< 0.005 px) and 3-5x less "
         "scatter on synthetic shifts, but no better on KITTI 06's large motions (RPE "
-        "0.63 vs 0.57 %) and +3 ms. lk-slow: lk only for matches whose left temporal flow "
-        "is under lk_max_flow_px, where the locking is a large part of the motion.",
+        "0.63 vs 0.57 %) and +3 ms. lk-slow: lk in the frames whose median left temporal "
+        "flow is under lk_max_flow_px (slow driving, creeping to a stop), where the locking "
+        "is a large part of the motion; the parabola elsewhere.",
     )
     lk_max_flow_px: float = Field(
-        3.0, gt=0, description="lk-slow: temporal flow [px] below which a match gets lk.",
+        2.0, gt=0, description="lk-slow: median temporal flow [px] below which a frame "
+        "gets lk (the parabola's ~0.02 px pull is then over 1 percent of the motion).",
     )
     lk_iterations: int = Field(
         5, ge=1, le=20, description="Gauss-Newton steps of the lk refinement (stops earlier "

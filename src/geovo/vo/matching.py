@@ -335,8 +335,8 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
             lk_max_flow_px):
     """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch.
 
-    lk_iters > 0 adds the Lucas-Kanade stage after the parabola, on the matches whose
-    left temporal flow is below lk_max_flow_px (all of them when it is infinite).
+    lk_iters > 0 adds the Lucas-Kanade stage after the parabola, to every match when the
+    frame's median left temporal flow is below lk_max_flow_px (always when it is inf).
     """
     n = pos.shape[0]
     out = pos.copy()
@@ -347,6 +347,12 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
     gy = np.empty((2, m, m))
     hinv = np.empty((2, 2))
     tmp = np.empty((m + 2 * _LANCZOS_A - 1, m))
+    if lk_iters > 0 and n > 0 and lk_max_flow_px < np.inf:
+        flows = np.empty(n)
+        for i in range(n):
+            flows[i] = math.hypot(pos[i, 4] - pos[i, 0], pos[i, 5] - pos[i, 1])
+        if np.median(flows) >= lk_max_flow_px:
+            lk_iters = 0  # a frame in motion: the parabola's locking is a small part of it
     for i in range(n):
         ur = int(pos[i, 0])
         vr = int(pos[i, 1])
@@ -358,9 +364,7 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
                                            int(pos[i, 4]), int(pos[i, 5]), r, h, w, steps)
         out[i, 6], out[i, 7] = _refine_one(du_lp, dv_lp, ur, vr, du_rc, dv_rc,
                                            int(pos[i, 6]), int(pos[i, 7]), r, h, w, steps)
-        flow = math.hypot(pos[i, 4] - pos[i, 0], pos[i, 5] - pos[i, 1])
-        if lk_iters > 0 and flow < lk_max_flow_px and _template(du_lp, dv_lp, ur, vr, r, tg,
-                                                                   gx, gy, hinv):
+        if lk_iters > 0 and _template(du_lp, dv_lp, ur, vr, r, tg, gx, gy, hinv):
             out[i, 2], out[i, 3] = _lk_one(tg, gx, gy, hinv, du_rp, dv_rp,
                                            out[i, 2], out[i, 3], r, lk_iters, tmp)
             out[i, 4], out[i, 5] = _lk_one(tg, gx, gy, hinv, du_lc, dv_lc,
