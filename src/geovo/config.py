@@ -54,6 +54,15 @@ class SyncConfig(_Strict):
     drift_step_ppm: float = Field(
         20.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
     )
+    clock_window_s: float = Field(
+        120.0, gt=0, le=86_400,
+        description="affine: window [s of GPS time] of the position refinement; each window "
+        "gets its own rigid VO-to-GPS fit, all share (tau, rho). Longer windows see more speed "
+        "variation, shorter ones less VO drift.",
+    )
+    clock_window_model: Literal["rigid", "yaw"] = Field(
+        "rigid", description="affine: per-window transform of the position refinement."
+    )
 
 
 class AlignConfig(_Strict):

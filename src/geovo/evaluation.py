@@ -24,6 +24,7 @@ import numpy as np
 from geovo import align as align_mod
 from geovo import metrics as metrics_mod
 from geovo import sync as sync_mod
+from geovo import sync_positions
 from geovo.config import EvaluateConfig
 from geovo.errors import AlignmentError, DataError, SyncError
 from geovo.geo import to_local_m, track_to_local_m
@@ -197,7 +198,7 @@ def evaluate(
         sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
         frame_interval_s = float(np.median(np.diff(t_vo))) / cfg.frame_step
         clock, clock_warnings = _fit_clock(t_vo, p_vo, gps.t_s, gps_p, sync, cfg,
-                                           frame_interval_s)
+                                           frame_interval_s, _fix_quality(gps))
     except SyncError as err:
         raise SyncError(f"{poses_name} vs {gps_name}: {err}") from None
     if clock.model == "affine":
@@ -224,14 +225,8 @@ def evaluate(
 
     auto_inputs = {}
     if cfg.align.method == "auto":
-        # fix quality: the receiver's own accuracy in metres (OXTS, NavSatFix, a CSV
-        # accuracy column) where given, else HDOP; only ratios to the median matter
-        quality = gps.accuracy_m[overlap]
-        if not np.isfinite(quality).any():
-            quality = gps.hdop[overlap]
-        med = np.nanmedian(quality) if np.isfinite(quality).any() else np.nan
-        auto_inputs = {"t_s": gps.t_s[overlap],
-                       "sigma_rel": quality / med if med > 0 else None,
+        quality = _fix_quality(gps, overlap)
+        auto_inputs = {"t_s": gps.t_s[overlap], "sigma_rel": quality,
                        "low_speed_threshold_m": cfg.metrics.low_speed_threshold_m}
     try:
         alignment = align_mod.align(cfg.align.method, vo_at_gps, gps_ov, cfg.align,
@@ -284,6 +279,9 @@ def evaluate(
         "clock_t0_s": float(clock.t0_cam_s),  # camera time the rate counts from
         "clock_drift_ci_ppm": (None if clock.rate_ci_ppm is None
                                else [float(x) for x in clock.rate_ci_ppm]),
+        # which stage gave the affine clock: "positions" (per-window rigid fits) or "ds"
+        "clock_stage": clock.stage if clock.model == "affine" else None,
+        "clock_windows": clock.n_windows if clock.stage == "positions" else None,
         "lever_arm_m": [float(x) for x in cfg.lever_arm_m],
         "geo": cfg.geo,
         "n_gps_fixes": len(gps),
@@ -325,12 +323,27 @@ def antenna_positions_m(traj: Trajectory, lever_arm_m) -> np.ndarray:
     return traj.positions_m + traj.rotations @ lever
 
 
-def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval_s: float):
+def _fix_quality(gps: GpsTrack, mask: np.ndarray | None = None) -> np.ndarray | None:
+    """Per-fix error relative to the median: the receiver's own accuracy in metres (OXTS,
+    NavSatFix, a CSV accuracy column) where given, else HDOP; None when neither is known."""
+    sel = slice(None) if mask is None else mask
+    quality = gps.accuracy_m[sel]
+    if not np.isfinite(quality).any():
+        quality = gps.hdop[sel]
+    med = np.nanmedian(quality) if np.isfinite(quality).any() else np.nan
+    return quality / med if med > 0 else None
+
+
+def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval_s: float,
+               sigma_rel: np.ndarray | None = None):
     """The clock model of cfg.sync.clock with its 95 % intervals, and the warnings it raises.
 
-    Offset model: the interval of tau alone, and a trend check: the affine fit's rate
-    interval excluding 0 with a drift over the drive of at least half a frame means the
-    residuals trend in time.
+    Offset model: the Δs offset and its interval alone (Table I's offset, METHOD §3), and
+    a trend check: the Δs affine fit's rate interval excluding 0 with a drift over the
+    drive of at least half a frame means the residuals trend in time.
+    Affine model: the Δs profile is the coarse stage; the position stage
+    (geovo.sync_positions) refines (tau, rho) from it and replaces it unless
+    `choose_clock` finds it ill-conditioned.
     """
     sc = cfg.sync
     warnings: list[str] = []
@@ -350,7 +363,18 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
             raise
         warnings.append(f"sync: clock trend check skipped: {err}")
     if sc.clock == "affine":
-        clock = affine
+        pos, reason = None, None
+        try:
+            pos = sync_positions.refine_clock_positions(
+                t_rel, p_vo, g_t, gps_p, affine.offset_s + t0, affine.rate,
+                window_s=sc.clock_window_s, sigma_rel=sigma_rel,
+                max_drift_ppm=sc.max_drift_ppm, model=sc.clock_window_model)
+            pos = replace(pos, offset_s=pos.offset_s - t0, offset_mid_s=pos.offset_mid_s - t0,
+                          offset_ci_s=tuple(x - t0 for x in pos.offset_ci_s))
+        except SyncError as err:
+            reason = str(err)
+        clock, w = sync_positions.choose_clock(affine, pos, reason)
+        warnings += w
         lo, hi = clock.rate_ci_ppm
         if hi - lo > sc.max_drift_ppm:
             warnings.append(

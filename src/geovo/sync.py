@@ -775,6 +775,10 @@ class ClockFit:
     # epoch seconds keep tau's meaning; offset_s is then g - t_cam at frame 0, like the
     # offset-only model. 0 for the usual frame-0 = 0 clocks: g = tau + (1 + rho) t_cam.
     t0_cam_s: float = 0.0
+    # which stage gave offset_s and rate in the affine model: "positions" (sync_positions,
+    # per-window rigid fits) or "ds" (the Δs profile below); n_windows of the position stage
+    stage: str = "ds"
+    n_windows: int = 0
 
     @property
     def drift_ppm(self) -> float:

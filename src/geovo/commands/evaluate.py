@@ -92,6 +92,7 @@ def build_config(
     clock: Clock = Clock.offset,
     align_distance: float | None = 300.0,
     max_drift_ppm: float = 300.0,
+    clock_window: float = 120.0,
 ) -> EvaluateConfig:
     fmt = poses_format.value if poses_format else None
     return EvaluateConfig(
@@ -100,7 +101,7 @@ def build_config(
         poses_format=fmt,
         lever_arm_m=lever_arm or (0.0, 0.0, 0.0),
         sync=SyncConfig(offset_s=offset, offset_range_s=offset_range, clock=clock.value,
-                        max_drift_ppm=max_drift_ppm),
+                        max_drift_ppm=max_drift_ppm, clock_window_s=clock_window),
         align=AlignConfig(method=align.value, n_intervals=align_n, start_interval=align_start,
                           refine_distance_m=align_distance or None),
         metrics=MetricsConfig(low_speed_threshold_m=low_speed),
@@ -177,13 +178,24 @@ ClockOpt = Annotated[
     typer.Option(
         "--clock",
         help="offset (default): t_gps = tau + t_cam, warns when the residuals trend in time. "
-        "affine: t_gps = tau + (1 + rho) t_cam, writes clock_drift_ppm and its 95 % interval. "
-        "offset_s is tau either way; offset_ci_s is always its 95 % interval.",
+        "affine: t_gps = tau + (1 + rho) t_cam, writes clock_drift_ppm and its 95 % interval: a "
+        "Δs profile first, then refined on positions (one rigid VO-to-GPS fit per "
+        "--clock-window, all sharing tau and rho; clock_stage says which was used, the Δs one "
+        "with a warning when the position stage is ill-conditioned). offset_s is tau either "
+        "way (offset mode keeps the Δs offset of METHOD §3); offset_ci_s is always its 95 % "
+        "interval.",
     ),
 ]
 MaxDriftOpt = Annotated[
     float,
     typer.Option("--max-drift-ppm", min=1.0, help="affine: rate search range +- this many ppm."),
+]
+ClockWindowOpt = Annotated[
+    float,
+    typer.Option("--clock-window", min=1.0, max=86_400.0,
+                 help="affine: seconds of GPS time per rigid fit of the position refinement; "
+                 "at least 4 windows of 10 fixes are needed. Longer sees more speed variation, "
+                 "shorter lets in less VO drift."),
 ]
 LowSpeedOpt = Annotated[
     float,
@@ -234,6 +246,7 @@ def main(
     lever_arm: LeverArmOpt = None,
     clock: ClockOpt = Clock.offset,
     max_drift_ppm: MaxDriftOpt = 300.0,
+    clock_window: ClockWindowOpt = 120.0,
     low_speed: LowSpeedOpt = 1.0,
     crs: CrsOpt = None,
     out: OutOpt = None,
@@ -252,7 +265,8 @@ def main(
     """
     cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
                        align_start, align, low_speed, lever_arm=lever_arm, clock=clock,
-                       align_distance=align_distance, max_drift_ppm=max_drift_ppm)
+                       align_distance=align_distance, max_drift_ppm=max_drift_ppm,
+                       clock_window=clock_window)
     out_dir = out or default_out_dir()
     check_out_dir(out_dir)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
