@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+from scipy.linalg import solve_triangular
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
@@ -295,6 +296,7 @@ def align(
 _HUBER_SCALE = 2.0  # residuals in sigma units beyond this get linear (Huber) weight
 _CI_LEVEL = 0.95
 _BOOT_MAX_FIXES = 2000
+_GLS_MAX_FIXES = 2000  # the GLS whitener is a dense K x K triangle (32 MB at 2000)
 _X_SCALE = np.array([1e-2, 1e-2, 1e-2, 1.0, 1.0, 1.0])  # rotation vector [rad], T [m]
 
 
@@ -351,12 +353,35 @@ def find_window(
     return i, i + int(np.argmax(good))
 
 
-def _fit_positions(vo: np.ndarray, gps: np.ndarray, inv_sigma: np.ndarray, r0: np.ndarray,
+def _whitener(t_s: np.ndarray, rel: np.ndarray, cfg: AlignConfig):
+    """e (..., K, 3) -> residuals in units of the GPS error model (see the section comment).
+
+    "white": each fix divided by its sigma (gps_sigma_m x sigma_rel), heights by the vertical
+    factor too. "gauss-markov": generalised least squares with the METHOD §8 covariance per
+    axis, sigma_b^2 exp(-|t_i - t_j| / tau_b) + diag(sigma_w^2 rel_i^2 + max(rel_i^2 - 1, 0)
+    sigma_b^2), whitened by the inverse Cholesky factor: a fix worse than the median
+    (rel > 1: multipath, a bad HDOP) gets an error of its own on top of the shared bias, not
+    a larger copy of the bias (which would tie it to its good neighbours); a better one has
+    less white noise. Above _GLS_MAX_FIXES fixes the white form.
+    """
+    vf = np.array([1.0, 1.0, 1.0 / cfg.vertical_factor])
+    k = t_s.shape[0]
+    if cfg.gps_error_model == "white" or k > _GLS_MAX_FIXES:
+        inv = vf[None, :] / (cfg.gps_sigma_m * rel)[:, None]
+        return lambda e: e * inv
+    sb2, sw2 = cfg.gps_sigma_m ** 2, cfg.gps_white_sigma_m ** 2
+    cov = sb2 * np.exp(-np.abs(t_s[:, None] - t_s[None, :]) / cfg.gps_bias_tau_s)
+    cov[np.diag_indices(k)] += sw2 * rel ** 2 + np.maximum(rel ** 2 - 1.0, 0.0) * sb2
+    w = solve_triangular(np.linalg.cholesky(cov), np.eye(k), lower=True)  # L^-1
+    return lambda e: np.einsum("ij,...jk->...ik", w, e) * vf
+
+
+def _fit_positions(vo: np.ndarray, gps: np.ndarray, whiten, r0: np.ndarray,
                    t0: np.ndarray, loss: str = "huber") -> tuple[np.ndarray, np.ndarray]:
-    """R, T minimising a robust sum of |diag(1, 1, 1/vf) (R p + T - g)| / sigma (see above)."""
+    """R, T minimising a robust sum of the whitened residuals R p + T - g (see above)."""
     def residuals(x: np.ndarray) -> np.ndarray:
         rot = Rotation.from_rotvec(x[:3]).as_matrix() @ r0
-        return ((vo @ rot.T + x[3:] - gps) * inv_sigma).ravel()
+        return whiten(vo @ rot.T + x[3:] - gps).ravel()
 
     fit = least_squares(residuals, np.concatenate([np.zeros(3), t0]), loss=loss,
                         f_scale=_HUBER_SCALE, method="trf", x_scale=_X_SCALE)
@@ -377,7 +402,7 @@ def _gm_replicates(t_s: np.ndarray, n_rep: int, sigma_b: float, tau_s: float,
     return out
 
 
-def _linear_bootstrap(p, rot, trans, g, inv_sigma, err):
+def _linear_bootstrap(p, rot, trans, g, whiten, err):
     """Rotation, heading and tilt deviations [deg] of the refit for each error replicate.
 
     One Gauss-Newton step from the estimate with the Huber (IRLS) weights held at the
@@ -392,12 +417,12 @@ def _linear_bootstrap(p, rot, trans, g, inv_sigma, err):
     jac[:, 1, 0], jac[:, 1, 2] = -q[:, 2], q[:, 0]
     jac[:, 2, 0], jac[:, 2, 1] = q[:, 1], -q[:, 0]
     jac[:, :, 3:] = np.eye(3)[None]
-    jac *= inv_sigma[:, :, None]
-    r = np.abs((q + trans - g) * inv_sigma)
+    jac = np.moveaxis(whiten(np.moveaxis(jac, 2, 0)), 0, 2)
+    r = np.abs(whiten(q + trans - g))
     w = np.where(r <= _HUBER_SCALE, 1.0, _HUBER_SCALE / np.maximum(r, 1e-300))
     jw = (jac * w[:, :, None]).reshape(3 * n, 6)
     normal = jw.T @ jac.reshape(3 * n, 6)
-    rhs = (err * inv_sigma[None]).reshape(err.shape[0], 3 * n) @ jw  # (B, 6)
+    rhs = whiten(err).reshape(err.shape[0], 3 * n) @ jw  # (B, 6)
     if np.linalg.cond(normal) > 1e12:
         # a straight stretch: the rotation about the driving direction is not observable
         full = np.full(err.shape[0], 180.0)
@@ -480,9 +505,8 @@ def align_auto(
     r0 = _kabsch(d_vo[sel], d_gps[sel])
     stretch = slice(i0, e + 1)
     p, g = vo[stretch], gps[stretch]
-    inv_sigma = (np.array([1.0, 1.0, 1.0 / cfg.vertical_factor])[None, :]
-                 / (cfg.gps_sigma_m * rel[stretch])[:, None])
-    rot, trans = _fit_positions(p, g, inv_sigma, r0, np.mean(g - p @ r0.T, axis=0))
+    rot, trans = _fit_positions(p, g, _whitener(t[stretch], rel[stretch], cfg), r0,
+                                np.mean(g - p @ r0.T, axis=0))
 
     # parametric bootstrap of the rotation (see the section comment)
     res = g - (p @ rot.T + trans)
@@ -498,7 +522,8 @@ def align_auto(
     scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel_s[None, :, None]
     err = (_gm_replicates(t_s_sub, n_rep, bias, cfg.gps_bias_tau_s, rng)
            + white * rng.standard_normal((n_rep, sub.size, 3))) * scale
-    ang, dhead, dtilt = _linear_bootstrap(p[sub], rot, trans, g[sub], inv_sigma[sub], err)
+    ang, dhead, dtilt = _linear_bootstrap(p[sub], rot, trans, g[sub],
+                                          _whitener(t_s_sub, rel_s, cfg), err)
     ci, ci_h, ci_t = (float(np.quantile(x, _CI_LEVEL)) for x in (ang, dhead, dtilt))
     if ci > cfg.max_rotation_ci_deg:
         warnings.append(

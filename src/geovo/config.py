@@ -112,6 +112,13 @@ class AlignConfig(_Strict):
     gps_white_sigma_m: float = Field(
         0.3, ge=0, description="auto: white GPS noise per axis for the rotation CI [m]."
     )
+    gps_error_model: Literal["white", "gauss-markov"] = Field(
+        "white",
+        description="auto: how the robust fit weighs the fixes: white (each by its sigma) or "
+        "gauss-markov (generalised least squares with the bias sigma and correlation above; "
+        "measured ~5 % smaller rotation errors when the GPS follows that model, larger ones "
+        "when it is white, see benchmarks/bench_alignment.py).",
+    )
     bootstrap_samples: int = Field(
         1000, ge=20, le=100_000, description="auto: parametric bootstrap samples (rotation CI)."
     )

@@ -24,8 +24,10 @@ within +-0.5 s of its offset and the configured rate range. The parameters are t
 offset at the middle of the used camera time, a = tau + rho t_mid, and rho: a and
 rho are then nearly uncorrelated, and tau = a - rho t_mid.
 ``model="yaw"`` levels the VO once (a global Umeyama at the start clock) and
-fits only a heading and a translation per window (measured: no better than rigid
-on the simulator, see benchmarks/bench_alignment.py; kept as an option).
+fits only a heading and a translation per window (measured on the 20-minute
+stop-and-go drive, 20 seeds, 0.5 m white GPS noise: the same errors as rigid to
+0.1 ppm, so the per-window freedom costs little; kept as an option for VO whose
+tilt is trusted more than its heading).
 
 What a window cannot see. A rigid transform absorbs a constant shift (straight
 line at constant speed) and a rotation (an arc at constant speed), so the timing
@@ -33,15 +35,20 @@ information is the speed *variation* within each window; a drive at constant
 speed on straights constrains the clock here no better than in Δs, and the
 interval below says so.
 
-Confidence: a cluster-robust sandwich with the windows as clusters.
-    Cov = (J'J)^-1 [G/(G-1) sum_w s_w s_w'] (J'J)^-1,  s_w = sum_{i in w} J_i' r_i,
-J the Jacobian of the profiled, weighted residuals r. Within a window the GPS bias
+Confidence: a delete-one-window jackknife, linearised. Within a window the GPS bias
 (Gauss-Markov, tau_b ~ 30 s) and the VO drift correlate the residuals arbitrarily;
-windows of >= 1 minute are nearly independent of each other, so the cluster sum is
-the honest noise level (no assumed GPS sigma). With G windows the estimate of the
-middle term has ~G - 1 degrees of freedom, so the 95 % interval uses Student's t
-with G - 1 degrees of freedom (Bell & McCaffrey 2002; Cameron & Miller 2015, J.
-Human Resources 50, §VI). Coverage over simulated seeds is in
+windows of >= 1 minute are nearly independent of each other, so the windows are
+the resampling unit (no assumed GPS sigma). Leaving window g out moves the estimate
+by one Gauss-Newton step delta_g = (A - A_g)^-1 J_g' r_g (A = J'J over all windows,
+A_g, J_g, r_g window g's share of the profiled Jacobian and residuals), and
+    Cov = (G-1)/G sum_g (delta_g - mean delta)(delta_g - mean delta)'.
+This is the CR3 cluster-robust variance (MacKinnon & White 1985; Bell & McCaffrey
+2002). The plain cluster sandwich (J'J)^-1 [G/(G-1) sum_g s_g s_g'] (J'J)^-1 was
+measured first and under-covered the rate (17/20 seeds, 20-minute drive): the
+end windows carry most of the rate's information and the fit shrinks their own
+residuals; the jackknife undoes that shrinkage (20/20). With G windows the 95 %
+interval uses Student's t with G - 1 degrees of freedom (Cameron & Miller 2015,
+J. Human Resources 50, §VI). Coverage over simulated seeds is in
 benchmarks/bench_alignment.py and tests/test_sync_positions.py.
 
 When not to use it (`choose_clock`): fewer than ``MIN_WINDOWS`` windows, a
