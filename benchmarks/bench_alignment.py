@@ -9,9 +9,16 @@ Prints, on the simulator with the true key-frame VO poses (no rendering, no VO r
 3. fer-bumble cut to start on its longest straight (first 470 poses, 1410 frame times
    dropped): APE and drift of the default; the full drive with first-n (Table I);
 4. a 20-minute stop-and-go drive (speed 30 km/h +- 90 %) with 60 ppm and 0 ppm camera-clock
-   drift and 0.5 m GPS error (the simulator's wandering error at sigma 0.5 m, fix-to-fix
-   jitter 0.02 m): `--clock affine` drift and offset errors; the offset mode's trend warning;
-   the same with a harsher GPS (bias tau 30 s, white 0.5 m) to show where it stops working.
+   drift: `--clock affine` drift and offset errors, how many seeds are within +-10 ppm and
+   10 ms, the coverage of both 95 % intervals, which stage was used, and the Δs stage alone
+   (clock_positions false) for comparison; the offset mode's trend warning. Three GPS error
+   models: "white" = the issue's 0.5 m GPS noise read as 0.5 m white noise per axis
+   (vertical x1.5); "harsh" = that plus a Gauss-Markov bias 0.5 m, tau 30 s; "wandering" =
+   the simulator's default-style slowly wandering error sigma 0.5 m (tau 1800 s, 0.02 m
+   jitter). Also the Cramér-Rao bound of the rate for the white case (linearised model,
+   per-window rigid transforms): no unbiased estimator does better on average;
+5. real VO (not true poses): fer-bumble's four VO tracks with `--clock affine`, and with
+   --sim-dir a `geovo simulate drive` folder (its vo_sim.txt, the simulated VO with drift).
 
 Takes a few minutes. Not a test: it prints numbers. Run:
     .venv/bin/python benchmarks/bench_alignment.py [--seeds 20] [--coverage-seeds 50]
@@ -20,6 +27,7 @@ Takes a few minutes. Not a test: it prints numbers. Run:
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import time
@@ -50,10 +58,12 @@ def turn_drive(seed: int) -> DriveConfig:
     )
 
 
-def clock_drive(seed: int, ppm: float, harsh: bool = False) -> DriveConfig:
-    gps = (GpsConfig(bias_sigma_m=0.5, error_correlation_s=30.0, jitter_sigma_m=0.5,
-                     clock_drift_ppm=ppm) if harsh
-           else GpsConfig(error_sigma_m=(0.5, 0.5), clock_drift_ppm=ppm))
+def clock_drive(seed: int, ppm: float, gps_model: str = "wandering") -> DriveConfig:
+    gps = {"wandering": GpsConfig(error_sigma_m=(0.5, 0.5), clock_drift_ppm=ppm),
+           "white": GpsConfig(bias_sigma_m=0.0, jitter_sigma_m=0.5, vertical_factor=1.5,
+                              clock_drift_ppm=ppm),
+           "harsh": GpsConfig(bias_sigma_m=0.5, error_correlation_s=30.0, jitter_sigma_m=0.5,
+                              vertical_factor=1.5, clock_drift_ppm=ppm)}[gps_model]
     return DriveConfig(
         seed=seed,
         motion=MotionConfig(kind="turns", length_m=None, duration_s=1200.0, speed_kmh=30,
@@ -72,30 +82,45 @@ def stats(x) -> str:
     return f"median {np.median(x):6.3f}  mean {np.mean(x):6.3f}  worst {np.max(x):7.3f}"
 
 
-def rotation_section(n_seeds: int) -> None:
+def paired(a, b) -> str:
+    a, b = np.asarray(a), np.asarray(b)
+    d = b - a
+    return (f"median {np.median(a):.3f} -> {np.median(b):.3f}, mean {np.mean(a):.3f} -> "
+            f"{np.mean(b):.3f}, better in {np.sum(b < a)}/{a.size}, paired difference median "
+            f"{np.median(d):+.4f} mean {np.mean(d):+.4f} "
+            f"(se {np.std(d, ddof=1) / np.sqrt(d.size):.4f})")
+
+
+def rotation_section(n_seeds: int, more_seeds: int) -> None:
     print(f"1. rotation error [deg] over {n_seeds} seeds (300 m, straight start, 50 deg turn)")
-    rows = {"auto, lever arm not given": [], "auto, --lever-arm given": [], "first-n": []}
+    names = ("auto, lever arm not given", "auto, --lever-arm given",
+             "auto GLS, lever arm not given", "auto GLS, --lever-arm given", "first-n")
+    rows = {name: [] for name in names}
     heading, tilt = [], []
-    for seed in range(n_seeds):
+    gls = AlignConfig(gps_error_model="gauss-markov")
+    for seed in range(max(n_seeds, more_seeds)):
         d = simulate_drive(turn_drive(seed))
         traj = true_traj(d)
-        for name, cfg in (
-            ("auto, lever arm not given", EvaluateConfig(frame_step=3)),
-            ("auto, --lever-arm given", EvaluateConfig(frame_step=3, lever_arm_m=LEVER_M)),
-            ("first-n", EvaluateConfig(frame_step=3, align=AlignConfig(method="first-n"))),
-        ):
+        cfgs = [EvaluateConfig(frame_step=3), EvaluateConfig(frame_step=3, lever_arm_m=LEVER_M),
+                EvaluateConfig(frame_step=3, align=gls),
+                EvaluateConfig(frame_step=3, lever_arm_m=LEVER_M, align=gls)]
+        if seed < n_seeds:
+            cfgs.append(EvaluateConfig(frame_step=3, align=AlignConfig(method="first-n")))
+        for name, cfg in zip(names, cfgs, strict=False):
             e = rotation_errors_deg(evaluate(traj, d.gps, cfg).alignment.rotation,
                                     d.rotation_vo_to_enu)
             rows[name].append(e[0])
-            if name.startswith("auto, lever arm not"):
+            if name == names[0] and seed < n_seeds:
                 heading.append(e[1])
                 tilt.append(e[2])
     for name, v in rows.items():
-        print(f"   {name:28s} {stats(v)}")
-    print(f"   auto heading error           {stats(heading)}")
-    print(f"   auto tilt error              {stats(tilt)}")
-    a, b = np.array(rows["auto, lever arm not given"]), np.array(rows["auto, --lever-arm given"])
-    print(f"   lever arm given better in {np.sum(b < a)}/{n_seeds} seeds")
+        print(f"   {name:30s} {stats(v[:n_seeds])}")
+    print(f"   auto heading error             {stats(heading)}")
+    print(f"   auto tilt error                {stats(tilt)}")
+    for k in sorted({n_seeds, more_seeds}):
+        for label, a, b in (("white", names[0], names[1]), ("GLS", names[2], names[3])):
+            print(f"   lever arm given vs not ({label}, {k} seeds): "
+                  f"{paired(rows[a][:k], rows[b][:k])}")
 
 
 def coverage_section(n_seeds: int) -> None:
@@ -139,43 +164,122 @@ def fer_section(root: Path) -> None:
               f"window {cut['align_window']} rot CI {cut['align_rotation_ci_deg']}")
 
 
+def rate_cramer_rao_ppm(d, window_s: float, sigma_m=(0.5, 0.5, 0.75)) -> float:
+    """SE of rho [ppm] for white GPS noise: (J'J)^-1 of the linearised model with the offset,
+    the rate and a rigid transform per window as unknowns (true motion, true times)."""
+    from geovo.sync_positions import window_ids
+
+    s = d.gps.t_s - d.offset_s
+    s = s[(s > 1.0) & (s < s.max() - 1.0)]
+    p = d.motion.poses(s)[:, :3, 3]
+    v = (d.motion.poses(s + 0.01)[:, :3, 3] - d.motion.poses(s - 0.01)[:, :3, 3]) / 0.02
+    ids = window_ids(s, window_s)
+    n_w = int(ids[-1]) + 1
+    jac = np.zeros((s.size, 3, 2 + 6 * n_w))
+    jac[:, :, 0] = -v
+    jac[:, :, 1] = -v * (s - s.mean())[:, None] * 1e-6
+    for w in range(n_w):
+        m = ids == w
+        q = p[m] - p[m].mean(axis=0)
+        cr = np.zeros((m.sum(), 3, 3))
+        cr[:, 0, 1], cr[:, 0, 2], cr[:, 1, 2] = -q[:, 2], q[:, 1], -q[:, 0]
+        cr[:, 1, 0], cr[:, 2, 0], cr[:, 2, 1] = q[:, 2], -q[:, 1], q[:, 0]
+        jac[m, :, 2 + 6 * w: 5 + 6 * w] = cr
+        jac[m, :, 5 + 6 * w: 8 + 6 * w] = np.eye(3)
+    jm = (jac / np.asarray(sigma_m)[None, :, None]).reshape(-1, jac.shape[-1])
+    return float(np.sqrt(np.linalg.pinv(jm.T @ jm)[1, 1]))
+
+
 def clock_section(n_seeds: int) -> None:
-    print(f"4. 20-minute stop-and-go drive, {n_seeds} seeds per case")
-    for harsh in (False, True):
-        gps = ("bias tau 30 s + white 0.5 m (harsh)" if harsh
-               else "0.5 m wandering error, 0.02 m jitter")
+    print(f"4. 20-minute stop-and-go drive, {n_seeds} seeds per case (seeds 100..)")
+    crb = rate_cramer_rao_ppm(simulate_drive(clock_drive(100, 60.0, "white")), 120.0)
+    print(f"   white 0.5 m: Cramér-Rao SE of the rate with 120 s windows {crb:.1f} ppm, so "
+          f"+-10 ppm is {10 / crb:.2f} SE: an efficient estimator is inside in "
+          f"{100 * math.erf(10 / crb / math.sqrt(2)):.0f} % of seeds")
+    for gps_model in ("white", "harsh", "wandering"):
         for ppm in (60.0, 0.0):
-            d_err, t_err, warned, rate_in = [], [], 0, 0
-            for seed in range(n_seeds):
-                d = simulate_drive(clock_drive(seed, ppm, harsh))
+            d_err, t_err, ds_err, ds_t_err = [], [], [], []
+            warned = rate_in = tau_in = 0
+            stages = []
+            for seed in range(100, 100 + n_seeds):
+                d = simulate_drive(clock_drive(seed, ppm, gps_model))
                 traj = true_traj(d)
                 aff = evaluate(traj, d.gps, EvaluateConfig(
                     frame_step=3, sync=SyncConfig(clock="affine"))).metrics
+                ds = evaluate(traj, d.gps, EvaluateConfig(
+                    frame_step=3, sync=SyncConfig(clock="affine", clock_positions=False))).metrics
                 off = evaluate(traj, d.gps, EvaluateConfig(frame_step=3))
                 d_err.append(aff["clock_drift_ppm"] - ppm)
                 t_err.append(1e3 * (aff["offset_s"] - d.offset_s))
+                ds_err.append(ds["clock_drift_ppm"] - ppm)
+                ds_t_err.append(1e3 * (ds["offset_s"] - d.offset_s))
                 lo, hi = aff["clock_drift_ci_ppm"]
                 rate_in += lo <= ppm <= hi
+                lo, hi = aff["offset_ci_s"]
+                tau_in += lo <= d.offset_s <= hi
+                stages.append(aff["clock_stage"])
                 warned += any("trend in time" in w for w in off.warnings)
-            print(f"   {gps}, {ppm:4.0f} ppm: drift error [ppm] {stats(np.abs(d_err))} "
-                  f"(signed {np.round(d_err, 1).tolist()}); offset error [ms] "
-                  f"{stats(np.abs(t_err))}; rate CI covers {rate_in}/{n_seeds}; offset mode "
-                  f"warned of a trend in {warned}/{n_seeds}")
+            de, te = np.abs(d_err), np.abs(t_err)
+            print(f"   {gps_model:9s} {ppm:3.0f} ppm: drift error [ppm] {stats(de)}, sd "
+                  f"{np.std(d_err):.1f}, within 10 ppm {np.sum(de <= 10)}/{n_seeds}; offset "
+                  f"error [ms] {stats(te)}, within 10 ms {np.sum(te <= 10)}/{n_seeds}; CI "
+                  f"covers rate {rate_in}/{n_seeds}, offset {tau_in}/{n_seeds}; stage positions "
+                  f"{stages.count('positions')}/{n_seeds}; Δs stage alone: drift "
+                  f"{stats(np.abs(ds_err))}, "
+                  f"offset [ms] {stats(np.abs(ds_t_err))}; offset mode warned of a trend in "
+                  f"{warned}/{n_seeds}")
+
+
+def real_vo_section(root: Path, sim_dir: Path | None) -> None:
+    print("5. --clock affine on real / simulated VO (not true poses)")
+    runs = [(f"fer-bumble {p.stem}", p, root / "gps_track.gpx", root / "frame_times.txt",
+             3, None) for p in sorted((root / "vo").glob("*.txt"))]
+    if sim_dir is not None:
+        truth = json.loads((sim_dir / "truth.json").read_text())
+        gpx = next(sim_dir.glob("*.gpx"))
+        runs.append((f"simulated VO {sim_dir.name}", sim_dir / "vo_sim.txt", gpx,
+                     sim_dir / "frame_times.txt", int(truth.get("frame_step", 3)), truth))
+    for label, poses, gpx, times, step, truth in runs:
+        for win, positions in ((120.0, True), (60.0, True), (25.0, True), (120.0, False)):
+            cfg = EvaluateConfig(frame_step=step, sync=SyncConfig(
+                clock="affine", clock_window_s=win, clock_positions=positions))
+            traj, gps, _ = load_inputs(poses, gpx, times, cfg)
+            m = evaluate(traj, gps, cfg).metrics
+            why = [w for w in m["warnings"] if "position refinement" in w]
+            lo, hi = m["clock_drift_ci_ppm"]
+            tl, th = m["offset_ci_s"]
+            extra = ""
+            if truth is not None:
+                dd = m["clock_drift_ppm"] - truth["clock_drift_ppm"]
+                dt = 1e3 * (m["offset_s"] - truth["offset_s"])
+                extra = (f" truth {truth['clock_drift_ppm']:g} ppm, {truth['offset_s']:.3f} s "
+                         f"(drift err {dd:+.1f} ppm, offset err {dt:+.1f} ms)")
+            print(f"   {label:36s} window {win:4.0f} s {'pos+Δs' if positions else 'Δs   '}: "
+                  f"stage {m['clock_stage']:9s} drift {m['clock_drift_ppm']:+8.1f} ppm "
+                  f"[{lo:+.0f}, {hi:+.0f}] offset {m['offset_s']:.4f} s [{tl:.4f}, {th:.4f}]"
+                  f"{extra}")
+            if why:
+                print(f"      {why[0][why[0].index('position refinement'):][:150]}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--more-seeds", type=int, default=100,
+                    help="seeds of the lever-arm paired comparison beyond --seeds")
     ap.add_argument("--coverage-seeds", type=int, default=50)
-    ap.add_argument("--clock-seeds", type=int, default=5)
-    ap.add_argument("--only", choices=("rotation", "coverage", "fer", "clock"))
+    ap.add_argument("--clock-seeds", type=int, default=20)
+    ap.add_argument("--sim-dir", type=Path, default=None,
+                    help="a `geovo simulate drive` folder for section 5 (uses its vo_sim.txt)")
+    ap.add_argument("--only", choices=("rotation", "coverage", "fer", "clock", "realvo"))
     args = ap.parse_args()
     root = Path(os.environ.get("GEOVO_DATA", "../shared/data")) / "fer-bumble"
     sections = {
-        "rotation": lambda: rotation_section(args.seeds),
+        "rotation": lambda: rotation_section(args.seeds, args.more_seeds),
         "coverage": lambda: coverage_section(args.coverage_seeds),
         "fer": lambda: fer_section(root),
         "clock": lambda: clock_section(args.clock_seeds),
+        "realvo": lambda: real_vo_section(root, args.sim_dir),
     }
     for name, run in sections.items():
         if args.only and name != args.only:

@@ -54,6 +54,10 @@ class SyncConfig(_Strict):
     drift_step_ppm: float = Field(
         20.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
     )
+    clock_positions: bool = Field(
+        True, description="affine: refine the Δs estimate on positions (sync_positions); "
+        "False keeps the Δs profile's estimate (the coarse stage) alone.",
+    )
     clock_window_s: float = Field(
         120.0, gt=0, le=86_400,
         description="affine: window [s of GPS time] of the position refinement; each window "

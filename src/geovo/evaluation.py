@@ -363,18 +363,21 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
             raise
         warnings.append(f"sync: clock trend check skipped: {err}")
     if sc.clock == "affine":
-        pos, reason = None, None
-        try:
-            pos = sync_positions.refine_clock_positions(
-                t_rel, p_vo, g_t, gps_p, affine.offset_s + t0, affine.rate,
-                window_s=sc.clock_window_s, sigma_rel=sigma_rel,
-                max_drift_ppm=sc.max_drift_ppm, model=sc.clock_window_model)
-            pos = replace(pos, offset_s=pos.offset_s - t0, offset_mid_s=pos.offset_mid_s - t0,
-                          offset_ci_s=tuple(x - t0 for x in pos.offset_ci_s))
-        except SyncError as err:
-            reason = str(err)
+        pos, reason = None, "switched off (clock_positions false)"
+        if sc.clock_positions:
+            try:
+                pos = sync_positions.refine_clock_positions(
+                    t_rel, p_vo, g_t, gps_p, affine.offset_s + t0, affine.rate,
+                    window_s=sc.clock_window_s, sigma_rel=sigma_rel,
+                    max_drift_ppm=sc.max_drift_ppm, model=sc.clock_window_model)
+                pos = replace(pos, offset_s=pos.offset_s - t0,
+                              offset_mid_s=pos.offset_mid_s - t0,
+                              offset_ci_s=tuple(x - t0 for x in pos.offset_ci_s))
+                reason = None
+            except SyncError as err:
+                reason = str(err)
         clock, w = sync_positions.choose_clock(affine, pos, reason)
-        warnings += w
+        warnings += w if sc.clock_positions else []
         lo, hi = clock.rate_ci_ppm
         if hi - lo > sc.max_drift_ppm:
             warnings.append(

@@ -736,6 +736,19 @@ def estimate_offset(
 # use one fixed set of intervals (inside the VO span for every rho and tau tried),
 # so the mean cannot jump when an interval enters or leaves.
 #
+# This Δs profile is the coarse stage and the fallback of `--clock affine`. A time
+# error delta changes a step length by only a delta (a the acceleration) and the
+# white GPS noise of neighbouring fixes telescopes in the Δs sums, so its rate
+# averages badly (measured up to 65 ppm off on a 20-minute drive with 0.5 m white
+# GPS noise). geovo.sync_positions refines (tau, rho) on positions, where the
+# sensitivity is the speed v (a position moves by v delta):
+#   min over (tau, rho) of sum_w min over (R_w, T_w) of
+#       sum_{i in w} w_i |R_w p_vo((g_i - tau) / (1 + rho)) + T_w - g_i|^2,
+# one closed-form rigid fit per window of GPS time, the windows sharing the clock;
+# 95 % intervals by a jackknife over the windows; measured at the Cramér-Rao bound
+# of that model (benchmarks/bench_alignment.py). The offset-only model keeps the
+# Δs offset (METHOD §3: Table I's number, and no alignment model is needed for it).
+#
 # Confidence (`offset_confidence`): a sandwich (Gauss-Newton) covariance of the
 # least-squares estimate with a heteroscedasticity- and autocorrelation-consistent
 # (Newey-West, Bartlett weights) middle term. With residuals r_j (Δs_vo - Δs_gps)

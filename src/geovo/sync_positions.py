@@ -277,7 +277,8 @@ def choose_clock(ds: ClockFit, pos: PositionClockFit | None,
     why = None
     if not hw_pos < hw_ds:
         why = (f"its rate interval (+-{hw_pos:.1f} ppm) is not narrower than the Δs one "
-               f"(+-{hw_ds:.1f} ppm): too little speed variation within the windows")
+               f"(+-{hw_ds:.1f} ppm): too little timing information in the windows (a short "
+               "drive, little speed variation or VO drift)")
     elif abs(pos.drift_ppm - ds.drift_ppm) > hw_pos + hw_ds:
         why = (f"it disagrees with the Δs stage: {pos.drift_ppm:+.1f} vs {ds.drift_ppm:+.1f} ppm, "
                f"more than the intervals allow (+-{hw_pos:.1f}, +-{hw_ds:.1f})")
