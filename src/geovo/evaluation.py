@@ -339,8 +339,9 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
     """The clock model of cfg.sync.clock with its 95 % intervals, and the warnings it raises.
 
     Offset model: the Δs offset and its interval alone (Table I's offset, METHOD §3), and
-    a trend check: the Δs affine fit's rate interval excluding 0 with a drift over the
-    drive of at least half a frame means the residuals trend in time.
+    a trend check: the affine rate's interval (position stage where well conditioned,
+    else the Δs profile) excluding 0 with a drift over the drive of at least half a
+    frame means the residuals trend in time.
     Affine model: the Δs profile is the coarse stage; the position stage
     (geovo.sync_positions) refines (tau, rho) from it and replaces it unless
     `choose_clock` finds it ill-conditioned.
@@ -362,22 +363,26 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
         if sc.clock == "affine":
             raise
         warnings.append(f"sync: clock trend check skipped: {err}")
+    pos, reason = None, "switched off (clock_positions false)"
+    if affine is not None and sc.clock_positions:
+        try:
+            pos = sync_positions.refine_clock_positions(
+                t_rel, p_vo, g_t, gps_p, affine.offset_s + t0, affine.rate,
+                window_s=sc.clock_window_s, sigma_rel=sigma_rel,
+                max_drift_ppm=sc.max_drift_ppm, model=sc.clock_window_model)
+            pos = replace(pos, offset_s=pos.offset_s - t0,
+                          offset_mid_s=pos.offset_mid_s - t0,
+                          offset_ci_s=tuple(x - t0 for x in pos.offset_ci_s))
+            reason = None
+        except SyncError as err:
+            reason = str(err)
+    # the rate the trend check and the affine model use: the position stage where it is
+    # well conditioned (the Δs rate alone misses 60 ppm under 0.5 m white GPS noise)
+    rate_fit, rate_warnings = (None, []) if affine is None else sync_positions.choose_clock(
+        affine, pos, reason)
     if sc.clock == "affine":
-        pos, reason = None, "switched off (clock_positions false)"
-        if sc.clock_positions:
-            try:
-                pos = sync_positions.refine_clock_positions(
-                    t_rel, p_vo, g_t, gps_p, affine.offset_s + t0, affine.rate,
-                    window_s=sc.clock_window_s, sigma_rel=sigma_rel,
-                    max_drift_ppm=sc.max_drift_ppm, model=sc.clock_window_model)
-                pos = replace(pos, offset_s=pos.offset_s - t0,
-                              offset_mid_s=pos.offset_mid_s - t0,
-                              offset_ci_s=tuple(x - t0 for x in pos.offset_ci_s))
-                reason = None
-            except SyncError as err:
-                reason = str(err)
-        clock, w = sync_positions.choose_clock(affine, pos, reason)
-        warnings += w if sc.clock_positions else []
+        clock = rate_fit
+        warnings += rate_warnings if sc.clock_positions else []
         lo, hi = clock.rate_ci_ppm
         if hi - lo > sc.max_drift_ppm:
             warnings.append(
@@ -397,14 +402,15 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
             affine.rate_curve_ppm, affine.rate_curve_cost_m2)
         clock = sync_mod.ClockFit(sync.offset_s, 0.0, sync.cost_m2, sync.n_intervals, ci,
                                   None, curve[0], curve[1], "offset", t0)
-        if affine is not None and affine.rate_ci_ppm is not None:
-            lo, hi = affine.rate_ci_ppm
-            drift_s = abs(affine.rate) * span
+        if rate_fit is not None and rate_fit.rate_ci_ppm is not None:
+            lo, hi = rate_fit.rate_ci_ppm
+            drift_s = abs(rate_fit.rate) * span
+            what = "position" if rate_fit.stage == "positions" else "Δs"
             if (lo > 0 or hi < 0) and drift_s >= 0.5 * frame_interval_s:
                 warnings.append(
-                    f"sync: the Δs residuals trend in time: the camera clock seems to run "
-                    f"{affine.drift_ppm:+.0f} ppm (95 % {lo:+.0f}..{hi:+.0f}), {drift_s * 1e3:.0f} "
-                    f"ms over the drive; try --clock affine"
+                    f"sync: the {what} residuals trend in time: the camera clock seems to run "
+                    f"{rate_fit.drift_ppm:+.0f} ppm (95 % {lo:+.0f}..{hi:+.0f}), "
+                    f"{drift_s * 1e3:.0f} ms over the drive; try --clock affine"
                 )
     lo, hi = clock.offset_ci_s
     if hi - lo > frame_interval_s:

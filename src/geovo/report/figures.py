@@ -145,10 +145,15 @@ def sync_rate_figure(res: EvaluationResult) -> Figure:
         if c.model == "affine":
             lo = max(c.rate_ci_ppm[0], float(c.rate_curve_ppm[0]))
             hi = min(c.rate_ci_ppm[1], float(c.rate_curve_ppm[-1]))
-            ax.axvspan(lo, hi, color="tab:red", alpha=0.15, label="95 % interval")
+            stage = (f"refined on positions, {c.n_windows} windows"
+                     if c.stage == "positions" else "Δs profile")
+            ax.axvspan(lo, hi, color="tab:red", alpha=0.15, label=f"95 % interval ({stage})")
             ax.axvline(c.drift_ppm, color="tab:red", lw=0.8,
                        label=f"ρ = {c.drift_ppm:.1f} ppm, τ = {c.offset_s:.4f} s")
             ax.legend(fontsize=8)
+            if c.stage == "positions":
+                ax.set_title("Δs profile (coarse stage); the estimate is the position "
+                             "refinement", fontsize=9)
         else:
             ax.axvline(0.0, color="k", lw=0.8)
             ax.set_title("offset clock model (ρ = 0); a minimum away from 0 means drift",
