@@ -216,3 +216,29 @@ def test_evaluate_cli_affine_writes_the_stage(tmp_path):
         clock="affine", clock_window_s=200.0)))
     assert res.metrics["clock_stage"] == "ds" and res.metrics["clock_windows"] is None
     assert any("position refinement could not run" in w for w in res.warnings)
+
+
+@pytest.mark.parametrize("ppm", [150.0, 0.0])
+def test_offset_mode_trend_warning_under_white_gps_noise(ppm):
+    """0.5 m white GPS noise, 10 minutes: the Δs rate alone is too noisy to see 150 ppm
+    (±40 ppm errors on 20 minutes, bench_alignment.py); the position stage's rate sees it
+    (~17 ppm SE here, so 150 ppm is ~9 SE), and offset_s stays the Δs offset."""
+    from geovo.config import EvaluateConfig
+    from geovo.evaluation import evaluate
+    from geovo.sim.config import DriveConfig, GpsConfig, MotionConfig, RenderConfig
+    from geovo.sim.drive import simulate_drive
+    from geovo.types import Trajectory
+
+    d = simulate_drive(DriveConfig(
+        seed=5, motion=MotionConfig(kind="turns", length_m=None, duration_s=600.0, speed_kmh=30,
+                                    speed_variation=0.9, speed_periods_s=(23.0, 41.0, 67.0),
+                                    straight_m=150),
+        gps=GpsConfig(bias_sigma_m=0.0, jitter_sigma_m=0.5, clock_drift_ppm=ppm),
+        render=RenderConfig(enabled=False)))
+    traj = Trajectory(d.true_vo_poses, d.frame_times_s[d.key_indices])
+    res = evaluate(traj, d.gps, EvaluateConfig(frame_step=3))
+    trend = [w for w in res.warnings if "trend in time" in w]
+    assert bool(trend) == (ppm != 0.0)
+    assert all("position residuals" in w for w in trend)
+    ds = sync.estimate_offset(traj.timestamps_s, traj.positions_m, d.gps.t_s, res.gps_local_m)
+    assert res.metrics["clock_model"] == "offset" and res.metrics["offset_s"] == ds.offset_s
