@@ -238,7 +238,7 @@ def real_vo_section(root: Path, sim_dir: Path | None) -> None:
         truth = json.loads((sim_dir / "truth.json").read_text())
         gpx = next(sim_dir.glob("*.gpx"))
         runs.append((f"simulated VO {sim_dir.name}", sim_dir / "vo_sim.txt", gpx,
-                     sim_dir / "frame_times.txt", int(truth.get("frame_step", 3)), truth))
+                     sim_dir / "frame_times.txt", int(truth.get("keyframe_step", 3)), truth))
     for label, poses, gpx, times, step, truth in runs:
         for win, positions in ((120.0, True), (60.0, True), (25.0, True), (120.0, False)):
             cfg = EvaluateConfig(frame_step=step, sync=SyncConfig(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -167,6 +168,8 @@ def test_choose_clock_falls_back_with_a_reason():
         used, warn = sync_positions.choose_clock(ds, pos)
         assert used.stage == "ds" and used.drift_ppm == pytest.approx(50.0)
         assert len(warn) == 1 and words in warn[0]
+    used, warn = sync_positions.choose_clock(ds, replace(_pos(58.0, 6.0), at_bound=True))
+    assert used.stage == "ds" and "edge of its search range" in warn[0]
     used, warn = sync_positions.choose_clock(ds, None, "too short")
     assert used.stage == "ds" and "too short" in warn[0]
 

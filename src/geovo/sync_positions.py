@@ -52,9 +52,12 @@ J. Human Resources 50, §VI). Coverage over simulated seeds is in
 benchmarks/bench_alignment.py and tests/test_sync_positions.py.
 
 When not to use it (`choose_clock`): fewer than ``MIN_WINDOWS`` windows, a
-position interval not narrower than the Δs one (no speed variation, or too short),
-or a disagreement with the Δs estimate larger than the two intervals' half widths
-added: then the Δs estimate stands, with a warning that says why.
+minimum on the search bounds, a position interval not narrower than the Δs one
+(no speed variation, a short drive, VO drift), or a disagreement with the Δs
+estimate larger than the two intervals' half widths added: then the Δs estimate
+stands, with a warning that says why. Measured on `geovo simulate drive`'s own VO
+(600 s stop-and-go, 33 % final drift): the per-window residuals are ~20 m RMS and
+the stage falls back; on fer-bumble (111 s) too.
 """
 
 from __future__ import annotations
@@ -91,6 +94,7 @@ class PositionClockFit:
     n_windows: int
     window_s: float
     model: str
+    at_bound: bool = False  # the minimum lies on the search bounds (a real VO's drift pulls)
 
     @property
     def drift_ppm(self) -> float:
@@ -236,7 +240,9 @@ def refine_clock_positions(
         offset_s=tau, rate=rho, offset_ci_s=(tau - q * se_tau, tau + q * se_tau),
         rate_ci_ppm=(ppm - q * se_ppm, ppm + q * se_ppm), offset_mid_s=a, t_mid_s=t_mid,
         cost_m2=float(np.sum(r * r) / np.sum(w)), n_fixes=int(sel.size), n_windows=n_win,
-        window_s=float(window_s), model=model)
+        window_s=float(window_s), model=model,
+        at_bound=bool(np.any(np.isclose(x, lo, rtol=0, atol=1e-6 * np.abs(hi - lo))
+                             | np.isclose(x, hi, rtol=0, atol=1e-6 * np.abs(hi - lo)))))
 
 
 def _jackknife_cov(jac: np.ndarray, r: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -275,7 +281,11 @@ def choose_clock(ds: ClockFit, pos: PositionClockFit | None,
     hw_pos = 0.5 * (pos.rate_ci_ppm[1] - pos.rate_ci_ppm[0])
     hw_ds = 0.5 * (ds.rate_ci_ppm[1] - ds.rate_ci_ppm[0])
     why = None
-    if not hw_pos < hw_ds:
+    if pos.at_bound:
+        why = (f"its minimum ({pos.drift_ppm:+.1f} ppm, offset {pos.offset_s:.4f} s) lies on "
+               f"the edge of its search range (+-{1e3 * _A_BOUND_S:.0f} ms, the rate range): "
+               "VO drift or a wrong coarse stage")
+    elif not hw_pos < hw_ds:
         why = (f"its rate interval (+-{hw_pos:.1f} ppm) is not narrower than the Δs one "
                f"(+-{hw_ds:.1f} ppm): too little timing information in the windows (a short "
                "drive, little speed variation or VO drift)")

@@ -37,6 +37,7 @@ SUMMARY_KEYS = (
 
 REPORT_KEYS = (
     "offset_s", "offset_ci_s", "clock_model", "clock_drift_ppm", "clock_drift_ci_ppm",
+    "clock_stage", "clock_windows",
     "sync_cost", "n_intervals", "n_low_speed",
     "mse_trans_m2", "mae_trans_m", "mse_rot_deg2", "mae_rot_deg",
     "mse_trans_m2_highspeed", "mae_trans_m_highspeed",
