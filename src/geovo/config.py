@@ -54,6 +54,19 @@ class SyncConfig(_Strict):
     drift_step_ppm: float = Field(
         20.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
     )
+    clock_positions: bool = Field(
+        True, description="affine: refine the Δs estimate on positions (sync_positions); "
+        "False keeps the Δs profile's estimate (the coarse stage) alone.",
+    )
+    clock_window_s: float = Field(
+        120.0, gt=0, le=86_400,
+        description="affine: window [s of GPS time] of the position refinement; each window "
+        "gets its own rigid VO-to-GPS fit, all share (tau, rho). Longer windows see more speed "
+        "variation, shorter ones less VO drift.",
+    )
+    clock_window_model: Literal["rigid", "yaw"] = Field(
+        "rigid", description="affine: per-window transform of the position refinement."
+    )
 
 
 class AlignConfig(_Strict):
@@ -102,6 +115,13 @@ class AlignConfig(_Strict):
     )
     gps_white_sigma_m: float = Field(
         0.3, ge=0, description="auto: white GPS noise per axis for the rotation CI [m]."
+    )
+    gps_error_model: Literal["white", "gauss-markov"] = Field(
+        "white",
+        description="auto: how the robust fit weighs the fixes: white (each by its sigma) or "
+        "gauss-markov (generalised least squares with the bias sigma and correlation above; "
+        "measured ~5 % smaller rotation errors when the GPS follows that model, larger ones "
+        "when it is white, see benchmarks/bench_alignment.py).",
     )
     bootstrap_samples: int = Field(
         1000, ge=20, le=100_000, description="auto: parametric bootstrap samples (rotation CI)."
