@@ -265,7 +265,7 @@ def issue13(args) -> None:
              args.repeats)]
     if len(args.drive) != len(args.drive_truth):
         sys.exit("give one --drive-truth per --drive")
-    for drive, truth in zip(args.drive, args.drive_truth):
+    for drive, truth in zip(args.drive, args.drive_truth, strict=True):
         sets.append((f"rendered drive {drive}", _drive(drive, truth), args.drive_frames, 1))
     print("cpu = this thread's CPU ms per frame (median over frames; stages det/match/est/ba "
           "likewise); keys = key-frames; seg% = mean KITTI segment error over the lengths "
