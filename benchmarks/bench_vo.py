@@ -112,60 +112,33 @@ def bench(seq, cfg: VOConfig, repeats: int) -> dict:
     }
 
 
-# Variants of issue 13, each a dict of VOConfig fields over the default (today's = {}).
+# Variants of issue 13: each spells out every option that differs between them, so the
+# rows stay the same configurations when defaults change. "today" is the VO before issue 13
+# (frame-to-frame, parabola sub-pixel); "ba5" the first BA default (issue-13 round 1);
+# "default" is VOConfig() as shipped: BA k=5 with chained output, lk in slow frames.
+
+
+def _v(ba: bool = True, window: int = 5, output: str = "chained", sub: str = "parabola",
+       rematch: str = "wide", old: bool = False, keyframes: str = "step", **kf) -> dict:
+    return {"ba": {"enabled": ba, "window": window, "output": output},
+            "matcher": {"prefer_old_tracks": old, "subpixel_method": sub, "rematch": rematch},
+            "keyframes": {"policy": keyframes, **kf}}
+
+
 VARIANTS = {
-    "today": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": False}},
-    "old-tracks": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": True}},
-    "ba5": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": False}},
-    # ba5 is the new default (VOConfig()); the others vary one thing
-    "ba5-old": {"ba": {"enabled": True, "window": 5}, "matcher": {"prefer_old_tracks": True}},
-    "ba5-p1000": {"ba": {"enabled": True, "window": 5, "max_points": 1000},
-                  "matcher": {"prefer_old_tracks": False}},
-    "ba8": {"ba": {"enabled": True, "window": 8}, "matcher": {"prefer_old_tracks": False}},
-    "ba5-parallax": {"ba": {"enabled": True, "window": 5},
-                     "matcher": {"prefer_old_tracks": False},
-                     "keyframes": {"policy": "parallax"}},
-    "lk": {"ba": {"enabled": False}, "matcher": {"prefer_old_tracks": False,
-                                                 "subpixel_method": "lk"}},
-    "ba5-lk": {"ba": {"enabled": True, "window": 5},
-               "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk"}},
-    "ba5-lk-5pt": {"ba": {"enabled": True, "window": 5},
-                   "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk",
-                               "rematch": "5-point"}},
-    "ba5-lk-chain": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                     "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk"}},
-    "ba5-lk-chain-5pt": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                         "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk",
-                                     "rematch": "5-point"}},
-    "ba5-chain": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                  "matcher": {"prefer_old_tracks": False}},
-    "ba5-lks-chain": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                      "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
-    "ba5-lks": {"ba": {"enabled": True, "window": 5},
-                "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
-    "ba5-chain-px2": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                      "matcher": {"prefer_old_tracks": False},
-                      "keyframes": {"policy": "parallax", "parallax_px": 2.0,
-                                    "min_motion_m": 0.3}},
-    "ba5-chain-px4": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                      "matcher": {"prefer_old_tracks": False},
-                      "keyframes": {"policy": "parallax", "parallax_px": 4.0,
-                                    "min_motion_m": 0.5}},
-    "ba8-chain-px4": {"ba": {"enabled": True, "window": 8, "output": "chained"},
-                      "matcher": {"prefer_old_tracks": False},
-                      "keyframes": {"policy": "parallax", "parallax_px": 4.0,
-                                    "min_motion_m": 0.5}},
-    "ba8-chain": {"ba": {"enabled": True, "window": 8, "output": "chained"},
-                  "matcher": {"prefer_old_tracks": False}},
-    "ba5-chain-lks": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                      "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow"}},
-    "ba5-chain-lks4": {"ba": {"enabled": True, "window": 5, "output": "chained"},
-                       "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk-slow",
-                                   "lk_max_flow_px": 4.0}},
-    "ba8-lk": {"ba": {"enabled": True, "window": 8},
-               "matcher": {"prefer_old_tracks": False, "subpixel_method": "lk"}},
-    "ba5-scipy": {"ba": {"enabled": True, "window": 5, "solver": "scipy"},
-                  "matcher": {"prefer_old_tracks": False}},
+    "today": _v(ba=False),
+    "old-tracks": _v(ba=False, old=True),
+    "lk": _v(ba=False, sub="lk"),
+    "ba5": _v(output="latest"),
+    "ba8": _v(window=8, output="latest"),
+    "ba5-chain": _v(),
+    "ba5-lk-chain": _v(sub="lk"),
+    "default": {},
+    "default-5pt": {"matcher": {"rematch": "5-point"}},
+    "default-old": {"matcher": {"prefer_old_tracks": True}},
+    "ba5-chain-px4": _v(keyframes="parallax", parallax_px=4.0, min_motion_m=0.5),
+    "ba5-scipy": {**_v(output="latest"), "ba": {"enabled": True, "window": 5,
+                                                 "output": "latest", "solver": "scipy"}},
 }
 
 

@@ -144,7 +144,9 @@ def test_klt_front_end_runs_without_ba(kitti06):
 
 
 def test_smoothed_poses_are_written(kitti06, tmp_path):
-    cfg = VOConfig.model_validate({"max_frames": 7, "ba": {"enabled": True,
+    # "latest" output: the causal pose of the newest key-frame is the window's own pose
+    # (with "chained" it is the previous output times the refined motion instead)
+    cfg = VOConfig.model_validate({"max_frames": 7, "ba": {"enabled": True, "output": "latest",
                                                            "write_smoothed": True}})
     run_to_dir(kitti06, tmp_path, cfg)
     causal = np.loadtxt(tmp_path / "poses_kitti.txt")

@@ -83,7 +83,7 @@ class MatcherConfig(_Strict):
     )
     subpixel: bool = Field(True, description="Sub-pixel refinement (see subpixel_method).")
     subpixel_method: Literal["parabola", "lk", "lk-slow"] = Field(
-        "parabola",
+        "lk-slow",
         description="parabola: a parabola through the patch SSD at -1/0/+1 px per axis "
         "(libviso2's way); it pulls estimates towards whole pixels (pixel locking: a 0.1 px "
         "shift reads ~0.087 px on a KITTI image), so slow motion comes out short. lk: the "
@@ -95,8 +95,9 @@ class MatcherConfig(_Strict):
         "is a large part of the motion; the parabola elsewhere.",
     )
     lk_max_flow_px: float = Field(
-        2.0, gt=0, description="lk-slow: median temporal flow [px] below which a frame "
-        "gets lk (the parabola's ~0.02 px pull is then over 1 percent of the motion).",
+        4.0, gt=0, description="lk-slow: median temporal flow [px] below which a frame "
+        "gets lk: there the parabola's ~0.02 px pull exceeds 0.5 percent of the motion, "
+        "more than the ~0.4 percent RPE of a frame in motion.",
     )
     lk_iterations: int = Field(
         5, ge=1, le=20, description="Gauss-Newton steps of the lk refinement (stops earlier "
@@ -206,7 +207,7 @@ class BAConfig(_Strict):
         "and 1.2x the BA time)."
     )
     output: Literal["latest", "chained"] = Field(
-        "latest", description="The causal pose written for a key-frame. latest: its pose "
+        "chained", description="The causal pose written for a key-frame. latest: its pose "
         "as refined by the window just solved (absolute: corrections of the older poses "
         "carry over as a jump). chained: the previous output times the refined motion "
         "from the previous key-frame, so the track stays smooth frame to frame and only "
