@@ -268,6 +268,78 @@ def issue13(args) -> None:
     print(f"peak RSS of the process {peak_mb:.0f} MB")
 
 
+def turns(args) -> None:
+    """Turn onsets between key-frames (the constant-velocity prediction wrong by the yaw):
+    each rematch mode's motion error and the matching time of the turning frame.
+
+    Scene: KITTI 06's first left image on a fronto-parallel plane 11.9 m ahead, each view
+    its exact plane-induced homography (as tests/test_vo_turn_onset.py): a straight step,
+    then the same step while turning. No far points: the homography at infinity has only
+    the plane's parallax to go on.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from geovo.io.datasets import StereoSequence
+    from geovo.types import StereoCamera
+
+    cam = StereoCamera(707.0912, 601.8873, 183.1104, 0.5372, 1226, 370)
+    K = np.array([[cam.f_px, 0, cam.cx_px], [0, cam.f_px, cam.cy_px], [0, 0, 1.0]])
+    z0 = cam.f_px * cam.baseline_m / 32.0
+    texture = open_sequence(args.data / "kitti-odometry" / "06").load_pair(0)[0]
+
+    def step(yaw_deg, fwd_m):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec([0.0, np.radians(yaw_deg), 0.0]).as_matrix()
+        T[:3, 3] = [0.0, 0.0, -fwd_m]
+        return T
+
+    class Plane(StereoSequence):
+        def __init__(self, steps):
+            self.T = [np.eye(4)]
+            for s_ in steps:
+                self.T.append(s_ @ self.T[-1])
+            super().__init__("plane", cam, np.arange(len(self.T)) * 0.1)
+
+        def _view(self, T, off):
+            n = np.array([[0.0, 0.0, 1.0]])
+            c = np.array([[off], [0.0], [0.0]])
+            H = K @ (T[:3, :3] + (T[:3, 3].reshape(3, 1) - c) @ n / z0) @ np.linalg.inv(K)
+            return cv2.warpPerspective(texture, H, (cam.width_px, cam.height_px),
+                                       flags=cv2.INTER_CUBIC)
+
+        def _load_pair(self, i):
+            return self._view(self.T[i], 0.0), self._view(self.T[i], cam.baseline_m)
+
+    print("turn onset between key-frames: motion error of the turning step and its matching "
+          "CPU ms (median of 3), per rematch mode")
+    print(f"{'yaw':>4} {'fwd m':>5} | " + " | ".join(
+        f"{m:>8}: {'cm':>5} {'deg':>5} {'inl%':>4} {'ms':>5}" for m in ("wide", "rotation",
+                                                                        "5-point")))
+    for yaw in (3.0, 6.0, 10.0, 15.0):
+        for fwd in (0.8, 1.6):
+            seq = Plane([step(0.0, fwd), step(yaw, fwd)])
+            true = np.linalg.inv(seq.T[2] @ np.linalg.inv(seq.T[1]))
+            cells = []
+            for mode in ("wide", "rotation", "5-point"):
+                cfg = VOConfig.model_validate({"ba": {"enabled": False},
+                                               "matcher": {"rematch": mode}})
+                ms = []
+                timing.use_cpu_clock(True)
+                try:
+                    for _ in range(3):
+                        res = run_vo(seq, cfg)
+                        ms.append(res.matching_ms[2])
+                finally:
+                    timing.use_cpu_clock(False)
+                est = np.linalg.inv(res.trajectory.poses[1]) @ res.trajectory.poses[2]
+                E = np.linalg.inv(true) @ est
+                ang = np.degrees(np.linalg.norm(Rotation.from_matrix(E[:3, :3]).as_rotvec()))
+                inl = 100.0 * res.n_inliers[2] / max(res.n_matches[2], 1)
+                cells.append(f"{mode:>8}: {100 * np.linalg.norm(E[:3, 3]):5.2f} {ang:5.3f} "
+                             f"{inl:4.0f} {np.median(ms):5.1f}")
+            print(f"{yaw:4.0f} {fwd:5.1f} | " + " | ".join(cells))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", type=Path, default=Path(os.environ.get(
@@ -283,8 +355,13 @@ def main() -> None:
     ap.add_argument("--drive-truth", type=Path, action="append", default=[],
                     help="poses_true.txt with one pose per frame of --drive (same order)")
     ap.add_argument("--drive-frames", type=int, default=None, help="frames of the drive used")
+    ap.add_argument("--turns", action="store_true",
+                    help="turn-onset sweep: the rematch modes (wide, rotation, 5-point)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.turns:
+        turns(args)
+        return
     if args.issue13:
         issue13(args)
         return

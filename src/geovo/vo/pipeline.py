@@ -7,16 +7,22 @@ windowed bundle adjustment (BAConfig, on by default, viso front end only) every
 key-frame's pose is then refined together with the last window-1 key-frames
 and the points their tracks share; the pose written for a frame is the one
 known when it was processed (causal), the later refinements are available as
-the optional smoothed trajectory. The key-frame policy "step" makes every
-processed frame a key-frame (the paper); "parallax" keeps matching new frames
-to the last key-frame until the image motion is large enough, so a stopped or
-slow car does not chain many tiny noisy motions while turns get dense
-key-frames. When the
-predicted matches give no trustworthy motion (failure, or a low inlier ratio:
-the prediction was wrong, e.g. a turn began between key-frames) the frame is
-matched again without prediction and the better estimate kept. A failed
-frame takes the previous motion (constant velocity) or the identity and the
-run goes on. Only the previous key-frame's features are kept, so memory is
+the optional smoothed trajectory. The written pose is chained by default (the
+previous written pose times the refined motion since the previous key-frame):
+writing the window's absolute pose instead ("latest") carries each correction
+of the older poses into the track as a jump, which shows as short-term error
+(rendered drives: RPE10 x0.93 for chained vs x1.02 for latest, same ATE).
+The key-frame policy "step" makes every processed frame a key-frame (the
+paper); "parallax" keeps matching new frames to the last key-frame until the
+image motion is large enough, so a stopped or slow car does not chain many
+tiny noisy motions while turns get dense key-frames. When the predicted
+matches give no trustworthy motion (failure, or a low inlier ratio: the
+prediction was wrong, e.g. a turn began between key-frames) the frame is
+matched again (the wide search, or first the rotation-first prediction of
+geovo.vo.rotation_first, then the wide search if still untrustworthy) and the
+best estimate kept. A failed frame takes the previous motion (constant
+velocity) or the identity and the run goes on. Only the previous key-frame's
+features are kept, so memory is
 flat. `run_to_dir` adds opening the dataset and writing the result files.
 """
 
