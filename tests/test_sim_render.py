@@ -96,8 +96,7 @@ def test_texture_is_locally_unique(drive):
     data, scene = drive
     second = []
     for k in (0, 40, 70):
-        left, _ = render_stereo(scene, data.poses_world[k], data.camera, 0.0,
-                                np.random.default_rng(0))
+        left, _ = render_stereo(scene, data.poses_world[k], data.camera, 0.0, 0)
         corners = cv2.goodFeaturesToTrack(left, 300, 0.01, 10)[:, 0, :]
         for x, y in np.rint(corners).astype(int):
             if not (57 <= y < 480 - 58 and 57 <= x < 640 - 58):
@@ -122,7 +121,12 @@ def test_texture_is_locally_unique(drive):
 def test_same_inputs_same_pixels(drive):
     data, scene = drive
     cam = make_camera(RigConfig())
-    a = render_stereo(scene, data.poses_world[5], cam, 1.0, np.random.default_rng(3))
-    b = render_stereo(scene, data.poses_world[5], cam, 1.0, np.random.default_rng(3))
+    a = render_stereo(scene, data.poses_world[5], cam, 1.0, 3)
+    b = render_stereo(scene, data.poses_world[5], cam, 1.0, 3)
+    c = render_stereo(scene, data.poses_world[5], cam, 1.0, 4)
     assert a[0].dtype == np.uint8 and a[0].shape == (480, 640)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    # another noise key: another noise realisation on the same picture. sigma 1 grey level
+    # then rounding: the two differ by a difference of two rounded N(mu, 1), sd ~1.4-1.5
+    d = a[0].astype(float) - c[0].astype(float)
+    assert 1.2 < d.std() < 1.7 and abs(d.mean()) < 0.05

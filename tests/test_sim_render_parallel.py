@@ -14,7 +14,7 @@ import pytest
 from geovo.errors import ConfigError
 from geovo.sim.config import DriveConfig, MotionConfig
 from geovo.sim.drive import generate_drive, render_frames, scene_of, simulate_drive
-from geovo.sim.render import max_threads, render_threads, render_view_depth
+from geovo.sim.render import max_threads, render_stereo, render_threads, render_view_depth
 
 SHORT = {"duration_s": 0.4}  # 11 frames at 25 Hz
 
@@ -30,11 +30,14 @@ def drive():
 
 
 def _digest(scene, data, frames) -> str:
+    """Noise-free image and depth, and the noisy 8-bit pair, of `frames`."""
     h = hashlib.sha256()
     for i in frames:
         img, depth = render_view_depth(scene, data.poses_world[i], data.camera)
         h.update(img.tobytes())
         h.update(depth.tobytes())
+        for img8 in render_stereo(scene, data.poses_world[i], data.camera, 2.0, 100 + i):
+            h.update(img8.tobytes())
     return h.hexdigest()
 
 

@@ -289,42 +289,57 @@ def render_frames(
 ) -> None:
     """Render and write left/right PNGs of `frames`; any split into chunks gives the same files.
 
-    Frame i's pixel noise comes from its own random stream, so chunks may be rendered
-    in any order, by any process.
+    Frame i's pixel noise is a function of (seed, i, pixel), so chunks may be rendered
+    in any order, by any process, on any number of threads.
     """
-    from geovo.sim.render import active_threads, finish_pair, interruptible, render_pair
+    import numba
+
+    from geovo.sim.render import (
+        active_threads,
+        finish_pair,
+        interruptible,
+        noise_key,
+        render_pair,
+    )
 
     out = Path(out_dir)
     cfg = data.config
     for side in ("left", "right"):
         (out / side).mkdir(parents=True, exist_ok=True)
 
-    def finish_and_write(i: int, left: np.ndarray, right: np.ndarray) -> None:
+    def one_frame(i: int) -> None:
+        numba.set_num_threads(1)  # per thread: the frame threads are the parallelism
+        left, right = render_pair(scene, data.poses_world[i], data.camera)
         left8, right8 = finish_pair(left, right, cfg.render.image_noise,
-                                    _rng(cfg.seed, STREAM_PIXELS, i))
+                                    noise_key(cfg.seed, STREAM_PIXELS, i))
         _png(left8, out / "left" / f"{i:06d}.png")
         _png(right8, out / "right" / f"{i:06d}.png")
 
-    # Noise, quantisation and PNG encoding (numpy and cv2 release the GIL) of earlier
-    # frames run in writer threads while numba renders the next frame: one writer per
-    # render thread, at most two frames queued per writer (bounded memory). Each frame
-    # has its own random stream, so the files do not depend on the thread count.
-    n_writers = max(1, active_threads())
+    # One thread per render thread, each doing whole frames (ray casting, noise, PNG: numba
+    # and cv2 release the GIL). Measured faster than every thread on each frame (numba
+    # prange) beside PNG writer threads: no barrier per frame, so a thread that the OS
+    # pre-empts or that has a busy frame does not hold the others up. At most two frames
+    # queued per thread (bounded memory).
+    n_threads = max(1, active_threads())
     pending: deque = deque()
     done = 0
-    with interruptible() as check, ThreadPoolExecutor(max_workers=n_writers) as pool:
-        for i in frames:
-            check()  # Ctrl-C: stop between frames (a clean KeyboardInterrupt)
-            left, right = render_pair(scene, data.poses_world[i], data.camera)
-            while len(pending) >= 2 * n_writers:
-                pending.popleft().result()  # re-raises a failed write here
+    with interruptible() as check, ThreadPoolExecutor(max_workers=n_threads) as pool:
+        try:
+            for i in frames:
+                check()  # Ctrl-C: stop between frames (a clean KeyboardInterrupt)
+                while len(pending) >= 2 * n_threads:
+                    pending.popleft().result()  # re-raises a failed frame here
+                    done += 1
+                    if on_frame is not None:
+                        on_frame(done, len(frames))
+                pending.append(pool.submit(one_frame, i))
+            while pending:
+                pending.popleft().result()
                 done += 1
-                if on_frame is not None:
-                    on_frame(done, len(frames))
-            pending.append(pool.submit(finish_and_write, i, left, right))
-        while pending:
-            pending.popleft().result()
-            done += 1
+        except BaseException:
+            for future in pending:  # do not start queued frames on the way out
+                future.cancel()
+            raise
         if on_frame is not None:
             on_frame(len(frames), len(frames))
 

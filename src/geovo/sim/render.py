@@ -22,6 +22,7 @@ import math
 import signal
 import threading
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -68,12 +69,10 @@ class Scene:
     q_gain: np.ndarray  # brightness factor per quad (blocks differ)
 
 
-def _periodic_noise(
-    shape: tuple[int, int], rng: np.random.Generator, beta: float, kmin: float
-) -> np.ndarray:
-    """Zero-mean unit-sigma periodic noise, amplitude ~ k^-beta for k >= kmin cycles per width."""
-    h, w = shape
-    white = rng.standard_normal((h, w))
+def _periodic_noise(white: np.ndarray, beta: float, kmin: float) -> np.ndarray:
+    """Zero-mean unit-sigma periodic noise from white noise: amplitude ~ k^-beta for k >= kmin
+    cycles per width."""
+    h, w = white.shape
     spec = np.fft.rfft2(white)
     ky = np.fft.fftfreq(h)[:, None] * w  # in cycles per width on both axes
     kx = np.fft.rfftfreq(w)[None, :] * w
@@ -85,16 +84,24 @@ def _periodic_noise(
     return (out - out.mean()) / out.std()
 
 
-def _rectangles(tile: np.ndarray, rng: np.random.Generator, n: int, size_tx: tuple[int, int],
-                ) -> np.ndarray:
-    """Random solid rectangles (away from the border so the tile stays periodic)."""
-    out = tile.copy()
-    th, tw = tile.shape
+def _draw_rectangles(shape: tuple[int, int], rng: np.random.Generator, n: int,
+                     size_tx: tuple[int, int]) -> list[tuple[int, int, int, int, float]]:
+    """(x, y, w, h, value) of random solid rectangles, away from the border so a tile stays
+    periodic."""
+    th, tw = shape
+    rects = []
     for _ in range(n):
         w, h = rng.integers(size_tx[0], size_tx[1], size=2)
         x = int(rng.integers(0, tw - w - 1))
         y = int(rng.integers(0, th - h - 1))
-        out[y:y + h, x:x + w] = rng.normal(0.0, 1.6)
+        rects.append((x, y, int(w), int(h), float(rng.normal(0.0, 1.6))))
+    return rects
+
+
+def _paint(tile: np.ndarray, rects: list[tuple[int, int, int, int, float]]) -> np.ndarray:
+    out = tile.copy()
+    for x, y, w, h, value in rects:
+        out[y:y + h, x:x + w] = value
     return out
 
 
@@ -110,38 +117,51 @@ def _mip(tile: np.ndarray, sigma: float) -> MipTexture:
 
 
 def _surface(rng: np.random.Generator, sigma: float, n_rect: int, rect_tx: tuple[int, int],
-             beta: float = 1.0) -> MipTexture:
-    t = _periodic_noise((_TILE, _TILE), rng, beta=beta, kmin=2.0)
-    return _mip(_rectangles(t, rng, n_rect, rect_tx), sigma)
+             beta: float = 1.0) -> Callable[[], MipTexture]:
+    """Draws the random numbers of a surface texture now; the returned job computes it."""
+    white = rng.standard_normal((_TILE, _TILE))
+    rects = _draw_rectangles((_TILE, _TILE), rng, n_rect, rect_tx)
+    return lambda: _mip(_paint(_periodic_noise(white, beta=beta, kmin=2.0), rects), sigma)
 
 
-def _sky(rng: np.random.Generator, sigma: float) -> np.ndarray:
-    """Panorama: textured skyline (distant city / hills) under a smooth bright sky."""
+def _sky(rng: np.random.Generator, sigma: float) -> Callable[[], np.ndarray]:
+    """Panorama: textured skyline (distant city / hills) under a smooth bright sky.
+
+    Draws the random numbers now; the returned job computes the image."""
     az = np.arange(_SKY_W)
     prof = np.zeros(_SKY_W)
     for k in range(1, 40):  # periodic random skyline, 2..12 deg
         prof += rng.normal(0, 1.0 / k) * np.cos(2 * np.pi * k * az / _SKY_W + rng.uniform(0, 6.3))
     prof = 7.0 + 5.0 * prof / np.abs(prof).max()
-    # rows are uniform in sin(elevation): the kernel then needs no asin per pixel
-    s_lo, s_hi = math.sin(math.radians(_SKY_EL_LO)), math.sin(math.radians(_SKY_EL_HI))
-    el = np.degrees(np.arcsin(s_hi - (np.arange(_SKY_H) + 0.5) * (s_hi - s_lo) / _SKY_H))
-    noise = _periodic_noise((_SKY_H, _SKY_W), rng, beta=1.0, kmin=4.0)
-    noise = _rectangles(noise, rng, 600, (3, 20))
-    ground = 95.0 + 0.7 * sigma * noise
-    sky = 205.0 + 25.0 * np.clip((el[:, None] - 10) / 60, 0, 1) + 0.12 * sigma * noise
-    img = np.where(el[:, None] < prof[None, :], ground, sky)
-    return np.clip(img, 0, 255).astype(np.float32)
+    white = rng.standard_normal((_SKY_H, _SKY_W))
+    rects = _draw_rectangles((_SKY_H, _SKY_W), rng, 600, (3, 20))
+
+    def job() -> np.ndarray:
+        # rows are uniform in sin(elevation): the kernel then needs no asin per pixel
+        s_lo, s_hi = math.sin(math.radians(_SKY_EL_LO)), math.sin(math.radians(_SKY_EL_HI))
+        el = np.degrees(np.arcsin(s_hi - (np.arange(_SKY_H) + 0.5) * (s_hi - s_lo) / _SKY_H))
+        noise = _paint(_periodic_noise(white, beta=1.0, kmin=4.0), rects)
+        ground = 95.0 + 0.7 * sigma * noise
+        sky = 205.0 + 25.0 * np.clip((el[:, None] - 10) / 60, 0, 1) + 0.12 * sigma * noise
+        img = np.where(el[:, None] < prof[None, :], ground, sky)
+        return np.clip(img, 0, 255).astype(np.float32)
+
+    return job
 
 
 def make_scene(street: Street, cfg: RenderConfig, rng: np.random.Generator) -> Scene:
-    """Textures and facade quad parameters of a street (one-off, ~1 s)."""
+    """Textures and facade quad parameters of a street (one-off, ~1-2 s)."""
     sig = cfg.contrast
     # asphalt: flatter spectrum (more fine grain) than facades. Facades keep a 1/f spectrum:
     # finer grain changes look too much with scale, and geovo's VO then lost the road at
     # 15 m/s with key-frame step 3 (64 of 334 key-frames failed vs 0 with 1/f)
-    road = _surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.6)
-    facade = _surface(rng, sig, 2000, (6, 60), beta=1.0)
-    sky = _sky(rng, sig)
+    jobs = [_surface(rng, 0.6 * sig, 1600, (3, 20), beta=0.6),
+            _surface(rng, sig, 2000, (6, 60), beta=1.0),
+            _sky(rng, sig)]
+    # the random numbers are drawn above, in a fixed order; the FFTs and filtering (numpy
+    # and cv2 release the GIL) then run on every render thread: same textures, ~1.5x faster
+    with ThreadPoolExecutor(max_workers=min(len(jobs), active_threads())) as pool:
+        road, facade, sky = pool.map(lambda job: job(), jobs)
     f = street.facades
     q = len(f)
     # one random texture offset and brightness per building block (its quads stay continuous
@@ -212,7 +232,7 @@ def _ray(r_wc, f, cx, cy, r, c):
     return dx, dy, dz
 
 
-@njit(cache=True, error_model="numpy", fastmath=True, parallel=True)
+@njit(cache=True, error_model="numpy", fastmath=True, parallel=True, nogil=True)
 def _render_kernel(
     r_wc, o, f, cx, cy, height, width, texel,
     road, road_meta, fac, fac_meta,
@@ -449,34 +469,168 @@ def _call_kernel(idx, boxes, scene: Scene, pose_wc: np.ndarray, cam: StereoCamer
     )
 
 
+def noise_key(seed: int, *stream: int) -> int:
+    """64-bit key of one frame's sensor noise, from (seed, stream, frame, ...) by numpy's
+    SeedSequence hash, so nearby seeds and frames get unrelated keys."""
+    return int(np.random.SeedSequence([seed, *stream]).generate_state(1, np.uint64)[0])
+
+
+# SplitMix64 (Steele, Lea & Flood 2014; the seeder of Java's SplittableRandom and of
+# xoshiro): output n of the stream seeded with `key` is mix(key + (n + 1) * golden).
+# It passes TestU01's BigCrush as a sequence, and being a function of the counter it needs
+# no state: any pixel's number can be computed on any thread in any order.
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+# Gaussian from a uniform by the inverse normal CDF (P. J. Acklam's rational approximation,
+# relative error < 1.15e-9; tests check it against scipy.special.ndtri). Chosen over
+# Box-Muller because the central branch (95 % of pixels) is a division of two polynomials,
+# which LLVM vectorises: measured 2.4 ms per 640x480 pair on one core, vs 11 ms for
+# Box-Muller (log, sqrt, cos, sin per pair) and 7.7 ms for numpy's standard_normal.
+_ACK_A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02,
+          1.383577518672690e02, -3.066479806614716e01, 2.506628277459239e00)
+_ACK_B = (-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02,
+          6.680131188771972e01, -1.328068155288572e01)
+_ACK_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
+          -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00)
+_ACK_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00,
+          3.754408661907416e00)
+_ACK_P_LOW = 0.02425
+
+
+@njit(cache=True, inline="always")
+def _splitmix64(key, n):
+    z = key + (n + np.uint64(1)) * _GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _MIX1
+    z = (z ^ (z >> np.uint64(27))) * _MIX2
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, inline="always")
+def _ndtri_central(p):
+    a, b = _ACK_A, _ACK_B
+    q = p - 0.5
+    r = q * q
+    num = (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q
+    return num / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0)
+
+
+@njit(cache=True)  # not inlined: keeps its log out of the vectorised central loop
+def _ndtri_lower_tail(p):
+    c, d = _ACK_C, _ACK_D
+    q = math.sqrt(-2.0 * math.log(p))
+    num = ((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]
+    return num / ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0)
+
+
+@njit(cache=True)
+def _ndtri(p):
+    """Inverse standard normal CDF for p in (0, 1) (scalar; the kernels use the parts)."""
+    if p < _ACK_P_LOW:
+        return _ndtri_lower_tail(p)
+    if p > 1.0 - _ACK_P_LOW:
+        return -_ndtri_lower_tail(1.0 - p)
+    return _ndtri_central(p)
+
+
+@njit(cache=True, inline="always")
+def _row_normals(key, first, u, out):
+    """N(0, 1) of one image row into `out`: pixels (2j, 2j + 1) are the high and low 32
+    bits of output `first + j` of the key's stream, each a uniform (k + 0.5) / 2^32 (never
+    0 or 1; symmetric, so the tails stop at +-6.3 sigma) through the inverse normal CDF.
+    `u` is scratch of the row's length."""
+    width = u.shape[0]
+    for j in range((width + 1) // 2):
+        z = _splitmix64(key, first + np.uint64(j))
+        u[2 * j] = (np.float64(np.int64(z >> np.uint64(32))) + 0.5) * 2.0**-32
+        if 2 * j + 1 < width:
+            u[2 * j + 1] = (np.float64(np.int64(z & _LOW32)) + 0.5) * 2.0**-32
+    for c in range(width):
+        out[c] = _ndtri_central(u[c])
+    for c in range(width):  # ~5 % of pixels: a second pass, so the first one vectorises
+        p = u[c]
+        if p < _ACK_P_LOW:
+            out[c] = _ndtri_lower_tail(p)
+        elif p > 1.0 - _ACK_P_LOW:
+            out[c] = -_ndtri_lower_tail(1.0 - p)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _normals_kernel(key, n_cam, height, width):
+    """(n_cam, height, width) float64 N(0, 1): row r of camera k starts at output
+    (k * height + r) * ceil(width / 2) of the key's stream (rows in parallel)."""
+    out = np.empty((n_cam, height, width))
+    pairs = np.uint64((width + 1) // 2)
+    for i in prange(n_cam * height):
+        u = np.empty(width)
+        _row_normals(key, np.uint64(i) * pairs, u, out[i // height, i % height])
+    return out
+
+
+@njit(cache=True, error_model="numpy", parallel=True, nogil=True)
+def _sensor_kernel(left, right, sigma, key):
+    """uint8 (2, h, w): clip(rint(image + sigma * N(0, 1)), 0, 255), rows in parallel.
+
+    The normal of pixel (k, r, c) is `_normals_kernel`'s there; the sum is float32 like
+    numpy's `img + np.float32(sigma) * np.float32(normals)`. Each row is computed by the
+    same code from its own counters, so the bytes do not depend on the threads or chunks.
+    """
+    height, width = left.shape
+    out = np.empty((2, height, width), np.uint8)
+    pairs = np.uint64((width + 1) // 2)
+    s32 = np.float32(sigma)
+    lo, hi = np.float32(0.0), np.float32(255.0)
+    for i in prange(2 * height):
+        k = i // height
+        r = i % height
+        img = left[r] if k == 0 else right[r]
+        u = np.empty(width)
+        g = np.zeros(width)
+        if sigma > 0.0:
+            _row_normals(key, np.uint64(i) * pairs, u, g)
+        for c in range(width):
+            v = img[c] + s32 * np.float32(g[c])
+            out[k, r, c] = np.uint8(min(max(np.rint(v), lo), hi))
+    return out
+
+
+def sensor_normals(key: int, n_cam: int, height: int, width: int) -> np.ndarray:
+    """The float64 N(0, 1) field `finish_pair` adds, times sigma, for `key` (tests)."""
+    return _normals_kernel(np.uint64(key), n_cam, height, width)
+
+
 def render_stereo(
-    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera, noise_sigma: float,
-    rng: np.random.Generator,
+    scene: Scene, pose_wc: np.ndarray, cam: StereoCamera, noise_sigma: float, key: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """uint8 (left, right) images; the right camera is baseline_m along the left x axis."""
-    return finish_pair(*render_pair(scene, pose_wc, cam), noise_sigma, rng)
+    """uint8 (left, right) images; the right camera is baseline_m along the left x axis.
+
+    `key` (see `noise_key`) fixes the sensor noise."""
+    return finish_pair(*render_pair(scene, pose_wc, cam), noise_sigma, key)
 
 
 def render_pair(
     scene: Scene, pose_wc: np.ndarray, cam: StereoCamera
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free float32 (left, right): the parallel numba part of `render_stereo`."""
+    """Noise-free float32 (left, right): the ray-casting part of `render_stereo`."""
     right = pose_wc.copy()
     right[:3, 3] = pose_wc[:3, 3] + cam.baseline_m * pose_wc[:3, 0]
     return render_view(scene, pose_wc, cam), render_view(scene, right, cam)
 
 
 def finish_pair(
-    left: np.ndarray, right: np.ndarray, noise_sigma: float, rng: np.random.Generator
+    left: np.ndarray, right: np.ndarray, noise_sigma: float, key: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Sensor noise (left first, then right, from `rng`) and 8-bit quantisation.
+    """Gaussian sensor noise of sigma `noise_sigma` grey levels and 8-bit quantisation.
 
-    Split from the rendering so a writer thread can do it while the next frame renders;
-    the frame's own `rng` makes the result independent of which thread runs it.
+    Every pixel's noise is a function of (key, camera, row, column) (counter-based
+    SplitMix64, inverse normal CDF), so it runs on every core and the result does not
+    depend on the thread count, on the chunking or on which thread runs it.
     """
-    out = []
-    for img in (left, right):
-        if noise_sigma > 0:
-            img = img + np.float32(noise_sigma) * rng.standard_normal(img.shape, np.float32)
-        out.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
-    return out[0], out[1]
+    if left.shape != right.shape:
+        raise ValueError(f"left {left.shape} and right {right.shape} images differ in shape")
+    both = _sensor_kernel(np.ascontiguousarray(left, np.float32),
+                          np.ascontiguousarray(right, np.float32), float(noise_sigma),
+                          np.uint64(key))
+    return both[0], both[1]
