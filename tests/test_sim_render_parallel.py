@@ -110,3 +110,30 @@ def test_ctrl_c_while_rendering_is_deferred_to_a_clean_keyboard_interrupt():
         os.kill(os.getpid(), signal.SIGINT)
         check()
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_ctrl_c_during_simulate_drive_render(tmp_path):
+    """`geovo simulate drive` interrupted while the frame threads write PNGs: exit 130, one
+    line, no traceback, neither the output folder nor its temporary sibling left behind."""
+    import signal
+    import time
+
+    out = tmp_path / "drive"
+    p = subprocess.Popen(
+        [sys.executable, "-c", "from geovo.cli import main; main()", "simulate", "drive",
+         "--out", str(out),
+         "--duration-s", "6"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""},
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while not list(tmp_path.glob(".drive.*.tmp/left/*.png")):  # rendering has started
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    assert "geovo: interrupted" in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
