@@ -1,70 +1,113 @@
-"""Renderer speed on 1 thread vs every core, and `make demo` wall time (prints numbers only).
+"""Renderer speed-up on every core vs one, render-only and end to end, and `make demo` time.
 
-Renders the first frames of the default `simulate drive` (640x480 pairs), after a
-warm-up that pays numba's compile / cache load, alternating 1 thread and all
-threads in rounds so both see the same machine load; prints frames per second,
-the speed-up (issue 14's target: >= 1.6x on 2 cores) and the load average.
-`--demo` also times `python -m geovo.demo` end to end in a fresh process
-(target: <= 60 s after the install). Take the final figures on a quiet machine.
+Prints numbers only (issue 14's targets: >= 1.6x on 2 cores in every round, `make demo`
+<= 60 s after the install):
+1. render only: `render_stereo` (ray casting, sensor noise, quantisation) of the first
+   frames of the default drive, in-process, after a warm-up that pays numba's compile /
+   cache load; 1 thread and all threads alternate in rounds so both see the same load;
+2. end to end: `geovo simulate drive --duration-s 12` (300 frames, PNG files, start-up
+   included) in fresh processes, pinned to one core (sched_setaffinity, like
+   `taskset -c 0`, and NUMBA_NUM_THREADS=1) vs free on every core, alternating;
+3. `--demo`: `python -m geovo.demo` end to end in a fresh process.
+Other processes change the numbers: each line shows the load average, and the ratios of
+one round come from runs side by side. Take the final figures on a quiet machine.
 
-    .venv/bin/python benchmarks/bench_sim_render.py [N_FRAMES] [--demo]
+    .venv/bin/python benchmarks/bench_sim_render.py [ROUNDS] [--no-e2e] [--demo]
 """
 
 from __future__ import annotations
 
 import os
-import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 from geovo.sim.config import DriveConfig
-from geovo.sim.drive import STREAM_PIXELS, _rng, render_frames, scene_of, simulate_drive
-from geovo.sim.render import max_threads, render_stereo, render_threads
+from geovo.sim.drive import STREAM_PIXELS, scene_of, simulate_drive
+from geovo.sim.render import max_threads, noise_key, render_stereo, render_threads
 
-ROUNDS = 3
-
-
-def _render(scene, data, frames: range, out: str | None) -> float:
-    """Wall time of rendering `frames`; with `out`, as `simulate drive` does (PNG files)."""
-    cfg = data.config
-    t0 = time.perf_counter()
-    if out is not None:
-        render_frames(out, data, scene, frames)
-    else:
-        for i in frames:
-            render_stereo(scene, data.poses_world[i], data.camera, cfg.render.image_noise,
-                          _rng(cfg.seed, STREAM_PIXELS, i))
-    return time.perf_counter() - t0
+FRAMES_PER_ROUND = 40
+E2E_DURATION_S = 12.0
 
 
-def render_speedup(n_frames: int) -> None:
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def _summary(what: str, ratios: list[float]) -> None:
+    print(f"{what}: SPEED-UP per round " + ", ".join(f"{r:.2f}x" for r in ratios)
+          + f"; min {min(ratios):.2f}x, median {statistics.median(ratios):.2f}x "
+          f"(target >= 1.6x on 2 cores)")
+
+
+def render_only(rounds: int) -> None:
     cfg = DriveConfig()
     t0 = time.perf_counter()
     data = simulate_drive(cfg)
     scene = scene_of(data)
     print(f"scene setup: {time.perf_counter() - t0:.2f} s")
-    n = min(n_frames, data.poses_world.shape[0])
     top = max_threads()
-    _render(scene, data, range(1), None)  # warm-up: compile or load the numba cache
-    per = n // ROUNDS
-    tmp = tempfile.mkdtemp(prefix="geovo-bench-render-")
-    for encode in (None, tmp):
-        wall = {1: 0.0, top: 0.0}
-        for k in range(ROUNDS):  # interleaved: a change of machine load hits both equally
-            frames = range(k * per, (k + 1) * per)
-            for threads in (1, top):
-                with render_threads(threads):
-                    wall[threads] += _render(scene, data, frames, encode)
-        what = "render + PNG files" if encode else "render only"
-        for threads, w in wall.items():
-            print(f"{what}, {threads} thread(s): {per * ROUNDS / w:6.1f} stereo frames/s")
-        print(f"{what}: SPEED-UP {top} threads vs 1 = {wall[1] / wall[top]:.2f}x "
-              f"(target >= 1.6x on 2 cores)")
-    shutil.rmtree(tmp, ignore_errors=True)
-    print(f"cores: {os.cpu_count()}, numba threads: {top}, "
-          f"load average: {os.getloadavg()[0]:.1f}")
+
+    def run(frames: range) -> float:
+        t = time.perf_counter()
+        for i in frames:
+            render_stereo(scene, data.poses_world[i], data.camera, cfg.render.image_noise,
+                          noise_key(cfg.seed, STREAM_PIXELS, i))
+        return time.perf_counter() - t
+
+    run(range(1))  # warm-up: compile or load the numba cache
+    n = data.poses_world.shape[0]
+    ratios = []
+    for k in range(rounds):
+        start = (k * FRAMES_PER_ROUND) % max(1, n - FRAMES_PER_ROUND)
+        frames = range(start, min(start + FRAMES_PER_ROUND, n))
+        wall = {}
+        for threads in (1, top):  # the same frames on both, back to back
+            with render_threads(threads):
+                wall[threads] = run(frames)
+        ratios.append(wall[1] / wall[top])
+        print(f"render only, round {k + 1}: 1 thread {len(frames) / wall[1]:5.1f}, "
+              f"{top} threads {len(frames) / wall[top]:5.1f} stereo frames/s, "
+              f"{ratios[-1]:.2f}x ({_load()})")
+    _summary("render only", ratios)
+
+
+def _pin_to_one_core() -> None:
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+
+def _simulate(out: Path, one_core: bool) -> float:
+    env = dict(os.environ)
+    if one_core:
+        env["NUMBA_NUM_THREADS"] = "1"
+    else:
+        env.pop("NUMBA_NUM_THREADS", None)
+    cmd = [sys.executable, "-c", "from geovo.cli import main; main()", "simulate", "drive",
+           "--out", str(out), "--duration-s", str(E2E_DURATION_S)]
+    t = time.perf_counter()
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                       preexec_fn=_pin_to_one_core if one_core else None)
+    wall = time.perf_counter() - t
+    if r.returncode != 0:
+        raise SystemExit(f"simulate drive FAILED (exit {r.returncode}): {r.stderr.strip()}")
+    return wall
+
+
+def end_to_end(rounds: int) -> None:
+    ratios = []
+    with tempfile.TemporaryDirectory(prefix="geovo-bench-render-") as tmp:
+        _simulate(Path(tmp) / "warm", one_core=False)  # numba cache, file cache
+        for k in range(rounds):
+            one = _simulate(Path(tmp) / f"one{k}", one_core=True)
+            free = _simulate(Path(tmp) / f"free{k}", one_core=False)
+            ratios.append(one / free)
+            print(f"end to end `simulate drive --duration-s {E2E_DURATION_S:g}`, round "
+                  f"{k + 1}: one core {one:.1f} s, {os.cpu_count()} cores {free:.1f} s, "
+                  f"{ratios[-1]:.2f}x ({_load()})")
+    _summary("end to end", ratios)
 
 
 def demo_time() -> None:
@@ -76,13 +119,16 @@ def demo_time() -> None:
     if r.returncode != 0:
         print(f"make demo FAILED (exit {r.returncode}): {r.stderr.strip()[-500:]}")
         return
-    print(f"MAKE DEMO TIME: {wall:.1f} s wall after the install (target <= 60 s), "
-          f"load average now {os.getloadavg()[0]:.1f}")
+    print(f"MAKE DEMO TIME: {wall:.1f} s wall after the install (target <= 60 s), {_load()}")
 
 
 def main(argv: list[str]) -> int:
     args = [a for a in argv if not a.startswith("--")]
-    render_speedup(int(args[0]) if args else 90)
+    rounds = int(args[0]) if args else 5
+    print(f"cores: {os.cpu_count()}, numba threads: {max_threads()}, {_load()}")
+    render_only(rounds)
+    if "--no-e2e" not in argv:
+        end_to_end(rounds)
     if "--demo" in argv:
         demo_time()
     return 0

@@ -137,3 +137,15 @@ def test_ctrl_c_during_simulate_drive_render(tmp_path):
     assert p.returncode == 130, err
     assert "geovo: interrupted" in err and "Traceback" not in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_png_files_are_lossless(tmp_path):
+    """The fast PNG settings (Huffman only, Paeth filter) still decode to the same pixels."""
+    import cv2
+
+    from geovo.sim.drive import _png
+
+    img = np.random.default_rng(1).integers(0, 256, (48, 64), dtype=np.uint8)
+    img[:10] = 128  # flat part too
+    _png(img, tmp_path / "a.png")
+    assert np.array_equal(cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED), img)
