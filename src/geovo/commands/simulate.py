@@ -208,8 +208,9 @@ def drive(
     ] = None,
     workers: Annotated[
         int | None,
-        typer.Option(help="Render threads (default: every core); the images are the same "
-                     "for any number."),
+        typer.Option(help="Render threads, each rendering whole frames (default: every "
+                     "core, at most NUMBA_NUM_THREADS); the images are the same for any "
+                     "number."),
     ] = None,
 ) -> None:
     """A synthetic recording: stereo images, frame times, 1 Hz GPS (GPX), truth.json."""
