@@ -149,3 +149,14 @@ def test_png_files_are_lossless(tmp_path):
     img[:10] = 128  # flat part too
     _png(img, tmp_path / "a.png")
     assert np.array_equal(cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED), img)
+
+
+def test_scene_textures_same_on_1_and_all_threads(drive):
+    """The textures' random numbers are drawn in a fixed order before the parallel part."""
+    data, scene = drive  # built on all threads
+    with render_threads(1):
+        one = scene_of(data)
+    for name in ("road", "facade"):
+        assert np.array_equal(getattr(one, name).data, getattr(scene, name).data)
+        assert np.array_equal(getattr(one, name).meta, getattr(scene, name).meta)
+    assert np.array_equal(one.sky, scene.sky) and np.array_equal(one.q_gain, scene.q_gain)

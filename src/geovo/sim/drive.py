@@ -342,6 +342,8 @@ def render_frames(
             while pending:
                 pending.popleft().result()
                 done += 1
+                if on_frame is not None and pending:
+                    on_frame(done, len(frames))
         except BaseException:
             for future in pending:  # do not start queued frames on the way out
                 future.cancel()
