@@ -2,9 +2,11 @@
 
 Prints numbers only (issue 14's targets: >= 1.6x on 2 cores in every round, `make demo`
 <= 60 s after the install):
-1. render only: `render_stereo` (ray casting, sensor noise, quantisation) of the first
-   frames of the default drive, in-process, after a warm-up that pays numba's compile /
-   cache load; 1 thread and all threads alternate in rounds so both see the same load;
+1. render only: `render_stereo` (ray casting, sensor noise, quantisation) of frames of
+   the default drive, in-process, after a warm-up that pays numba's compile / cache load;
+   each frame on all threads (numba prange: one frame's latency), and one frame per
+   thread (as `simulate drive` renders); 1 thread and all threads alternate in rounds so
+   both see the same load;
 2. end to end: `geovo simulate drive --duration-s 12` (300 frames, PNG files, start-up
    included) in fresh processes, pinned to one core (sched_setaffinity, like
    `taskset -c 0`, and NUMBA_NUM_THREADS=1) vs free on every core, alternating;
@@ -23,11 +25,20 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+import numba
 
 from geovo.sim.config import DriveConfig
 from geovo.sim.drive import STREAM_PIXELS, scene_of, simulate_drive
-from geovo.sim.render import max_threads, noise_key, render_stereo, render_threads
+from geovo.sim.render import (
+    active_threads,
+    max_threads,
+    noise_key,
+    render_stereo,
+    render_threads,
+)
 
 FRAMES_PER_ROUND = 40
 E2E_DURATION_S = 12.0
@@ -58,21 +69,35 @@ def render_only(rounds: int) -> None:
                           noise_key(cfg.seed, STREAM_PIXELS, i))
         return time.perf_counter() - t
 
+    def run_frame_threads(frames: range) -> float:
+        """As `simulate drive` renders (one frame per thread, numba on one), no files."""
+        def one(i: int) -> None:
+            numba.set_num_threads(1)
+            render_stereo(scene, data.poses_world[i], data.camera, cfg.render.image_noise,
+                          noise_key(cfg.seed, STREAM_PIXELS, i))
+
+        t = time.perf_counter()
+        with ThreadPoolExecutor(max_workers=active_threads()) as pool:
+            list(pool.map(one, frames))
+        return time.perf_counter() - t
+
     run(range(1))  # warm-up: compile or load the numba cache
     n = data.poses_world.shape[0]
-    ratios = []
-    for k in range(rounds):
-        start = (k * FRAMES_PER_ROUND) % max(1, n - FRAMES_PER_ROUND)
-        frames = range(start, min(start + FRAMES_PER_ROUND, n))
-        wall = {}
-        for threads in (1, top):  # the same frames on both, back to back
-            with render_threads(threads):
-                wall[threads] = run(frames)
-        ratios.append(wall[1] / wall[top])
-        print(f"render only, round {k + 1}: 1 thread {len(frames) / wall[1]:5.1f}, "
-              f"{top} threads {len(frames) / wall[top]:5.1f} stereo frames/s, "
-              f"{ratios[-1]:.2f}x ({_load()})")
-    _summary("render only", ratios)
+    for what, fn in (("render only, each frame on all threads (prange)", run),
+                     ("render only, one frame per thread", run_frame_threads)):
+        ratios = []
+        for k in range(rounds):
+            start = (k * FRAMES_PER_ROUND) % max(1, n - FRAMES_PER_ROUND)
+            frames = range(start, min(start + FRAMES_PER_ROUND, n))
+            wall = {}
+            for threads in (1, top):  # the same frames on both, back to back
+                with render_threads(threads):
+                    wall[threads] = fn(frames)
+            ratios.append(wall[1] / wall[top])
+            print(f"{what}, round {k + 1}: 1 thread {len(frames) / wall[1]:5.1f}, "
+                  f"{top} threads {len(frames) / wall[top]:5.1f} stereo frames/s, "
+                  f"{ratios[-1]:.2f}x ({_load()})")
+        _summary(what, ratios)
 
 
 def _pin_to_one_core() -> None:
