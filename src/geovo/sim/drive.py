@@ -322,10 +322,11 @@ def render_frames(
         _png(right8, out / "right" / f"{i:06d}.png")
 
     # One thread per render thread, each doing whole frames (ray casting, noise, PNG: numba
-    # and cv2 release the GIL). Measured faster than every thread on each frame (numba
-    # prange) beside PNG writer threads: no barrier per frame, so a thread that the OS
-    # pre-empts or that has a busy frame does not hold the others up. At most two frames
-    # queued per thread (bounded memory).
+    # and cv2 release the GIL). No barrier per frame, so a thread that the OS pre-empts or
+    # that has a busy frame does not hold the others up, unlike every thread on each frame
+    # (numba prange) beside PNG writer threads: on the shared 2-core machine, side by side,
+    # 1.78x vs 1.0x for `simulate drive` on 2 cores vs 1. At most two frames queued per
+    # thread (bounded memory).
     n_threads = max(1, active_threads())
     pending: deque = deque()
     done = 0
