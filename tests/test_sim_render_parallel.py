@@ -14,7 +14,7 @@ import pytest
 from geovo.errors import ConfigError
 from geovo.sim.config import DriveConfig, MotionConfig
 from geovo.sim.drive import generate_drive, render_frames, scene_of, simulate_drive
-from geovo.sim.render import max_threads, render_threads, render_view_depth
+from geovo.sim.render import max_threads, render_stereo, render_threads, render_view_depth
 
 SHORT = {"duration_s": 0.4}  # 11 frames at 25 Hz
 
@@ -30,11 +30,14 @@ def drive():
 
 
 def _digest(scene, data, frames) -> str:
+    """Noise-free image and depth, and the noisy 8-bit pair, of `frames`."""
     h = hashlib.sha256()
     for i in frames:
         img, depth = render_view_depth(scene, data.poses_world[i], data.camera)
         h.update(img.tobytes())
         h.update(depth.tobytes())
+        for img8 in render_stereo(scene, data.poses_world[i], data.camera, 2.0, 100 + i):
+            h.update(img8.tobytes())
     return h.hexdigest()
 
 
@@ -107,3 +110,53 @@ def test_ctrl_c_while_rendering_is_deferred_to_a_clean_keyboard_interrupt():
         os.kill(os.getpid(), signal.SIGINT)
         check()
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_ctrl_c_during_simulate_drive_render(tmp_path):
+    """`geovo simulate drive` interrupted while the frame threads write PNGs: exit 130, one
+    line, no traceback, neither the output folder nor its temporary sibling left behind."""
+    import signal
+    import time
+
+    out = tmp_path / "drive"
+    p = subprocess.Popen(
+        [sys.executable, "-c", "from geovo.cli import main; main()", "simulate", "drive",
+         "--out", str(out),
+         "--duration-s", "6"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""},
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while not list(tmp_path.glob(".drive.*.tmp/left/*.png")):  # rendering has started
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    assert "geovo: interrupted" in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_png_files_are_lossless(tmp_path):
+    """The fast PNG settings (Huffman only, Paeth filter) still decode to the same pixels."""
+    import cv2
+
+    from geovo.sim.drive import _png
+
+    img = np.random.default_rng(1).integers(0, 256, (48, 64), dtype=np.uint8)
+    img[:10] = 128  # flat part too
+    _png(img, tmp_path / "a.png")
+    assert np.array_equal(cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED), img)
+
+
+def test_scene_textures_same_on_1_and_all_threads(drive):
+    """The textures' random numbers are drawn in a fixed order before the parallel part."""
+    data, scene = drive  # built on all threads
+    with render_threads(1):
+        one = scene_of(data)
+    for name in ("road", "facade"):
+        assert np.array_equal(getattr(one, name).data, getattr(scene, name).data)
+        assert np.array_equal(getattr(one, name).meta, getattr(scene, name).meta)
+    assert np.array_equal(one.sky, scene.sky) and np.array_equal(one.q_gain, scene.q_gain)

@@ -252,12 +252,18 @@ def truth_document(data: DriveData, files: dict[str, str]) -> dict:
     }
 
 
+# fast zlib level, Huffman only: noisy images have few repeats for LZ77 to find, so this is
+# ~25 % faster and ~10 % smaller than level 1 alone; PNG stays lossless. Paeth filter on
+# every row instead of libpng's per-row choice among all five (OpenCV >= 4.10): the choice
+# picks Paeth here anyway (files within 0.3 %), encoding ~25 % faster
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1,
+               cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+if hasattr(cv2, "IMWRITE_PNG_FILTER"):
+    _PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_PAETH]
+
+
 def _png(img: np.ndarray, path: Path) -> None:
-    # fast zlib level, Huffman only: noisy images have few repeats for LZ77 to find, so
-    # this is ~25 % faster and ~10 % smaller than level 1 alone; PNG stays lossless
-    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1,
-                                         cv2.IMWRITE_PNG_STRATEGY,
-                                         cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY])
+    ok, buf = cv2.imencode(".png", img, _PNG_PARAMS)
     if not ok:
         raise DataError(f"{path}: PNG encoding failed")
     atomic_write_bytes(path, buf.tobytes())
@@ -289,42 +295,60 @@ def render_frames(
 ) -> None:
     """Render and write left/right PNGs of `frames`; any split into chunks gives the same files.
 
-    Frame i's pixel noise comes from its own random stream, so chunks may be rendered
-    in any order, by any process.
+    Frame i's pixel noise is a function of (seed, i, pixel), so chunks may be rendered
+    in any order, by any process, on any number of threads.
     """
-    from geovo.sim.render import active_threads, finish_pair, interruptible, render_pair
+    import numba
+
+    from geovo.sim.render import (
+        active_threads,
+        finish_pair,
+        interruptible,
+        noise_key,
+        render_pair,
+    )
 
     out = Path(out_dir)
     cfg = data.config
     for side in ("left", "right"):
         (out / side).mkdir(parents=True, exist_ok=True)
 
-    def finish_and_write(i: int, left: np.ndarray, right: np.ndarray) -> None:
+    def one_frame(i: int) -> None:
+        numba.set_num_threads(1)  # per thread: the frame threads are the parallelism
+        left, right = render_pair(scene, data.poses_world[i], data.camera)
         left8, right8 = finish_pair(left, right, cfg.render.image_noise,
-                                    _rng(cfg.seed, STREAM_PIXELS, i))
+                                    noise_key(cfg.seed, STREAM_PIXELS, i))
         _png(left8, out / "left" / f"{i:06d}.png")
         _png(right8, out / "right" / f"{i:06d}.png")
 
-    # Noise, quantisation and PNG encoding (numpy and cv2 release the GIL) of earlier
-    # frames run in writer threads while numba renders the next frame: one writer per
-    # render thread, at most two frames queued per writer (bounded memory). Each frame
-    # has its own random stream, so the files do not depend on the thread count.
-    n_writers = max(1, active_threads())
+    # One thread per render thread, each doing whole frames (ray casting, noise, PNG: numba
+    # and cv2 release the GIL). No barrier per frame, so a thread that the OS pre-empts or
+    # that has a busy frame does not hold the others up, unlike every thread on each frame
+    # (numba prange) beside PNG writer threads: on the shared 2-core machine, side by side,
+    # 1.78x vs 1.0x for `simulate drive` on 2 cores vs 1. At most two frames queued per
+    # thread (bounded memory).
+    n_threads = max(1, active_threads())
     pending: deque = deque()
     done = 0
-    with interruptible() as check, ThreadPoolExecutor(max_workers=n_writers) as pool:
-        for i in frames:
-            check()  # Ctrl-C: stop between frames (a clean KeyboardInterrupt)
-            left, right = render_pair(scene, data.poses_world[i], data.camera)
-            while len(pending) >= 2 * n_writers:
-                pending.popleft().result()  # re-raises a failed write here
+    with interruptible() as check, ThreadPoolExecutor(max_workers=n_threads) as pool:
+        try:
+            for i in frames:
+                check()  # Ctrl-C: stop between frames (a clean KeyboardInterrupt)
+                while len(pending) >= 2 * n_threads:
+                    pending.popleft().result()  # re-raises a failed frame here
+                    done += 1
+                    if on_frame is not None:
+                        on_frame(done, len(frames))
+                pending.append(pool.submit(one_frame, i))
+            while pending:
+                pending.popleft().result()
                 done += 1
-                if on_frame is not None:
+                if on_frame is not None and pending:
                     on_frame(done, len(frames))
-            pending.append(pool.submit(finish_and_write, i, left, right))
-        while pending:
-            pending.popleft().result()
-            done += 1
+        except BaseException:
+            for future in pending:  # do not start queued frames on the way out
+                future.cancel()
+            raise
         if on_frame is not None:
             on_frame(len(frames), len(frames))
 
