@@ -65,9 +65,17 @@ RENDER_LOOP = textwrap.dedent("""
 """)
 
 
+def default_sigint() -> None:
+    """Child side: SIGINT as a terminal gives it. A job started in the background of a
+    non-interactive shell (`make test &`, some CI runners) inherits SIGINT ignored, and
+    Python then installs no KeyboardInterrupt handler: Ctrl-C could not be tested."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt(code: str, *args: str, timeout_s: float = 120) -> subprocess.CompletedProcess:
     p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""})
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""},
+                         preexec_fn=default_sigint)
     line = p.stdout.readline()
     assert line.strip() == "ready", p.stderr.read()
     p.send_signal(signal.SIGINT)

@@ -124,6 +124,7 @@ def test_ctrl_c_during_simulate_drive_render(tmp_path):
          "--out", str(out),
          "--duration-s", "6"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""},
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # see test_interrupt
     )
     try:
         deadline = time.monotonic() + 240
