@@ -76,10 +76,13 @@ def _interrupt(code: str, *args: str, timeout_s: float = 120) -> subprocess.Comp
     p = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env={**os.environ, "CI": ""},
                          preexec_fn=default_sigint)
-    line = p.stdout.readline()
-    assert line.strip() == "ready", p.stderr.read()
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=timeout_s)
+    try:
+        line = p.stdout.readline()
+        assert line.strip() == "ready", p.stderr.read()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=timeout_s)
+    finally:
+        p.kill()  # never leave a child spinning after a failed check (a no-op once it exited)
     return subprocess.CompletedProcess(p.args, p.returncode, out, err)
 
 
