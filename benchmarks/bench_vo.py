@@ -9,11 +9,15 @@ for every front end / estimator / floor requested. One core by default:
     taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --grid     # 2x2x2 grid
     .venv/bin/python benchmarks/bench_vo.py --cold                  # numba compile time
     taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --issue13 \
-        --drive /work/cache/i13/drive --drive-truth /work/cache/i13/truth_k1/poses_true.txt
+        --drive DRIVE --drive-truth TRUTH/poses_true.txt [--drive D2 --drive-truth T2 ...]
+    taskset -c 0 .venv/bin/python benchmarks/bench_vo.py --turns
 
---issue13 prints the table of issue 13's variants (feature tracks, windowed BA,
-key-frame policy) against today's default, interleaved in one process, on
-KITTI 06 0-50 and, with --drive, a rendered `geovo simulate drive` recording.
+--issue13 prints the table of issue 13's variants (feature tracks, windowed BA and its
+output, sub-pixel method, rematch, key-frame policy) against the VO before issue 13,
+interleaved in one process, on KITTI 06 0-50 and on rendered `geovo simulate drive`
+recordings: DRIVE is a rendered drive, TRUTH a `--no-render` run of the same config with
+"keyframe_step": 1 (one true pose per frame). --turns sweeps turn onsets between
+key-frames for the rematch modes (wide, rotation-first homography, 5-point).
 
 Targets (libviso2, -O3 SSE, same machine): 22 ms/frame, RPE 0.9 % and
 0.027 deg/m over all 10-frame windows, ATE after SE(3) 0.13 m.
