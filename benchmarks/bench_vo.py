@@ -139,6 +139,8 @@ VARIANTS = {
     "ba5-lk-chain": _v(sub="lk"),
     "default": {},
     "default-5pt": {"matcher": {"rematch": "5-point"}},
+    "default-ba3": {"ba": {"window": 3}},
+    "default-ba4": {"ba": {"window": 4}},
     "default-old": {"matcher": {"prefer_old_tracks": True}},
     "ba5-chain-px4": _v(keyframes="parallax", parallax_px=4.0, min_motion_m=0.5),
     "ba5-scipy": {**_v(output="latest"), "ba": {"enabled": True, "window": 5,
