@@ -16,10 +16,20 @@ is a good centre for the small window again:
 2. The homography at infinity H = K R K^-1 (a pure rotation): 2-point RANSAC on
    the unit bearings (closed-form Kabsch rotation per sample), inlier angle
    ~3 px / f; far points agree exactly and near ones within their parallax.
+   Or (matcher.rematch "5-point") Nister's 5-point essential matrix (OpenCV),
+   which models the near points' parallax too and also gives the direction of
+   travel.
 3. The prediction becomes [R | t_cv]: this rotation with the constant-velocity
-   translation, and the quad matching runs again with the small window.
+   translation (its length; the essential matrix's direction for 5-point), and
+   the quad matching runs again with the small window. The frame loop falls back
+   to the wide search when the result is still untrustworthy.
 
-Everything is numpy/OpenCV and costs ~2-4 ms, only on the frames that need it.
+Measured (benchmarks/bench_vo.py --turns, yaw onsets of 3-15 deg on a plane
+12 m away): 5-point is as accurate as the wide search and ~30 % cheaper when it
+works; the homography at infinity has no far points there and always falls
+back. On the drives and KITTI the modes differ by < 3 % ATE, so the default
+stays "wide". Everything is numpy/OpenCV, only on the frames that need it.
+The batched Kabsch here is the vo layer's own (geovo.align runs after the VO).
 """
 
 from __future__ import annotations
