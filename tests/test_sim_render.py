@@ -162,3 +162,52 @@ def test_mip_levels_keep_the_texture_in_place():
     p0 = phase(0.0)
     for level in (1.0, 2.0, 3.0, 1.5):
         assert abs(phase(level) - p0) < 0.05, level
+
+
+def test_sky_is_interpolated_in_both_directions(drive):
+    """The panorama at infinity is a continuous function of the ray direction.
+
+    Sampling its rows nearest-neighbour (as the first renderer did) moves the skyline in
+    0.55 px steps under pitch: zero-disparity features, which carry the VO's rotation,
+    then follow the grid instead of the camera. Here the panorama is replaced by
+    128 + A sin(2 pi sv / P) + A sin(2 pi su / P) of its texel coordinates (texel j centred
+    on j + 0.5) and a long lens (f = 2000 px: a pixel is finer than a texel, so level 0
+    alone is read) looks up into it. Each pixel must equal that function at its ray: the
+    bilinear lookup errs by at most h^2 max|f''| / 8 = A (2 pi / P)^2 / 8 per term
+    (h = 1 texel), 0.48 grey levels for both terms with A = 50, P = 32; a nearest row errs
+    by up to A (2 pi / P) / 2 = 4.9.
+    """
+    import dataclasses
+
+    from geovo.sim.render import _SKY_EL_HI, _SKY_EL_LO, _pyramid
+    from geovo.types import StereoCamera
+
+    data, scene = drive
+    h_tx, w_tx, amp, period = 1024, 4096, 50.0, 32.0
+    jj, ii = np.mgrid[0:h_tx, 0:w_tx] + 0.5
+    tex = 128 + amp * np.sin(2 * np.pi * jj / period) + amp * np.sin(2 * np.pi * ii / period)
+    empty = np.zeros((0, 3))
+    sky_only = dataclasses.replace(
+        scene, sky=_pyramid(tex.astype(np.float32)), q_origin=empty, q_u=empty, q_n=empty,
+        q_len=np.zeros(0), q_h=np.zeros(0), q_tex_u=np.zeros(0), q_tex_v=np.zeros(0),
+        q_gain=np.zeros(0))
+    cam = StereoCamera(2000.0, 160.3, 120.7, 0.12, 320, 240)
+    # camera z (optical axis) 35 deg above the horizon, x to the right, y down
+    el, yaw = np.radians(35.0), np.radians(20.0)
+    fwd = np.array([np.cos(el) * np.cos(yaw), np.cos(el) * np.sin(yaw), np.sin(el)])
+    right = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([right, np.cross(fwd, right), fwd])
+    pose[:3, 3] = [0.0, 0.0, 1.5]
+    img, depth = render_view_depth(sky_only, pose, cam)
+    assert np.all(depth > 1e29)  # every pixel sees the sky
+    vv, uu = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(float)
+    rays = np.stack([(uu - cam.cx_px) / cam.f_px, (vv - cam.cy_px) / cam.f_px,
+                     np.ones_like(uu)], -1) @ pose[:3, :3].T
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    su = (np.arctan2(rays[..., 1], rays[..., 0]) / (2 * np.pi)) % 1.0 * w_tx
+    s_lo, s_hi = np.sin(np.radians(_SKY_EL_LO)), np.sin(np.radians(_SKY_EL_HI))
+    sv = (s_hi - rays[..., 2]) / (s_hi - s_lo) * h_tx
+    want = 128 + amp * np.sin(2 * np.pi * sv / period) + amp * np.sin(2 * np.pi * su / period)
+    bound = 2 * amp * (2 * np.pi / period) ** 2 / 8
+    assert np.abs(img - want).max() < bound + 0.05  # + float32 and fastmath rounding

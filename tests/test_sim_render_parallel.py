@@ -160,4 +160,4 @@ def test_scene_textures_same_on_1_and_all_threads(drive):
     for name in ("road", "facade"):
         assert np.array_equal(getattr(one, name).data, getattr(scene, name).data)
         assert np.array_equal(getattr(one, name).meta, getattr(scene, name).meta)
-    assert np.array_equal(one.sky, scene.sky) and np.array_equal(one.q_gain, scene.q_gain)
+    assert np.array_equal(one.sky.data, scene.sky.data) and np.array_equal(one.q_gain, scene.q_gain)

@@ -10,7 +10,10 @@ zero-disparity texture exactly like the distant points). Textures:
   random texture offset per building block, so no pattern repeats within the
   few hundred pixels a tracker searches;
 - a mip pyramid with trilinear lookup chosen from the pixel footprint, so
-  far / grazing surfaces are low-passed instead of shimmering.
+  far / grazing surfaces are low-passed instead of shimmering; the sky panorama
+  too (equal-area, so the level follows from the pixel's solid angle).
+A dense check that the images move as the geometry says (no tracker involved) is
+benchmarks/bench_sim_motion.py.
 Output: 8-bit rectified stereo pairs (left camera at the pose, right camera
 `baseline_m` along its x axis) with Gaussian sensor noise.
 """
@@ -57,7 +60,7 @@ class Scene:
 
     road: MipTexture
     facade: MipTexture
-    sky: np.ndarray  # float32 (_SKY_H, _SKY_W)
+    sky: MipTexture  # panorama (_SKY_H, _SKY_W) at level 0
     texel_m: float
     q_origin: np.ndarray
     q_u: np.ndarray
@@ -106,7 +109,12 @@ def _paint(tile: np.ndarray, rects: list[tuple[int, int, int, int, float]]) -> n
 
 
 def _mip(tile: np.ndarray, sigma: float) -> MipTexture:
-    levels = [np.clip(128.0 + sigma * tile, 0, 255).astype(np.float32)]
+    return _pyramid(np.clip(128.0 + sigma * tile, 0, 255).astype(np.float32))
+
+
+def _pyramid(img: np.ndarray) -> MipTexture:
+    """cv2.pyrDown levels (wrapping at the borders: the tiles are periodic) of a 2^n image."""
+    levels = [img]
     while min(levels[-1].shape) > 8 and levels[-1].shape[0] % 2 == 0:
         levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
     meta, off = [], 0
@@ -124,7 +132,7 @@ def _surface(rng: np.random.Generator, sigma: float, n_rect: int, rect_tx: tuple
     return lambda: _mip(_paint(_periodic_noise(white, beta=beta, kmin=2.0), rects), sigma)
 
 
-def _sky(rng: np.random.Generator, sigma: float) -> Callable[[], np.ndarray]:
+def _sky(rng: np.random.Generator, sigma: float) -> Callable[[], MipTexture]:
     """Panorama: textured skyline (distant city / hills) under a smooth bright sky.
 
     Draws the random numbers now; the returned job computes the image."""
@@ -144,7 +152,12 @@ def _sky(rng: np.random.Generator, sigma: float) -> Callable[[], np.ndarray]:
         ground = 95.0 + 0.7 * sigma * noise
         sky = 205.0 + 25.0 * np.clip((el[:, None] - 10) / 60, 0, 1) + 0.12 * sigma * noise
         img = np.where(el[:, None] < prof[None, :], ground, sky)
-        return np.clip(img, 0, 255).astype(np.float32)
+        # a pyramid like the surfaces': a texel is ~0.09 deg, finer than a pixel of most
+        # rigs (0.12 deg at f = 491 px), so unfiltered lookups alias and the skyline's
+        # zero-disparity features move by less or more than the rotation between frames.
+        # Vertical wrap-around only touches the rows at -10 and 80 deg, which a camera
+        # over the road never sees (the road plane covers everything below the horizon)
+        return _pyramid(np.clip(img, 0, 255).astype(np.float32))
 
     return job
 
@@ -243,7 +256,7 @@ def _render_kernel(
     r_wc, o, f, cx, cy, height, width, texel,
     road, road_meta, fac, fac_meta,
     q_origin, q_u, q_n, q_len, q_h, q_tex_u, q_tex_v, q_gain, q_box,
-    sky, sky_sin_lo, sky_sin_hi,
+    sky, sky_meta, sky_sin_lo, sky_sin_hi,
 ):
     """Ray casting: nearest hit (road, then each quad over its image box), then shading.
 
@@ -254,7 +267,8 @@ def _render_kernel(
     """
     best = np.empty((height, width))
     out = np.empty((height, width), np.float32)
-    sky_h, sky_w = sky.shape
+    sky_w, sky_h = sky_meta[0, 1], sky_meta[0, 2]
+    sky_texel_sr = 2 * math.pi * (sky_sin_hi - sky_sin_lo) / (sky_w * sky_h)
     n_q = q_origin.shape[0]
     # prange hands each thread one contiguous block of i; row r = i * stride mod height
     # (stride coprime to height) spreads every block over the whole image, so no thread
@@ -299,15 +313,15 @@ def _render_kernel(
             dn = math.sqrt(dx * dx + dy * dy + dz * dz)
             h = hit[c]
             if h == -1:
+                # equal-area panorama (columns uniform in azimuth, rows in sin(elevation)),
+                # so every texel subtends the same solid angle; a pixel subtends
+                # 1 / (f^2 dn^3): the mip level follows from their ratio, bilinear in both
+                # axes (nearest rows made the skyline move in 0.55 px steps under pitch)
                 az = math.atan2(dy, dx)
                 su = (az / (2 * math.pi)) % 1.0 * sky_w
                 sv = (sky_sin_hi - dz / dn) / (sky_sin_hi - sky_sin_lo) * sky_h
-                sv = min(max(sv, 0.0), sky_h - 1.0)
-                xi = int(su) % sky_w
-                yi = int(sv)
-                fx = su - math.floor(su)
-                x1 = (xi + 1) % sky_w
-                out[r, c] = sky[yi, xi] * (1 - fx) + sky[yi, x1] * fx
+                level = 0.5 * math.log2(1.0 / (f * f * dn * dn * dn * sky_texel_sr))
+                out[r, c] = _trilinear(sky, sky_meta, su, sv, level)
                 continue
             t = best[r, c]
             hx = o[0] + t * dx
@@ -471,7 +485,8 @@ def _call_kernel(idx, boxes, scene: Scene, pose_wc: np.ndarray, cam: StereoCamer
         np.ascontiguousarray(scene.q_origin[idx]), np.ascontiguousarray(scene.q_u[idx]),
         np.ascontiguousarray(scene.q_n[idx]), scene.q_len[idx], scene.q_h[idx],
         scene.q_tex_u[idx], scene.q_tex_v[idx], scene.q_gain[idx], boxes,
-        scene.sky, math.sin(math.radians(_SKY_EL_LO)), math.sin(math.radians(_SKY_EL_HI)),
+        scene.sky.data, scene.sky.meta, math.sin(math.radians(_SKY_EL_LO)),
+        math.sin(math.radians(_SKY_EL_HI)),
     )
 
 
