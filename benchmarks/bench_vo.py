@@ -119,12 +119,15 @@ def bench(seq, cfg: VOConfig, repeats: int) -> dict:
 # Variants of issue 13: each spells out every option that differs between them, so the
 # rows stay the same configurations when defaults change. "today" is the VO before issue 13
 # (frame-to-frame, parabola sub-pixel); "ba5" the first BA default (issue-13 round 1);
-# "default" is VOConfig() as shipped: BA k=5 with chained output, lk in slow frames.
+# "default" is VOConfig() as shipped: BA k=5 with chained output, lk in slow frames, far
+# points with their signed inverse depth; "default-clamp" the same with the paper's clamp.
 
 
 def _v(ba: bool = True, window: int = 5, output: str = "chained", sub: str = "parabola",
-       rematch: str = "wide", old: bool = False, keyframes: str = "step", **kf) -> dict:
+       rematch: str = "wide", old: bool = False, keyframes: str = "step", floor: str = "clamp",
+       **kf) -> dict:
     return {"ba": {"enabled": ba, "window": window, "output": output},
+            "estimator": {"floor_policy": floor},
             "matcher": {"prefer_old_tracks": old, "subpixel_method": sub, "rematch": rematch},
             "keyframes": {"policy": keyframes, **kf}}
 
@@ -142,6 +145,8 @@ VARIANTS = {
     "default-ba3": {"ba": {"window": 3}},
     "default-ba4": {"ba": {"window": 4}},
     "default-old": {"matcher": {"prefer_old_tracks": True}},
+    "default-clamp": {"estimator": {"floor_policy": "clamp"}},  # round 2's default
+    "today-signed": _v(ba=False, floor="signed"),
     "ba5-chain-px4": _v(keyframes="parallax", parallax_px=4.0, min_motion_m=0.5),
     "ba5-scipy": {**_v(output="latest"), "ba": {"enabled": True, "window": 5,
                                                  "output": "latest", "solver": "scipy"}},

@@ -21,6 +21,10 @@ datasets:
 axes:
   disparity_floor_px: [1.0, 0.01]
   frame_step: [1, 2, 3]
+fixed:
+  # the study's clamp: geovo's default "signed" keeps far points' inverse depth with its
+  # sign, and the floor then has no effect
+  floor_policy: clamp
 evaluation:
   gps: true            # METHOD §3-5 where a GPS log exists (the synthetic drive)
   ground_truth: true   # APE/RPE/KITTI segments where poses exist (both datasets)

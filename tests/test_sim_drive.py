@@ -133,7 +133,7 @@ def test_simulated_vo_with_parallel_occlusion_cache_equals_the_plain_path():
     cfg = DriveConfig(keyframe_step=3, motion=MotionConfig(
         **(DriveConfig().motion.model_dump() | {"duration_s": 6.0})))
     data = simulate_drive(cfg)
-    est = make_estimator(EstimatorConfig(seed=cfg.seed))
+    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))  # as simulated_vo
     rng = _rng(cfg.seed, STREAM_RANSAC)
     plain = chain([
         est.estimate(m, data.camera, rng).T_prev_cur

@@ -147,3 +147,80 @@ def test_random_matches_have_no_consensus():
 def test_bad_matches_shape_is_a_data_error():
     with pytest.raises(DataError, match=r"\(N, 8\)"):
         make_estimator(EstimatorConfig()).estimate(np.zeros((10, 6)), CAM)
+
+
+def _far_sky_matches(seed: int, n: int = 400, far: float = 0.4):
+    """Forward motion 1 m; 40 % of the points at infinity above the horizon (a skyline)
+    whose previous-frame disparity carries 0.25 px of matching noise, the rest 5-40 m away;
+    0.1 px on every position."""
+    rng = np.random.default_rng(seed)
+    X = np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-3, 1.5, n), rng.uniform(5, 40, n)])
+    nf = int(far * n)
+    X[:nf] = np.column_stack([rng.uniform(-0.8, 0.8, nf), rng.uniform(-0.45, -0.05, nf),
+                              np.ones(nf)]) * 1e7
+    T = _T([0, 0, 0], [0, 0, 1.0])
+    X_prev = X @ T[:3, :3].T + T[:3, 3]
+    m = np.column_stack([_project(X_prev, CAM), _project(X, CAM)])
+    m += rng.normal(0, 0.1, m.shape)
+    m[:nf, 2] += rng.normal(0, 0.25, nf)
+    return m, T
+
+
+def test_signed_floor_policy_removes_the_pitch_bias_of_clamped_far_points():
+    """Clamping a far point's noisy disparity to the floor keeps the positive half of the
+    noise and sends the negative half to infinity: on average the point sits at a finite
+    depth and should stream outwards under forward motion. It does not, and the estimate
+    answers with a pitch (on a rendered 700 m drive, +0.007 deg per metre). "signed" keeps
+    the sign of d (inverse depth), so the noise averages out.
+
+    Over 60 seeds the mean pitch error of an unbiased estimator is within 4 standard errors
+    of zero (the seeds are independent); clamp's bias is well outside that (~10 SE), which
+    shows the scene provokes the effect.
+    """
+    pitch = {}
+    for policy in ("clamp", "signed"):
+        est = make_estimator(EstimatorConfig(floor_policy=policy))
+        p = []
+        for seed in range(60):
+            m, T = _far_sky_matches(seed)
+            r = est.estimate(m, CAM, np.random.default_rng(0))
+            assert r.success
+            E = np.linalg.inv(T) @ r.T_prev_cur
+            p.append(Rotation.from_matrix(E[:3, :3]).as_rotvec()[0])
+        p = np.asarray(p)
+        pitch[policy] = p.mean() / (p.std(ddof=1) / np.sqrt(p.size))
+    assert abs(pitch["signed"]) < 4.0
+    assert pitch["clamp"] > 6.0
+
+
+def test_signed_policy_equals_clamp_above_the_floor():
+    """Points with d >= floor are the same Cartesian points (w = 1) under both policies."""
+    T = _T([0.01, 0.03, -0.005], [0.1, -0.02, 1.0])
+    m, _ = _matches(T, outliers=0.0)
+    assert np.all(m[:, 0] - m[:, 2] > 0.01)
+    a = make_estimator(EstimatorConfig()).estimate(m, CAM, np.random.default_rng(0))
+    b = make_estimator(EstimatorConfig(floor_policy="signed")).estimate(
+        m, CAM, np.random.default_rng(0))
+    np.testing.assert_array_equal(a.T_prev_cur, b.T_prev_cur)
+
+
+def test_signed_triangulation_is_the_inverse_depth_with_its_sign():
+    """triangulate_h: X / w is the point for w != 0, and w = d / max(|d|, floor)."""
+    from geovo.vo.estimate import triangulate_h
+
+    u_l = np.array([700.0, 650.0, 500.0, 610.0, 300.0])
+    u_r = np.array([700.0, 650.004, 490.0, 611.0, 299.996])  # d = 0, -0.004, 10, -1, 0.004
+    v = np.array([100.0, 200.0, 150.0, 183.1104, 50.0])
+    X, w, keep = triangulate_h(u_l, v, u_r, CAM, 0.01, "signed")
+    d = u_l - u_r
+    np.testing.assert_allclose(w, d / np.maximum(np.abs(d), 0.01), atol=1e-9)
+    fb = CAM.f_px * CAM.baseline_m
+    np.testing.assert_allclose(X[:, 2], fb / np.maximum(np.abs(d), 0.01), rtol=1e-9)
+    # projecting (X, w) after a sideways shift t: u = f (X + w t) / Z: a negative d moves
+    # the point the other way, as a point "beyond infinity" should
+    t = 0.5
+    u_new = CAM.f_px * (X[:, 0] + w * t) / X[:, 2] + CAM.cx_px
+    np.testing.assert_allclose(u_new - u_l, d * t / CAM.baseline_m, atol=1e-6)
+    assert keep.all()
+    X2, w2, _ = triangulate_h(u_l, v, u_r, CAM, 0.01, "clamp")
+    np.testing.assert_array_equal(w2, 1.0)

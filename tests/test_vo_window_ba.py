@@ -183,3 +183,58 @@ def test_chained_output_is_the_previous_output_times_the_refined_motion(kitti06,
         np.testing.assert_allclose(P[k], expect, atol=1e-9)
         np.testing.assert_allclose(latest.trajectory.poses[k], seen[k][1], atol=1e-9)
     assert not np.allclose(P[7], latest.trajectory.poses[7], atol=1e-6)
+
+
+def _far_window(rng, policy, n_near=200, n_far=150):
+    """A straight 5-frame window (1 m per frame) with a skyline at infinity whose stereo
+    disparity carries 0.25 px of matching noise; the chain starts from the truth."""
+    poses = []
+    for j in range(5):
+        P = np.eye(4)
+        P[2, 3] = 1.0 * j
+        poses.append(P)
+    X = np.column_stack([rng.uniform(-15, 15, n_near), rng.uniform(-3, 1.5, n_near),
+                         rng.uniform(6, 40, n_near)])
+    far = np.column_stack([rng.uniform(-0.8, 0.8, n_far), rng.uniform(-0.45, -0.05, n_far),
+                           np.ones(n_far)]) * 1e7
+    X = np.vstack([X, far])
+    ba = WindowBA(BAConfig(enabled=True, window=5, max_iterations=10), CAM,
+                  EstimatorConfig(floor_policy=policy))
+    for j, P in enumerate(poses):
+        o, _ = _project(np.linalg.inv(P), X)
+        o = o + rng.normal(0, 0.1, o.shape)
+        o[n_near:, 2] += rng.normal(0, 0.25, n_far)
+        o[:, 3] = o[:, 1]
+        ba.frames.append(_Frame(j, P.copy(), np.arange(X.shape[0], dtype=np.int64), o))
+    return poses, ba
+
+
+def test_numba_and_scipy_agree_on_signed_far_points():
+    """Homogeneous points with w < 0 (a negative first disparity) in both solvers."""
+    poses, ba = _far_window(np.random.default_rng(5), "signed")
+    R, t, X, pt_start, obs_f, obs, wt = ba.problem()
+    assert np.any(X[:, 3] < 0) and np.any(X[:, 3] == 1.0)
+    c = CAM
+    Rn, tn, _, _, _ = schur_lm(R, t, X, pt_start, obs_f, obs, wt, c.f_px, c.cx_px, c.cy_px,
+                               c.baseline_m, 100.0, 20)
+    Rs, ts, _ = scipy_lm(R, t, X, pt_start, obs_f, obs, wt, c, 100.0, 20)
+    np.testing.assert_allclose(tn, ts, atol=2e-4)
+    np.testing.assert_allclose(Rn, Rs, atol=2e-5)
+
+
+def test_signed_points_remove_the_pitch_bias_of_clamped_far_points():
+    """As in the estimator (tests/test_vo_estimate.py): clamped far points bias the pitch
+    of the window's newest pose under forward motion, signed ones do not. Over 30 seeds an
+    unbiased solve has a mean within 4 standard errors of zero."""
+    z = {}
+    for policy in ("clamp", "signed"):
+        pitch = []
+        for seed in range(30):
+            poses, ba = _far_window(np.random.default_rng(100 + seed), policy)
+            ba._solve()
+            E = np.linalg.inv(poses[-1]) @ ba.frames[-1].pose
+            pitch.append(Rotation.from_matrix(E[:3, :3]).as_rotvec()[0])
+        pitch = np.asarray(pitch)
+        z[policy] = pitch.mean() / (pitch.std(ddof=1) / np.sqrt(pitch.size))
+    assert abs(z["signed"]) < 4.0
+    assert abs(z["clamp"]) > 6.0

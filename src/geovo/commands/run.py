@@ -29,6 +29,7 @@ class EstimatorName(StrEnum):
 class FloorPolicy(StrEnum):
     clamp = "clamp"
     drop = "drop"
+    signed = "signed"
 
 
 class KeyframePolicy(StrEnum):
@@ -78,7 +79,10 @@ def main(
         float | None, typer.Option(help="Zero-disparity floor in px (libviso2 original: 1.0).")
     ] = None,
     floor_policy: Annotated[
-        FloorPolicy | None, typer.Option(help="clamp: d = max(d, floor); drop: discard d < floor.")
+        FloorPolicy | None,
+        typer.Option(help="signed (default): far points keep their inverse depth with its "
+                     "sign, so their matching noise averages out; clamp: d = max(d, floor), "
+                     "the paper's; drop: discard d < floor."),
     ] = None,
     frontend: Annotated[FrontendName | None, typer.Option(help="Feature front end.")] = None,
     estimator: Annotated[EstimatorName | None, typer.Option(help="Motion estimator.")] = None,

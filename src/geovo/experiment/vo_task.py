@@ -202,6 +202,11 @@ def vo_run(run: Run, run_dir: Path) -> dict[str, Any]:
     metrics: dict[str, float] = {}
     warnings: list[str] = []
     figures: list[str] = []
+    if cfg.estimator.floor_policy == "signed" and any(
+            k.split(".")[-1] == "disparity_floor_px" for k in run.params):
+        warnings.append("vo: estimator.disparity_floor_px has no effect with floor_policy "
+                        "signed (the default: far points keep their signed inverse depth); "
+                        "set floor_policy clamp or drop to study the floor")
     summary_path = vo_dir / "summary.json"
     if summary_path.exists():
         summary = json.loads(summary_path.read_text(encoding="utf-8"))

@@ -194,7 +194,8 @@ def simulate_drive(cfg: DriveConfig) -> DriveData:
 def simulated_vo(data: DriveData) -> np.ndarray:
     """(K, 4, 4) VO poses from the simulated key-frame feature tracks via the VO estimator."""
     cfg = data.config
-    est = make_estimator(EstimatorConfig(seed=cfg.seed))
+    # the paper's estimator (METHOD §6.6 clamp): the simulated VO models the study's VO
+    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))
     pw = data.poses_world[data.key_indices]
     rng = _rng(cfg.seed, STREAM_RANSAC)
     # occlusion tests (most of the cost) for all key-frames at once, on every core

@@ -116,7 +116,9 @@ def run_study(
                 )
             )
             for floor in cfg.floors_px:
-                est = make_estimator(EstimatorConfig(disparity_floor_px=floor, seed=seed))
+                # METHOD §7 studies the clamp floor: pinned, whatever the VO's default
+                est = make_estimator(EstimatorConfig(disparity_floor_px=floor, seed=seed,
+                                                     floor_policy="clamp"))
                 r = rng(STREAM_RANSAC, bi)
                 rel, failed = [], 0
                 for m in matches:

@@ -160,8 +160,12 @@ class EstimatorConfig(_Strict):
     disparity_floor_px: float = Field(
         0.01, gt=0, description="Triangulation uses max(d, floor) [px] (libviso2 original: 1.0)."
     )
-    floor_policy: Literal["clamp", "drop"] = Field(
-        "clamp", description="clamp: d = max(d, floor); drop: discard matches with d < floor."
+    floor_policy: Literal["clamp", "drop", "signed"] = Field(
+        "signed", description="clamp: d = max(d, floor) (the paper's); drop: discard matches "
+        "with d < floor; signed: the inverse depth keeps the sign of the measured d, so a "
+        "far point's matching noise averages out instead of being clamped to one side (the "
+        "floor then has no effect). Clamping made a rendered 700 m drive pitch by +0.007 "
+        "deg per metre (12 m of height error); signed: ATE x0.62, final drift 1.7 -> 0.3 %."
     )
     ransac_iterations: int = Field(200, ge=1, description="RANSAC iterations.")
     sample_size: int = Field(3, ge=3, description="Matches per minimal sample.")

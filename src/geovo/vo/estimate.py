@@ -9,7 +9,9 @@ Two implementations: "gn" (libviso2-style RANSAC over Gauss-Newton on the
 4 stereo reprojection residuals, METHOD §6.5) and "pnp" (OpenCV
 solvePnPRansac on the current left image, refined with the same stereo
 Gauss-Newton). Both triangulate the previous frame with the zero-disparity
-floor of METHOD §6.6.
+floor of METHOD §6.6 (clamp or drop), or, by default, keep the sign of each
+disparity in a homogeneous point (X, w) (floor_policy "signed", see
+triangulate_h for why).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from geovo.errors import ConfigError, DataError
 from geovo.types import StereoCamera
 from geovo.vo import gn_kernels
 from geovo.vo.config import EstimatorConfig
+
+FLOOR_POLICIES = ("clamp", "drop", "signed")
 
 
 @dataclass(frozen=True)
@@ -59,10 +63,12 @@ def triangulate(
     """3-D points in left-camera coordinates and a mask of the points kept.
 
     d = u_left - u_right; clamp: d <- max(d, floor) (so Z = f b / max(d, floor));
-    drop: points with d < floor are not kept (their rows are NaN).
+    drop: points with d < floor are not kept (their rows are NaN); signed (Cartesian
+    here, see triangulate_h): as clamp.
     """
-    if floor_policy not in ("clamp", "drop"):
-        raise ConfigError(f"floor_policy: expected 'clamp' or 'drop', found {floor_policy!r}")
+    if floor_policy not in FLOOR_POLICIES:
+        raise ConfigError(f"floor_policy: expected one of {', '.join(FLOOR_POLICIES)}, found "
+                          f"{floor_policy!r}")
     d = np.asarray(u_left_px, dtype=np.float64) - np.asarray(u_right_px, dtype=np.float64)
     if floor_policy == "drop":
         keep = d >= disparity_floor_px
@@ -76,6 +82,41 @@ def triangulate(
     X[:, 1] = (np.asarray(v_left_px) - camera.cy_px) * scale
     X[:, 2] = camera.f_px * scale
     return X, keep
+
+
+def triangulate_h(
+    u_left_px: np.ndarray,
+    v_left_px: np.ndarray,
+    u_right_px: np.ndarray,
+    camera: StereoCamera,
+    disparity_floor_px: float,
+    floor_policy: str = "clamp",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Homogeneous points (X, w, keep): the camera sees X + w t after a motion t.
+
+    clamp and drop: w = 1 and X as `triangulate`. signed: X at depth
+    f b / max(|d|, floor) and w = d / max(|d|, floor), i.e. the inverse depth keeps the
+    sign of the measured disparity. Why: a point at infinity has d = 0 plus matching
+    noise (~0.2-0.3 px on a rendered sky). Clamping d to the floor turns the negative
+    half into points at infinity and keeps the positive half, so such points act as if
+    at a finite depth on average (E max(d, 0) = 0.4 sigma): under forward motion they
+    should move outwards and do not, which the estimate explains by pitching. On a
+    rendered 700 m drive that was a steady pitch drift of +0.007 deg per metre and most
+    of the final 12 m height error. With the sign kept, the projection is linear in d
+    for these points and their noise averages out.
+    """
+    X, keep = triangulate(u_left_px, v_left_px, u_right_px, camera, disparity_floor_px,
+                          "clamp" if floor_policy == "signed" else floor_policy)
+    w = np.ones(X.shape[0])
+    if floor_policy == "signed":
+        d = np.asarray(u_left_px, dtype=np.float64) - np.asarray(u_right_px, dtype=np.float64)
+        a = np.maximum(np.abs(d), disparity_floor_px)
+        scale = camera.baseline_m / a
+        X[:, 0] = (np.asarray(u_left_px) - camera.cx_px) * scale
+        X[:, 1] = (np.asarray(v_left_px) - camera.cy_px) * scale
+        X[:, 2] = camera.f_px * scale
+        w = d / a
+    return X, w, keep
 
 
 def _as_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -111,11 +152,11 @@ class _StereoBase:
     def _prepare(self, matches: np.ndarray, camera: StereoCamera):
         m = _check_matches(matches)
         finite = np.all(np.isfinite(m), axis=1)
-        X, keep = triangulate(
+        X, w, keep = triangulate_h(
             m[:, 0], m[:, 1], m[:, 2], camera, self.cfg.disparity_floor_px, self.cfg.floor_policy
         )
         keep &= finite
-        return m, X, np.flatnonzero(keep)
+        return m, X, w, np.flatnonzero(keep)
 
     def _weights(self, obs: np.ndarray, camera: StereoCamera) -> np.ndarray:
         if not self.cfg.center_weighting:
@@ -123,7 +164,7 @@ class _StereoBase:
         # libviso2's reweighting: points near the centre column are better conditioned.
         return 1.0 / (np.abs(obs[:, 0] - camera.cx_px) / abs(camera.cx_px) + 0.05)
 
-    def _refine(self, X, obs, R, t, camera: StereoCamera, idx0=None):
+    def _refine(self, X, hw, obs, R, t, camera: StereoCamera, idx0=None):
         """Weighted GN on the inliers of (R, t) until the inlier set settles (<= 4 rounds).
 
         idx0, if given, is the first round's point set (e.g. OpenCV's PnP inliers).
@@ -139,34 +180,35 @@ class _StereoBase:
             if k == 0 and idx0 is not None:
                 idx = np.asarray(idx0, dtype=np.int64)
             else:
-                gn_kernels.residual_sq(X, obs, R, t, f, cu, cv, b, res)
+                gn_kernels.residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
                 idx = np.flatnonzero(res < thr_sq)
             if idx.size < cfg.min_matches or (prev is not None and np.array_equal(idx, prev)):
                 break
             prev = idx
             R2, t2, ok = gn_kernels.gauss_newton(
-                X, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations, cfg.gn_step_tolerance
+                X, hw, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations, cfg.gn_step_tolerance
             )
             if not ok:
                 break
             R, t = R2, t2
-        gn_kernels.residual_sq(X, obs, R, t, f, cu, cv, b, res)
+        gn_kernels.residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
         return R, t, res < thr_sq, ok
 
     def _usable(self, matches: np.ndarray, camera: StereoCamera):
-        """Triangulated usable matches (X, current observations) or a failure when too few."""
-        m, X_all, keep_idx = self._prepare(matches, camera)
+        """Triangulated usable matches (X, w, current observations) or a failure."""
+        m, X_all, w_all, keep_idx = self._prepare(matches, camera)
         n = m.shape[0]
         if keep_idx.size < self.cfg.min_matches:
             reason = f"too few matches: {keep_idx.size} usable < {self.cfg.min_matches}"
-            return m, keep_idx, None, None, _failure(n, n, reason)
+            return m, keep_idx, None, None, None, _failure(n, n, reason)
         X = np.ascontiguousarray(X_all[keep_idx])
+        hw = np.ascontiguousarray(w_all[keep_idx])
         obs = np.ascontiguousarray(m[keep_idx, 4:8])
-        return m, keep_idx, X, obs, None
+        return m, keep_idx, X, hw, obs, None
 
-    def _finish(self, m, keep_idx, X, obs, R, t, camera, idx0=None) -> MotionEstimate:
+    def _finish(self, m, keep_idx, X, hw, obs, R, t, camera, idx0=None) -> MotionEstimate:
         n = m.shape[0]
-        R, t, inl, ok = self._refine(X, obs, R, t, camera, idx0)
+        R, t, inl, ok = self._refine(X, hw, obs, R, t, camera, idx0)
         n_inl = int(inl.sum())
         inliers = np.zeros(n, dtype=bool)
         inliers[keep_idx[inl]] = True
@@ -188,14 +230,14 @@ class GaussNewtonEstimator(_StereoBase):
         self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
     ) -> MotionEstimate:
         cfg = self.cfg
-        m, keep_idx, X, obs, failure = self._usable(matches, camera)
+        m, keep_idx, X, hw, obs, failure = self._usable(matches, camera)
         if failure is not None:
             return failure
         n = m.shape[0]
         rng = rng if rng is not None else np.random.default_rng(cfg.seed)
         samples = rng.integers(0, keep_idx.size, size=(cfg.ransac_iterations, cfg.sample_size))
         R, t, n_best = gn_kernels.ransac(
-            X, obs, samples, camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m,
+            X, hw, obs, samples, camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m,
             cfg.inlier_threshold_px**2, cfg.gn_max_iterations, cfg.gn_step_tolerance,
         )
         if n_best < cfg.min_matches:
@@ -203,7 +245,7 @@ class GaussNewtonEstimator(_StereoBase):
                 np.eye(4), False, n, max(n_best, 0), np.zeros(n, dtype=bool),
                 f"no consensus: best sample has {max(n_best, 0)} inliers < {cfg.min_matches}",
             )
-        return self._finish(m, keep_idx, X, obs, R, t, camera)
+        return self._finish(m, keep_idx, X, hw, obs, R, t, camera)
 
 
 class PnPEstimator(_StereoBase):
@@ -213,7 +255,7 @@ class PnPEstimator(_StereoBase):
         self, matches: np.ndarray, camera: StereoCamera, rng: np.random.Generator | None = None
     ) -> MotionEstimate:
         cfg = self.cfg
-        m, keep_idx, X, obs, failure = self._usable(matches, camera)
+        m, keep_idx, X, hw, obs, failure = self._usable(matches, camera)
         if failure is not None:
             return failure
         n = m.shape[0]
@@ -222,6 +264,8 @@ class PnPEstimator(_StereoBase):
         K = np.array(
             [[camera.f_px, 0, camera.cx_px], [0, camera.f_px, camera.cy_px], [0, 0, 1]], float
         )
+        # PnP needs Cartesian points: the signed policy's w < 1 ones enter at the floor
+        # depth (as clamp) for the RANSAC start, and with their sign in the refinement
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             X, np.ascontiguousarray(obs[:, :2]), K, None,
             iterationsCount=cfg.ransac_iterations,
@@ -236,7 +280,7 @@ class PnPEstimator(_StereoBase):
             )
         R, _ = cv2.Rodrigues(rvec)
         t = tvec.reshape(3).astype(float)
-        return self._finish(m, keep_idx, X, obs, R, t, camera, inl.reshape(-1))
+        return self._finish(m, keep_idx, X, hw, obs, R, t, camera, inl.reshape(-1))
 
 
 def make_estimator(cfg: EstimatorConfig | None = None) -> MotionEstimator:

@@ -2,7 +2,12 @@
 
 Model: points X_prev (previous left-camera coordinates) move into the current
 camera as X_cur = R X_prev + t and project into the current left and right
-images (rectified, right camera shifted by the baseline along +x). The
+images (rectified, right camera shifted by the baseline along +x). Points are
+homogeneous, (X, w): the current camera sees R X + w t and the right camera
+that minus (w b, 0, 0). w = 1 is the Cartesian point; w = d / max(|d|, floor)
+with X at depth f b / max(|d|, floor) carries a signed disparity d (the
+"signed" floor policy): a far point whose noisy disparity came out negative
+stays on its side of infinity instead of being clamped to a finite depth. The
 unknown [R|t] is updated by a left perturbation (rotation vector w, shift dt):
 R <- Exp(w) R, t <- Exp(w) t + dt, so no Euler-angle singularities occur.
 Loops stay in numba because RANSAC solves hundreds of tiny 6x6 systems.
@@ -92,19 +97,22 @@ def _left_update(dR, R, t, dx):
 
 
 @njit(cache=True)
-def residual_sq(X, obs, R, t, f, cu, cv, b, out):
-    """Squared norm of the 4 stereo residuals per point (inf when behind the camera)."""
+def residual_sq(X, hw, obs, R, t, f, cu, cv, b, out):
+    """Squared norm of the 4 stereo residuals per point (inf when behind the camera).
+
+    hw: the homogeneous weight of each point (1 for a Cartesian point)."""
     n = X.shape[0]
     for i in range(n):
-        x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]
-        y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]
-        z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+        wi = hw[i]
+        x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + wi * t[0]
+        y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + wi * t[1]
+        z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + wi * t[2]
         if z <= 1e-9:
             out[i] = np.inf
             continue
         ul = f * x / z + cu
         vv = f * y / z + cv
-        ur = f * (x - b) / z + cu
+        ur = f * (x - wi * b) / z + cu
         e0 = obs[i, 0] - ul
         e1 = obs[i, 1] - vv
         e2 = obs[i, 2] - ur
@@ -113,8 +121,8 @@ def residual_sq(X, obs, R, t, f, cu, cv, b, out):
 
 
 @njit(cache=True)
-def gauss_newton(X, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
-    """Minimise sum_i w_i^2 |obs_i - proj(R X_i + t)|^2 over the points idx.
+def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
+    """Minimise sum_i w_i^2 |obs_i - proj(R X_i + hw_i t)|^2 over the points idx.
 
     obs columns: u_left, v_left, u_right, v_right in the current images.
     Returns (R, t, ok); ok is False when the system is singular or diverges.
@@ -131,42 +139,46 @@ def gauss_newton(X, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
         used = 0
         for k in range(idx.shape[0]):
             i = idx[k]
-            x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]
-            y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]
-            z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+            h = hw[i]
+            x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + h * t[0]
+            y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + h * t[1]
+            z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + h * t[2]
             if z <= 1e-9:
                 continue
             used += 1
             iz = 1.0 / z
             wi = w[i]
+            xr = x - h * b
             r[0] = (obs[i, 0] - (f * x * iz + cu)) * wi
             r[1] = (obs[i, 1] - (f * y * iz + cv)) * wi
-            r[2] = (obs[i, 2] - (f * (x - b) * iz + cu)) * wi
+            r[2] = (obs[i, 2] - (f * xr * iz + cu)) * wi
             r[3] = r[1]
             # d(proj)/dX' rows (left u, v, right u, right v)
             a_u = f * iz
             pzl = -f * x * iz * iz
             pzv = -f * y * iz * iz
-            pzr = -f * (x - b) * iz * iz
-            # dX'/d(w, dt) = [-[X']x | I]; -[X']x = [[0, z, -y], [-z, 0, x], [y, -x, 0]]
+            pzr = -f * xr * iz * iz
+            # dX'/d(w, dt) = [-[X']x | h I] (X' = R X + h t, the left perturbation turns
+            # h t with it); -[X']x = [[0, z, -y], [-z, 0, x], [y, -x, 0]]. The right
+            # camera's point is X' - (h b, 0, 0), whose rotation part uses X' itself.
             J[0, 0] = pzl * y
             J[0, 1] = a_u * z - pzl * x
             J[0, 2] = -a_u * y
-            J[0, 3] = a_u
+            J[0, 3] = a_u * h
             J[0, 4] = 0.0
-            J[0, 5] = pzl
+            J[0, 5] = pzl * h
             J[1, 0] = -a_u * z + pzv * y
             J[1, 1] = -pzv * x
             J[1, 2] = a_u * x
             J[1, 3] = 0.0
-            J[1, 4] = a_u
-            J[1, 5] = pzv
+            J[1, 4] = a_u * h
+            J[1, 5] = pzv * h
             J[2, 0] = pzr * y
             J[2, 1] = a_u * z - pzr * x
             J[2, 2] = -a_u * y
-            J[2, 3] = a_u
+            J[2, 3] = a_u * h
             J[2, 4] = 0.0
-            J[2, 5] = pzr
+            J[2, 5] = pzr * h
             for c in range(6):
                 J[3, c] = J[1, c]
             for rr in range(4):
@@ -203,7 +215,7 @@ def gauss_newton(X, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
 
 
 @njit(cache=True)
-def ransac(X, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
+def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
     """Best [R|t] over minimal samples (rows of `samples`) by inlier count.
 
     Samples with repeated indices are skipped. Returns (R, t, n_inliers).
@@ -227,10 +239,10 @@ def ransac(X, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
                     dup = True
         if dup:
             continue
-        R, t, ok = gauss_newton(X, obs, ones, s, R0, t0, f, cu, cv, b, max_iter, tol)
+        R, t, ok = gauss_newton(X, hw, obs, ones, s, R0, t0, f, cu, cv, b, max_iter, tol)
         if not ok:
             continue
-        residual_sq(X, obs, R, t, f, cu, cv, b, res)
+        residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
         cnt = 0
         err = 0.0
         for i in range(n):

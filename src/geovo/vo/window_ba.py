@@ -9,7 +9,9 @@ sliding-window systems reach about half of libviso2's drift.
 The window holds at most `BAConfig.window` key-frames with their poses and
 track observations (u_l, v_l, u_r, v_r), never more, so memory is flat. Each
 solve re-triangulates the points from their first observation in the window
-(with the zero-disparity floor and its policy, as the estimator does), holds
+(with the zero-disparity floor and its policy, as the estimator does; points are
+homogeneous (x, y, z, w) with w fixed, so the "signed" policy's far points stay
+on their side of infinity and can still move as far as the data say), holds
 the oldest pose fixed (gauge; scale is fixed by the stereo baseline) and runs a
 few Levenberg-Marquardt steps of a Huber-robust reprojection cost. The normal
 equations are solved by the Schur complement (points eliminated, a dense
@@ -30,22 +32,26 @@ from numba import njit
 
 from geovo.types import StereoCamera
 from geovo.vo.config import BAConfig, EstimatorConfig
-from geovo.vo.estimate import triangulate
+from geovo.vo.estimate import triangulate_h
 from geovo.vo.gn_kernels import so3_exp
 
 
 @njit(cache=True)
 def _project_jac(R, t, X, f, cu, cv, b, r_obs, res, Jx):
-    """Residuals obs - proj and d proj / d X_cam (4x3); returns (ok, X_cam)."""
-    xc = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + t[0]
-    yc = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + t[1]
-    zc = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + t[2]
+    """Residuals obs - proj and d proj / d X_cam (4x3); returns (ok, X_cam).
+
+    X = (x, y, z, w) homogeneous (w fixed; see WindowBA.problem): X_cam = R X + w t."""
+    w = X[3]
+    xc = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + w * t[0]
+    yc = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + w * t[1]
+    zc = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + w * t[2]
     if zc <= 1e-6:
         return False, xc, yc, zc
     iz = 1.0 / zc
+    xr = xc - w * b
     res[0] = r_obs[0] - (f * xc * iz + cu)
     res[1] = r_obs[1] - (f * yc * iz + cv)
-    res[2] = r_obs[2] - (f * (xc - b) * iz + cu)
+    res[2] = r_obs[2] - (f * xr * iz + cu)
     res[3] = r_obs[3] - (f * yc * iz + cv)
     a = f * iz
     Jx[0, 0] = a
@@ -56,7 +62,7 @@ def _project_jac(R, t, X, f, cu, cv, b, r_obs, res, Jx):
     Jx[1, 2] = -f * yc * iz * iz
     Jx[2, 0] = a
     Jx[2, 1] = 0.0
-    Jx[2, 2] = -f * (xc - b) * iz * iz
+    Jx[2, 2] = -f * xr * iz * iz
     Jx[3, 0] = 0.0
     Jx[3, 1] = a
     Jx[3, 2] = Jx[1, 2]
@@ -114,7 +120,8 @@ def _inv3(A):
 def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter):
     """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
 
-    R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 3) world points; the
+    R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 4) homogeneous world points
+    (x, y, z free, w fixed: 1 for a Cartesian point); the
     observations of point p are rows pt_start[p]:pt_start[p+1] of obs_f (frame),
     obs (u_l, v_l, u_r, v_r) and wt (residual weight: the cost of an observation
     is Huber(wt * |r|)). Poses are updated by a left perturbation
@@ -164,14 +171,15 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 continue
             e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
             w = _huber(e, delta)[1] * wt[m] * wt[m]
-            # pose: d X_cam / d(w, dt) = [-[X_cam]x | I]
+            hw = X[p, 3]
+            # pose: d X_cam / d(w, dt) = [-[X_cam]x | hw I]
             for r in range(4):
                 Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
                 Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
                 Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
-                Jc[r, 3] = Jx[r, 0]
-                Jc[r, 4] = Jx[r, 1]
-                Jc[r, 5] = Jx[r, 2]
+                Jc[r, 3] = Jx[r, 0] * hw
+                Jc[r, 4] = Jx[r, 1] * hw
+                Jc[r, 5] = Jx[r, 2] * hw
                 for c in range(3):
                     Jp[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
                                 + Jx[r, 2] * R[fr, 2, c])
@@ -312,14 +320,17 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
         t = t0.copy()
         R[1:] = dR @ R0[1:]
         t[1:] = np.einsum("fij,fj->fi", dR, t0[1:]) + xi[:, 3:]
-        return R, t, x[nv:].reshape(-1, 3)
+        return R, t, np.column_stack([x[nv:].reshape(-1, 3), hw])
+
+    hw = X0[:, 3].copy()
+    wo = hw[obs_p]
 
     def fun(x):
         R, t, X = unpack(x)
-        Xc = np.einsum("mij,mj->mi", R[obs_f], X[obs_p]) + t[obs_f]
+        Xc = np.einsum("mij,mj->mi", R[obs_f], X[obs_p, :3]) + wo[:, None] * t[obs_f]
         z = np.maximum(Xc[:, 2], 1e-6)
         pred = np.column_stack([f * Xc[:, 0] / z + cu, f * Xc[:, 1] / z + cv,
-                                f * (Xc[:, 0] - b) / z + cu, f * Xc[:, 1] / z + cv])
+                                f * (Xc[:, 0] - wo * b) / z + cu, f * Xc[:, 1] / z + cv])
         return ((obs - pred) * wt[:, None]).ravel()
 
     A = lil_matrix((4 * n_o, nv + 3 * n_p), dtype=np.int8)
@@ -330,7 +341,7 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
         moving = obs_f > 0
         for c in range(6):
             A[4 * rows[moving] + r, 6 * (obs_f[moving] - 1) + c] = 1
-    x0 = np.concatenate([np.zeros(nv), X0.ravel()])
+    x0 = np.concatenate([np.zeros(nv), X0[:, :3].ravel()])
     sol = least_squares(fun, x0, jac_sparsity=A, loss="huber", f_scale=delta, method="trf",
                         max_nfev=max_iter * 5, x_scale="jac")
     R, t, X = unpack(sol.x)
@@ -432,10 +443,16 @@ class WindowBA:
         P0_inv = np.linalg.inv(frames[0].pose)
         T_cw = np.linalg.inv(np.stack([P0_inv @ fr.pose for fr in frames]))
         first = obs[pt_start[:-1]]
-        Xc, _ = triangulate(first[:, 0], first[:, 1], first[:, 2], self.camera,
-                            self.est.disparity_floor_px, "clamp")
+        # homogeneous (x, y, z, w) as the estimator's (the signed policy keeps w < 0 for a
+        # far point whose first disparity came out negative); w stays fixed in the solve,
+        # (x, y, z) move: the point can go as far as it likes on its side of infinity
+        Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], self.camera,
+                                  self.est.disparity_floor_px,
+                                  "signed" if self.est.floor_policy == "signed" else "clamp")
         T_wc = np.linalg.inv(T_cw[fidx[pt_start[:-1]]])
-        X = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + T_wc[:, :3, 3]
+        X = np.empty((Xc.shape[0], 4))
+        X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
+        X[:, 3] = wc
         return (np.ascontiguousarray(T_cw[:, :3, :3]), np.ascontiguousarray(T_cw[:, :3, 3]),
                 np.ascontiguousarray(X), pt_start, np.ascontiguousarray(fidx), obs,
                 self._weights(obs))
