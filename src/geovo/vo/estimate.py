@@ -264,8 +264,9 @@ class PnPEstimator(_StereoBase):
         K = np.array(
             [[camera.f_px, 0, camera.cx_px], [0, camera.f_px, camera.cy_px], [0, 0, 1]], float
         )
-        # PnP needs Cartesian points: the signed policy's w < 1 ones enter at the floor
-        # depth (as clamp) for the RANSAC start, and with their sign in the refinement
+        # PnP needs Cartesian points: the signed policy's w != 1 ones enter as X itself
+        # (depth f b / max(|d|, floor), on this side of infinity) for the RANSAC start,
+        # and with their sign in the stereo refinement
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             X, np.ascontiguousarray(obs[:, :2]), K, None,
             iterationsCount=cfg.ransac_iterations,
