@@ -17,7 +17,7 @@ triangulate_h for why).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, get_args
 
 import cv2
 import numpy as np
@@ -27,7 +27,8 @@ from geovo.types import StereoCamera
 from geovo.vo import gn_kernels
 from geovo.vo.config import EstimatorConfig
 
-FLOOR_POLICIES = ("clamp", "drop", "signed")
+# the policies EstimatorConfig accepts (one list: its Literal)
+FLOOR_POLICIES = get_args(EstimatorConfig.model_fields["floor_policy"].annotation)
 
 
 @dataclass(frozen=True)
@@ -76,12 +77,17 @@ def triangulate(
     else:
         keep = np.isfinite(d)
         d_used = np.maximum(d, disparity_floor_px)
-    scale = camera.baseline_m / d_used
-    X = np.empty((d.shape[0], 3))
+    return _back_project(u_left_px, v_left_px, d_used, camera), keep
+
+
+def _back_project(u_left_px, v_left_px, d_px: np.ndarray, camera: StereoCamera) -> np.ndarray:
+    """X = (u - cx, v - cy, f) b / d: the left-camera point of pixel (u, v) at disparity d."""
+    scale = camera.baseline_m / d_px
+    X = np.empty((d_px.shape[0], 3))
     X[:, 0] = (np.asarray(u_left_px) - camera.cx_px) * scale
     X[:, 1] = (np.asarray(v_left_px) - camera.cy_px) * scale
     X[:, 2] = camera.f_px * scale
-    return X, keep
+    return X
 
 
 def triangulate_h(
@@ -105,18 +111,13 @@ def triangulate_h(
     of the final 12 m height error. With the sign kept, the projection is linear in d
     for these points and their noise averages out.
     """
-    X, keep = triangulate(u_left_px, v_left_px, u_right_px, camera, disparity_floor_px,
-                          "clamp" if floor_policy == "signed" else floor_policy)
-    w = np.ones(X.shape[0])
-    if floor_policy == "signed":
-        d = np.asarray(u_left_px, dtype=np.float64) - np.asarray(u_right_px, dtype=np.float64)
-        a = np.maximum(np.abs(d), disparity_floor_px)
-        scale = camera.baseline_m / a
-        X[:, 0] = (np.asarray(u_left_px) - camera.cx_px) * scale
-        X[:, 1] = (np.asarray(v_left_px) - camera.cy_px) * scale
-        X[:, 2] = camera.f_px * scale
-        w = d / a
-    return X, w, keep
+    if floor_policy != "signed":
+        X, keep = triangulate(u_left_px, v_left_px, u_right_px, camera, disparity_floor_px,
+                              floor_policy)
+        return X, np.ones(X.shape[0]), keep
+    d = np.asarray(u_left_px, dtype=np.float64) - np.asarray(u_right_px, dtype=np.float64)
+    a = np.maximum(np.abs(d), disparity_floor_px)
+    return _back_project(u_left_px, v_left_px, a, camera), d / a, np.isfinite(d)
 
 
 def _as_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:

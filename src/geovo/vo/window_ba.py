@@ -446,9 +446,9 @@ class WindowBA:
         # homogeneous (x, y, z, w) as the estimator's (the signed policy keeps w < 0 for a
         # far point whose first disparity came out negative); w stays fixed in the solve,
         # (x, y, z) move: the point can go as far as it likes on its side of infinity
+        # (drop: the observations under the floor were removed above)
         Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], self.camera,
-                                  self.est.disparity_floor_px,
-                                  "signed" if self.est.floor_policy == "signed" else "clamp")
+                                  self.est.disparity_floor_px, self.est.floor_policy)
         T_wc = np.linalg.inv(T_cw[fidx[pt_start[:-1]]])
         X = np.empty((Xc.shape[0], 4))
         X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
