@@ -177,3 +177,21 @@ def test_map_page_works_offline_in_headless_chromium(exp_dir, tmp_path):
     assert re.search(r'<pre id="map-errors"[^>]*></pre>', dom.stdout), "script errors logged"
     # Leaflet drew GPS + the 3 finished configurations.
     assert dom.stdout.count('class="leaflet-interactive"') == 4
+
+
+def test_report_lists_the_runs_warnings_once_each(exp_dir, tmp_path):
+    """A warning a run's task wrote into result.json reaches report.html: each text once,
+    with the runs that gave it (the VO task warns, e.g., that a swept floor has no effect)."""
+    out = tmp_path / "out"
+    shutil.copytree(exp_dir, out)
+    ok = sorted(p for p in out.glob("*/result.json"))
+    assert len(ok) == 3
+    for i, path in enumerate(ok):
+        doc = json.loads(path.read_text())
+        doc["warnings"] = ["vo: same for two runs <b>"] if i < 2 else ["gps: only this one"]
+        path.write_text(json.dumps(doc))
+    text = write_report(out).read_text(encoding="utf-8")
+    assert "Warnings of the runs (3)" in text
+    assert text.count("vo: same for two runs &lt;b&gt;") == 1  # once, and escaped
+    assert "(2 of 6 runs: " in text and "(1 of 6 runs: " in text
+    assert ok[2].parent.name in text.split("gps: only this one")[1].split("</div>")[0]

@@ -57,6 +57,7 @@ class RunRecord:
     better: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
     message: str = ""
+    warnings: tuple[str, ...] = ()  # what the run's task warned about (result.json)
 
     @property
     def label(self) -> str:
@@ -93,7 +94,8 @@ def _result_record(d: Store) -> RunRecord:
     return RunRecord(_field(p, r, "name", str), _field(p, r, "dataset", str),
                      _field(p, r, "swept", dict, {}), _field(p, r, "params", dict, {}), "ok", d,
                      _field(p, r, "metrics", dict, {}), _field(p, r, "better", dict, {}),
-                     _field(p, r, "outputs", dict, {}))
+                     _field(p, r, "outputs", dict, {}),
+                     warnings=tuple(str(w) for w in _field(p, r, "warnings", list, [])))
 
 
 def _unfinished_record(d: Store) -> RunRecord:
@@ -108,6 +110,22 @@ def _unfinished_record(d: Store) -> RunRecord:
         status, msg = "error", f"{e.get('error_type', 'error')}: {e.get('message', '')}"
     return RunRecord(_field(p, run, "name", str), dataset, _field(p, run, "swept", dict, {}),
                      _field(p, run, "params", dict, {}), status, d, message=msg)
+
+
+def _warnings_block(recs: list[RunRecord]) -> str:
+    """The runs' own warnings (GPS gaps, an uncertain offset, a floor without effect...),
+    each text once with the runs that gave it; folded, so a big grid stays readable."""
+    runs_of: dict[str, list[str]] = {}
+    for r in recs:
+        for w in r.warnings:
+            runs_of.setdefault(w, []).append(r.name)
+    if not runs_of:
+        return ""
+    items = "".join(
+        f"<div class='warn'>{html.escape(w)} <small>({len(names)} of {len(recs)} runs: "
+        f"{html.escape(', '.join(names))})</small></div>" for w, names in runs_of.items())
+    n = sum(len(v) for v in runs_of.values())
+    return f"<details><summary>Warnings of the runs ({n})</summary>{items}</details>"
 
 
 def collect(exp_dir: str | Path | Store) -> list[RunRecord]:
@@ -336,6 +354,7 @@ def write_report(exp_dir: str | Path | Store, with_map: bool = True) -> Path | s
             if r.status != "ok":
                 body.append(f"<div class='warn'>{html.escape(r.name)}: "
                             f"{html.escape(r.message)}</div>")
+        body.append(_warnings_block(recs))
         for suffix, default in TRACK_SETS:
             if any(_track(r, f"track_estimate{suffix}") is not None for r in recs):
                 label = _label(recs, suffix, default)
