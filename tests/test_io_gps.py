@@ -73,17 +73,19 @@ def test_gpx10_route_and_waypoint_fallback(tmp_path):
 
 
 @pytest.mark.parametrize("body, msg", [
-    ('<trkpt lat="1" lon="2"><ele>3</ele></trkpt>', "line 3: <trkpt> 0: no <time>"),
+    ('<trkpt lat="1" lon="2"><ele>3</ele></trkpt>',
+     r"none of the 1 <trkpt> has a <time> \(first at line 3\)"),
     ('<trkpt lat="x" lon="2"><time>2001-01-01T00:00:00Z</time></trkpt>', "line 3: .*lat.*'x'"),
     ('<trkpt lat="1" lon="2"><time>yesterday</time></trkpt>',
      "line 3: <trkpt> 0: <time>: expected ISO"),
     ('<trkpt lat="95" lon="2"><time>2001-01-01T00:00:00Z</time></trkpt>', "line 3: fix 0"),
     ('<trkpt lat="1" lon="2"><time>2001-01-01T00:00:05Z</time></trkpt>\n'
      '<trkpt lat="1" lon="2"><time>2001-01-01T00:00:04Z</time></trkpt>',
-     r"decreasing GPS time: fix 1 \(line 4\) at t=-1 s after fix 0 \(line 3\) at t=0 s"),
+     r"only 1 usable GPS fix .*dropped 1 fixes whose time is not after the fix before "
+     r"\(0 repeated, 1 stepping back; first at line 4\)"),
     ('<trkpt lat="1" lon="2"><time>2001-01-01T00:00:05Z</time></trkpt>\n'
      '<trkpt lat="1" lon="2"><time>2001-01-01T00:00:05Z</time></trkpt>',
-     r"duplicated GPS time: fix 1 \(line 4\)"),
+     r"only 1 usable GPS fix .*\(1 repeated, 0 stepping back; first at line 4\)"),
     ('<trkpt lat="1" lon="2"><time>2001-01-01T00:00:05Z</time>', "line 4: not valid XML"),
     ("", "no GPS fixes found"),
 ])
@@ -213,15 +215,76 @@ def test_nmea_rmc_only_southwest(tmp_path):
     assert np.isnan(g.height_m).all() and g.t0_utc == datetime(2003, 2, 1, 12, tzinfo=UTC)
 
 
-def test_nmea_mostly_bad_is_an_error(tmp_path):
+def test_nmea_mostly_bad_is_refused_saying_why(tmp_path):
+    # Issue 19 changed this: a log is refused only when fewer than two fixes remain, and the
+    # message says why each class was unusable (it was "3 of 4 sentences are malformed").
     lines = [gga("120000"), "garbage", gga("120001")[:-1] + "0", "$GPGGA,no,checksum"]
-    with pytest.raises(DataError, match="3 of 4 NMEA sentences.*first at line 2"):
+    with pytest.raises(DataError, match=r"no usable GPS fixes .*2 GGA: 1 with a fix, "
+                                        r"1 malformed; no RMC; 1 sentence failed the checksum"):
         read_gps(write_lines(tmp_path, lines))
 
 
-def test_nmea_duplicate_epoch(tmp_path):
-    with pytest.raises(DataError, match=r"duplicated GPS time: fix 1 \(line 2\).*\(line 1\)"):
-        read_gps(write_lines(tmp_path, [gga("120000"), gga("120000")]))
+def test_nmea_two_talkers_one_epoch_is_one_fix(tmp_path):
+    # Issue 19: GPGGA + GLGGA of one second were "duplicated GPS time"; now one fix per
+    # epoch, the GN solution when present, else the best quality (then sats, then HDOP).
+    lines = [gga("120000", q=1), gga("120000", q=2, talker="GL"),
+             gga("120001", q=1, talker="GP"), gga("120001", q=1, talker="GN", alt="200.0"),
+             gga("120002", q=1)]
+    g = read_gps(write_lines(tmp_path, lines))
+    np.testing.assert_array_equal(g.t_s, [0.0, 1.0, 2.0])
+    np.testing.assert_allclose(g.height_m, [123.4 + 42.1, 200.0 + 42.1, 123.4 + 42.1])
+    _, stats = parse_nmea(tmp_path / "log.nmea")
+    assert stats.fix_lines.tolist() == [2, 4, 5]  # GL (quality 2), GN, the only one
+
+
+def test_nmea_isolated_backward_and_repeated_fixes_dropped(tmp_path):
+    # a step back to 2 s, then 3 s again (a repeat of the latest kept fix)
+    tods = [f"1200{s:02d}" for s in (0, 1, 2, 3, 2, 3, 4, 5)]
+    lines = []
+    for t in tods:
+        lines += [gga(t), nmea("GPGSA,A,3,,,,,,,")]
+    with pytest.warns(GpsDataWarning, match=r"dropped 2 fixes whose time is not after the fix "
+                                            r"before \(1 repeated, 1 stepping back; first at "
+                                            r"line 9, 11\)"):
+        g = read_gps(write_lines(tmp_path, lines))
+    np.testing.assert_array_equal(g.t_s, [0.0, 1, 2, 3, 4, 5])
+
+
+def test_nmea_clock_jump_for_good_keeps_the_longest_part(tmp_path):
+    first = [gga(f"1200{s:02d}") for s in range(8)]
+    second = [gga(f"1100{s:02d}") for s in range(12)]  # clock reset: 1 h back, 12 fixes
+    with pytest.warns(GpsDataWarning, match=r"dropped 8 fixes: the clock jumps back for good "
+                                            r"at line 9 \(2 parts\); kept the longest part, "
+                                            r"lines 9-20 \(12 fixes\)"):
+        g = read_gps(write_lines(tmp_path, first + second))
+    np.testing.assert_array_equal(g.t_s, np.arange(12.0))
+
+
+def test_nmea_comments_no_checksum_and_binary_junk(tmp_path):
+    body = gga("120001")
+    lines = ["# Name: a receiver", "", "#  $GPGGA in a comment is no sentence", gga("120000"),
+             body[: body.index("*")],  # no checksum: accepted with one warning
+             "\x01\x02junk" + gga("120002"), gga("120003")[:30] + gga("120004")]
+    f = tmp_path / "x.log"
+    f.write_bytes(("\n".join(lines) + "\n").encode("latin-1"))
+    with pytest.warns(GpsDataWarning) as rec:
+        g = read_gps(f)
+    msgs = [str(w.message) for w in rec]
+    assert any("1 NMEA sentences have no checksum (first at line 5); read unchecked" in m
+               for m in msgs), msgs
+    assert any("1 cut off; first at line 7" in m for m in msgs), msgs
+    np.testing.assert_array_equal(g.t_s, [0.0, 1, 2, 4])
+    assert g.format == "nmea"
+
+
+def test_nmea_rmc_void_and_only_rmc_epochs_are_dropped_with_a_warning(tmp_path):
+    lines = [gga("120000"), rmc("120000", "010120"), gga("120001"),
+             rmc("120001", "010120", "V"), rmc("120002", "010120"), gga("120003")]
+    with pytest.warns(GpsDataWarning, match=r"dropped 2 fixes of epochs that are not GNSS "
+                                            r"fixes: 1 GGA fixes whose epoch's RMC says status "
+                                            r"V .*, 1 with an RMC fix but no GGA fix"):
+        g = read_gps(write_lines(tmp_path, lines))
+    np.testing.assert_array_equal(g.t_s, [0.0, 3.0])
 
 
 def test_nmea_no_fix_sentences_before_first_fix_are_not_bad(tmp_path):
@@ -233,8 +296,11 @@ def test_nmea_no_fix_sentences_before_first_fix_are_not_bad(tmp_path):
 
 
 def test_nmea_no_fix(tmp_path):
-    with pytest.raises(DataError, match="no GPS fixes found"):
-        read_gps(write_lines(tmp_path, [gga("120000", q=0), rmc("120000", "010120", "V")]))
+    lines = [gga("120000", q=0), rmc("120000", "010120", "V")] * 3 + [gga("120001", q=8)]
+    with pytest.raises(DataError, match=r"no usable GPS fixes \(at least 2 are needed\): 4 GGA: "
+                                        r"3 quality 0 \(no fix\), 1 quality 8 \(simulator\); "
+                                        r"3 RMC: 3 status V"):
+        read_gps(write_lines(tmp_path, lines))
 
 
 # ----------------------------------------------------------------------------- CSV

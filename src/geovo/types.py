@@ -76,7 +76,9 @@ class GpsTrack:
 
     Quality fields are NaN where the source does not give them. `accuracy_m` is
     the receiver's own 1-sigma horizontal position accuracy in metres (OXTS
-    pos_accuracy, NavSatFix covariance), a unit HDOP does not have.
+    pos_accuracy, NavSatFix covariance, UBX hAcc), a unit HDOP does not have.
+    `format` names the reader that produced the track ("nmea", "ubx", "gpx", "csv",
+    "oxts", "bag"; "" when built in code), for metrics.json.
     """
 
     t_s: np.ndarray  # (M,) seconds after the first fix, strictly increasing
@@ -88,6 +90,7 @@ class GpsTrack:
     t0_utc: datetime | None = None
     source: str = ""
     accuracy_m: np.ndarray = field(default=None)  # type: ignore[assignment]
+    format: str = ""
 
     def __post_init__(self) -> None:
         n = np.asarray(self.t_s).shape[0]
@@ -106,4 +109,5 @@ class GpsTrack:
         return GpsTrack(
             self.t_s[mask], self.lat_deg[mask], self.lon_deg[mask], self.height_m[mask],
             self.hdop[mask], self.sats[mask], self.t0_utc, self.source, self.accuracy_m[mask],
+            self.format,
         )

@@ -1,5 +1,6 @@
-"""What every GPS reader shares: reading the bytes, the one-line number parser, and the final
-validation of fixes (ranges, strictly increasing time) that builds the GpsTrack.
+"""What every GPS reader shares: reading the bytes, the one-line number parser, dropping
+fixes out of time order (receiver logs), and the final validation of fixes (ranges,
+strictly increasing time) that builds the GpsTrack.
 """
 
 from __future__ import annotations
@@ -7,6 +8,7 @@ from __future__ import annotations
 import codecs
 import os
 import re
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -43,6 +45,76 @@ def _read(path: str | os.PathLike) -> tuple[Path, bytes]:
             raise DataError(f"{p}: line 1: unknown XML encoding {name!r}; expected e.g. "
                             "UTF-8") from None
     return p, data
+
+
+def drop_disorder(path: Path | str, t_s: np.ndarray,
+                  line_of: Callable[[int], int]) -> tuple[np.ndarray, list[str]]:
+    """Which fixes to keep so that time strictly increases, and the warnings saying why.
+
+    Receiver logs hold fixes that repeat a second or step back (a re-sent epoch, a
+    clock glitch): such an isolated fix, one not after the latest kept fix, is
+    dropped. A step back is "for good" when more than a tenth of the log's fixes
+    (and at least three) come after it and are not after the latest kept fix: the
+    receiver's clock was
+    reset, so the fixes on both sides belong to different clocks. Such a log is cut
+    there and the longest part (most fixes) is kept; the warning names the line of
+    each cut. `line_of(i)` gives the line of fix i (only called for the warnings).
+    """
+    n = t_s.size
+    keep = np.zeros(n, dtype=bool)
+    part = np.zeros(n, dtype=np.int64)
+    repeated: list[int] = []
+    backward: list[int] = []
+    cuts: list[int] = []
+    latest = -np.inf
+    k = 0
+    for i in range(n):
+        ti = t_s[i]
+        if ti > latest:
+            keep[i] = True
+            part[i] = k
+            latest = ti
+            continue
+        behind = np.count_nonzero(t_s[i:] <= latest)
+        if behind * 10 > n and behind >= 3:
+            k += 1
+            cuts.append(i)
+            keep[i] = True
+            part[i] = k
+            latest = ti
+        elif ti == latest:
+            repeated.append(i)
+        else:
+            backward.append(i)
+    warnings: list[str] = []
+    if repeated or backward:
+        first = sorted(repeated[:3] + backward[:3])[:3]
+        warnings.append(
+            f"{path}: dropped {len(repeated) + len(backward)} fixes whose time is not after "
+            f"the fix before ({len(repeated)} repeated, {len(backward)} stepping back; first "
+            f"at line {', '.join(str(line_of(i)) for i in first)})"
+        )
+    if cuts:
+        sizes = np.bincount(part[keep], minlength=k + 1)
+        best = int(np.argmax(sizes))
+        chosen = keep & (part == best)
+        idx = np.flatnonzero(chosen)
+        n_lost = int(keep.sum() - chosen.sum())
+        where = ", ".join(f"line {line_of(i)}" for i in cuts[:3])
+        warnings.append(
+            f"{path}: dropped {n_lost} fixes: the clock jumps back for good at {where} "
+            f"({len(cuts) + 1} parts); kept the longest part, lines {line_of(int(idx[0]))}-"
+            f"{line_of(int(idx[-1]))} ({idx.size} fixes)"
+        )
+        keep = chosen
+    return keep, warnings
+
+
+def too_few_fixes(path: Path | str, n_fixes: int, reasons: list[str]) -> DataError:
+    """The refusal of a log with fewer than two usable fixes, saying why the rest were not."""
+    why = "; ".join(r for r in reasons if r) or "nothing else in the file"
+    head = "no usable GPS fixes" if n_fixes == 0 else f"only {n_fixes} usable GPS fix"
+    return DataError(f"{path}: {head} (at least 2 are needed): {why}")
 
 
 def _finish(

@@ -1,9 +1,18 @@
-"""GPX 1.0/1.1 tracks: read every <trkpt> (else <rtept>, else <wpt>), write GPX 1.1."""
+"""GPX 1.0/1.1 tracks: read every <trkpt> (else <rtept>, else <wpt>), write GPX 1.1.
+
+Why ElementTree and not gpxpy (measured on this machine, gpxpy 1.6.2, a GPX of 8713
+points with ele/time/hdop/sat, other helpers' jobs running beside): gpxpy.parse took
+1.5-1.8 s, this reader 0.40-0.50 s for the whole read; gpxpy also turns an unreadable
+<time> ("yesterday") into no time without a word, and parses a <kml> file as an empty
+GPX. gpxpy is the independent reference in the tests instead.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
+import warnings
 import xml.etree.ElementTree as ET
 from datetime import UTC, datetime, timedelta
 
@@ -11,7 +20,14 @@ import numpy as np
 
 from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_text
-from geovo.io.gps.common import _DEFAULT_T0, _finish, _read
+from geovo.io.gps.common import (
+    _DEFAULT_T0,
+    GpsDataWarning,
+    _finish,
+    _read,
+    drop_disorder,
+    too_few_fixes,
+)
 from geovo.types import GpsTrack
 
 _ISO_RE = re.compile(
@@ -88,6 +104,9 @@ def read_gpx(path: str | os.PathLike) -> GpsTrack:
     Only direct children of a point count (`ele`, `time`, `sat`, `hdop`), so
     vendor <extensions> cannot override them. Times: ISO-8601 with Z or an
     offset, any fractional digits; a time without zone is UTC (as GPX defines).
+    Points without a <time> are skipped, and points whose time is not after the
+    point before are dropped (common.drop_disorder), each with one GpsDataWarning;
+    fewer than two timed points left is a DataError saying why.
     """
     p, data = _read(path)
     try:
@@ -112,6 +131,7 @@ def read_gpx(path: str | os.PathLike) -> GpsTrack:
 
     cols = {name: np.full(n, np.nan) for name in ("lat", "lon", "ele", "sat", "hdop")}
     stamps: list[str] = []
+    timed = np.ones(n, dtype=bool)
     tags = {name: ns + name for name in ("ele", "sat", "hdop", "time")}
     for i, pt in enumerate(pts):
         for name in ("lat", "lon"):
@@ -131,24 +151,52 @@ def read_gpx(path: str | os.PathLike) -> GpsTrack:
                     raise fail(i, f"<{name}>: expected a number, found {child.text!r}") from None
         child = pt.find(tags["time"])
         if child is None or not (child.text or "").strip():
-            raise fail(i, "no <time>; GPS times are needed")
+            timed[i] = False
+            continue
         stamps.append(child.text.strip())
+    notes: list[str] = []
+    n_untimed = int((~timed).sum())
+    if n_untimed == n:
+        raise DataError(f"{p}: none of the {n} <{kind}> has a <time> (first at line "
+                        f"{_point_line(data, kind, 0)}); GPS times are needed")
+    index = np.flatnonzero(timed)  # point number of each timed point
+    if n_untimed:
+        first = int(np.argmin(timed))
+        notes.append(f"{p}: skipped {n_untimed} of {n} <{kind}> without a <time> (first at "
+                     f"line {_point_line(data, kind, first)})")
+        cols = {k: v[timed] for k, v in cols.items()}
     try:
         t_rel, t0_utc = _times_s(stamps)
     except ValueError as err:
-        i = int(err.args[0])
+        i = int(index[int(err.args[0])])
         raise fail(i, f"<time>: expected ISO-8601 (e.g. 2012-10-31T15:11:13Z), "
-                      f"found {stamps[i]!r}") from None
+                      f"found {stamps[int(err.args[0])]!r}") from None
+    lines: dict[int, int] = {}
+
+    def line_of(j: int) -> int:  # only computed for the fixes a message names
+        if j not in lines:
+            lines[j] = _point_line(data, kind, int(index[j]))
+        return lines[j]
+
     bad = ~(np.isfinite(cols["lat"]) & np.isfinite(cols["lon"])
             & (np.abs(cols["lat"]) <= 90) & (np.abs(cols["lon"]) <= 180))
-    step = np.nonzero(np.diff(t_rel) <= 0)[0]
-    # Line numbers only for the fixes an error message names.
-    line_no = np.zeros(n, dtype=np.int64)
-    for i in ([int(np.argmax(bad))] if bad.any() else []) + [int(j) for j in step[:1]] + (
-            [int(step[0]) + 1] if step.size else []):
-        line_no[i] = _point_line(data, kind, i)
-    return _finish(p, f"GPX <{kind}>", t_rel, cols["lat"], cols["lon"], cols["ele"],
-                   cols["hdop"], cols["sat"], line_no, t0_utc)
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise DataError(f"{p}: line {line_of(j)}: fix {j} has lat={float(cols['lat'][j])!r}, "
+                        f"lon={float(cols['lon'][j])!r}; expected finite latitude within "
+                        "[-90, 90] and longitude within [-180, 180] deg")
+    keep, order_notes = drop_disorder(p, t_rel, line_of)
+    notes += order_notes
+    if keep.sum() < 2:
+        raise too_few_fixes(p, int(keep.sum()), [
+            f"{n} <{kind}>"] + [m.split(": ", 1)[1] for m in notes])
+    for msg in notes:
+        warnings.warn(msg, GpsDataWarning, stacklevel=2)
+    line_no = np.zeros(n - n_untimed, dtype=np.int64)
+    t0_utc = t0_utc + timedelta(seconds=float(t_rel[keep][0] - t_rel[0]))
+    track = _finish(p, f"GPX <{kind}>", t_rel[keep], *(cols[k][keep] for k in (
+        "lat", "lon", "ele", "hdop", "sat")), line_no[keep], t0_utc)
+    return dataclasses.replace(track, format="gpx")
 
 
 def _fmt(x: float) -> str:
