@@ -284,6 +284,9 @@ def evaluate(
         "clock_windows": clock.n_windows if clock.stage == "positions" else None,
         "lever_arm_m": [float(x) for x in cfg.lever_arm_m],
         "geo": cfg.geo,
+        # which reader read the GPS log (detected from its content) and what it says it read
+        "gps_format": gps.format or None,
+        "gps_source": gps.source or None,
         "n_gps_fixes": len(gps),
         "n_gps_fixes_overlap": k,
         "n_poses": len(traj),

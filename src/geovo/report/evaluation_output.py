@@ -48,7 +48,7 @@ REPORT_KEYS = (
     "align_stretch", "align_scale", "align_degenerate", "lever_arm_m",
     "ape_rmse_m", "ape_mean_m", "ape_max_m", "final_drift_percent",
     "gps_distance_m", "vo_distance_m", "geo", "gps_dims", "n_gps_fixes", "n_gps_fixes_overlap",
-    "n_poses",
+    "n_poses", "gps_format", "gps_source",
 )
 
 
