@@ -211,11 +211,10 @@ def test_nmea_reader_on_a_mixed_stream_reads_the_sentences(tmp_path):
 
 
 def test_metrics_json_names_the_detected_format(tmp_path):
-    from test_hardening_eval import _write_drive_files
-
     from geovo.config import AlignConfig, EvaluateConfig, SyncConfig
     from geovo.evaluation import evaluate, load_inputs
     from geovo.io.atomic import json_text
+    from test_hardening_eval import _write_drive_files
 
     poses, times, gpx = _write_drive_files(tmp_path)
     track = read_gps(gpx)

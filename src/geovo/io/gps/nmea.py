@@ -193,8 +193,9 @@ def _assign_days(tod: np.ndarray, known: list[int | None]) -> tuple[np.ndarray, 
 
 
 def read_stream_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
-    """A receiver log's bytes for framing: text (no UBX sync pair in it, or a UTF-16 BOM)
-    as UTF-8 with '\\n' line ends; a binary stream as it is (CR bytes belong to frames)."""
+    """A receiver log's bytes for framing: UTF-16 (with its BOM) as UTF-8, a UTF-8 BOM
+    removed, CR-only line ends as '\\n'; otherwise the bytes as they are (the scanner
+    takes CR LF as a line end, and CR bytes may belong to binary frames)."""
     p = Path(path)
     if not p.is_file():
         raise DataError(f"{p}: GPS file not found")
@@ -203,8 +204,12 @@ def read_stream_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
     except OSError as err:
         raise DataError(f"{p}: cannot read GPS file: {err.strerror or err}") from None
     body, enc = strip_bom(raw)
-    if enc != "utf-8" or b"\xb5\x62" not in body:
+    if enc != "utf-8":
         return p, to_utf8_bytes(raw, p, "GPS log")
+    # A lone CR is a line end only in a file without LF (old Mac text); in a log with binary
+    # frames it is a byte of a frame, and counting it would shift the line numbers.
+    if b"\n" not in body:
+        return p, body.replace(b"\r", b"\n")
     return p, body
 
 
