@@ -125,3 +125,66 @@ def test_bumblebee_pgm_mutations(tmp_path_factory, cut: int, header: str, noise:
 @given(data=st.binary(max_size=200))
 def test_bumblebee_pgm_random_bytes(tmp_path_factory, data: bytes):
     _check(read_bumblebee_raw, tmp_path_factory.mktemp("pgm") / "f.pgm", data)
+
+
+# ----------------------------------------------------------------------------- UBX, mixed
+# Issue 19: UBX streams and UBX + NMEA + garbage. Frames come from pyubx2's UBXMessage
+# (valid checksums), so the fuzzing reaches the decoder, not only the framer.
+
+
+def _ubx_frames() -> list[bytes]:
+    from datetime import UTC, datetime
+
+    from pyubx2 import GET, UBXMessage
+
+    t0 = datetime(2024, 5, 6, 7, 8, 9, tzinfo=UTC)
+    out = []
+    for k in range(4):
+        out.append(UBXMessage("NAV", "NAV-PVT", GET, iTOW=1000 * k, year=t0.year,
+                              month=t0.month, day=t0.day, hour=t0.hour, min=t0.minute,
+                              second=t0.second + k, validDate=1, validTime=1, fixType=3,
+                              gnssFixOk=1, numSV=9, lat=45 + 1e-5 * k, lon=15.0,
+                              height=100_000, hMSL=60_000, hAcc=1500, vAcc=2500).serialize())
+        out.append(UBXMessage("NAV", "NAV-HPPOSLLH", GET, iTOW=1000 * k, lat=45 + 1e-5 * k,
+                              lon=15.0, height=100_000, hMSL=60_000, hAcc=140,
+                              vAcc=200).serialize())
+    out.append(UBXMessage("NAV", "NAV-TIMEGPS", GET, iTOW=0, week=2300, leapS=18,
+                          towValid=1, weekValid=1, leapSValid=1).serialize())
+    return out
+
+
+@st.composite
+def ubx_stream(draw) -> bytes:
+    frames = _ubx_frames()
+    nmea = [ln.encode() + b"\r\n" for ln in SAMPLES["nmea"][1].splitlines()]
+    parts = draw(st.lists(st.sampled_from(frames + nmea) | st.binary(max_size=24),
+                          min_size=0, max_size=14))
+    data = bytearray(b"".join(parts))
+    for _ in range(draw(st.integers(0, 3))):  # flip, cut or insert bytes
+        if not data:
+            break
+        i = draw(st.integers(0, len(data) - 1))
+        op = draw(st.sampled_from(["flip", "cut", "insert"]))
+        if op == "flip":
+            data[i] ^= 1 << draw(st.integers(0, 7))
+        elif op == "cut":
+            del data[i:]
+        else:
+            data[i:i] = draw(st.sampled_from([b"\xb5b", b"$", b"#", b"\n", b"\xb5b\x01\x07"]))
+    return bytes(data)
+
+
+@pytest.mark.parametrize("name", ["log.ubx", "log.log", "log.nmea"])
+def test_ubx_and_mixed_streams(tmp_path_factory, name: str):
+    pytest.importorskip("pyubx2")
+    from geovo.io.gps import read_gps
+
+    path = tmp_path_factory.mktemp("ubx") / name
+
+    @settings(FUZZ, max_examples=30)
+    @given(data=ubx_stream())
+    def run(data: bytes) -> None:
+        _check(lambda p: read_gps(p), path, data)
+        _check(lambda p: read_gps(p, "ubx"), path, data)
+
+    run()
