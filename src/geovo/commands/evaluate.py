@@ -114,9 +114,10 @@ FramesOpt = Annotated[
                  "poses; TUM poses carry their own stamps and refuse a second clock)."),
 ]
 GpsOpt = Annotated[
-    Path, typer.Option("--gps", help="GPS log: .gpx, NMEA (.nmea/.log), CSV t,lat,lon,h, a KITTI "
-                       "OXTS folder (or its drive) or a ROS bag. Without heights it is "
-                       "evaluated in the horizontal plane (2-D).")
+    Path, typer.Option("--gps", help="GPS log: GPX, NMEA, u-blox UBX, CSV t,lat,lon,h (found "
+                       "from the content, any file name), a KITTI OXTS folder (or its drive) "
+                       "or a ROS bag. Without heights it is evaluated in the horizontal "
+                       "plane (2-D).")
 ]
 FormatOpt = Annotated[
     PosesFormat | None,

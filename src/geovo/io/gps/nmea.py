@@ -226,6 +226,8 @@ class _Sentences:
         self.n_ubx = 0
         starts = [fr.start for fr in frames if fr.kind == "nmea"]
         line_no = lines.lines(starts).tolist() if starts else []
+        # running XOR of all bytes: a sentence's checksum is two look-ups, not a loop
+        self._xor = np.bitwise_xor.accumulate(np.frombuffer(data, dtype=np.uint8)).tobytes()
         k = 0
         for fr in frames:
             if fr.kind != "nmea":
@@ -233,13 +235,14 @@ class _Sentences:
                 continue
             ln = line_no[k]
             k += 1
-            self._sentence(data[fr.start : fr.end].decode("ascii").rstrip(), fr.line_end, ln)
+            self._sentence(data[fr.start : fr.end].decode("ascii").rstrip(), fr.line_end, ln,
+                           fr.start)
 
     def _skip(self, what: str, ln: int, reason: str) -> None:
         self.bad[what] += 1
         self.first_bad = self.first_bad or f"line {ln}: {reason}"
 
-    def _sentence(self, s: str, line_end: bool, ln: int) -> None:
+    def _sentence(self, s: str, line_end: bool, ln: int, start: int) -> None:
         if len(s) < 2:
             return  # a lone '$' (junk)
         self.n_sentences += 1
@@ -250,7 +253,7 @@ class _Sentences:
                 expected = int(s[star + 1 :], 16)
             except ValueError:
                 expected = -1
-            got = nmea_checksum(body)
+            got = self._xor[start + star - 1] ^ self._xor[start]  # == nmea_checksum(body)
             if got != expected:
                 self._skip("checksum", ln, f"checksum {s[star + 1:]!r}, computed {got:02X}")
                 return
