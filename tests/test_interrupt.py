@@ -124,3 +124,39 @@ def test_is_interrupt_follows_the_cause_chain():
     except SystemError as err:
         assert is_interrupt(err)
     assert not is_interrupt(SystemError("a real bug"))
+
+
+# Ctrl-C while geovo's modules load: the entry point is imported, then the import of the
+# command modules blocks (a finder that sleeps on `geovo.cli`), and SIGINT lands inside it.
+SLOW_IMPORT = textwrap.dedent("""
+    import sys, time
+    import importlib.abc
+
+    class Slow(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):
+            if name == "geovo.cli":
+                print("ready", flush=True)
+                time.sleep(60)
+            return None
+
+    from geovo._entry import main
+    sys.meta_path.insert(0, Slow())
+    sys.argv = ["geovo", "--help"]
+    main()
+""")
+
+
+def test_ctrl_c_while_modules_load_is_one_line():
+    res = _interrupt(SLOW_IMPORT)
+    assert res.returncode == 130, res.stderr
+    assert res.stderr == "geovo: interrupted\n"
+
+
+def test_console_script_goes_through_the_guarded_entry():
+    import tomllib
+
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    scripts = tomllib.loads(pyproject.read_text())["project"]["scripts"]
+    assert scripts["geovo"] == "geovo._entry:main"
+    main_py = Path(__file__).resolve().parents[1] / "src" / "geovo" / "__main__.py"
+    assert "geovo._entry" in main_py.read_text()

@@ -1,3 +1,3 @@
-from geovo.cli import main
+from geovo._entry import main
 
 main()

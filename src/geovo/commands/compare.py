@@ -126,22 +126,25 @@ def main(
     Every input gets its own result folder and column (named after the file, with its
     parent folder when two files share a name), always inside --out.
     """
-    from geovo.io.atomic import atomic_write_text
+    from geovo.io.atomic import atomic_write_text, replace_dir
 
     out_dir = out or default_out_dir("compare-")
-    check_out_dir(out_dir)
+    names = _unique_names(poses)
+    inputs = {"--gps": gps, "--frame-times": frame_times,
+              **{f"POSES {i + 1}": p for i, p in enumerate(poses)}}
+    check_out_dir(out_dir, "geovo compare", ("compare.csv", "compare.md", *names), inputs)
     check_inputs_exist(gps=gps, frame_times=frame_times)
     for p in poses:
         check_inputs_exist(poses=p)
-    names = _unique_names(poses)
     cfg = build_config(poses_format, frame_step, offset, offset_range, geo, align_n,
                        align_start, align, low_speed)
-    all_metrics = [
-        evaluate_to_folder(p, gps, frame_times, cfg, out_dir / name, f"evaluating {p}")
-        for name, p in zip(names, poses, strict=True)
-    ]
-    atomic_write_text(out_dir / "compare.csv", compare_table_csv(names, all_metrics))
-    atomic_write_text(out_dir / "compare.md", compare_table_md(names, all_metrics))
+    with replace_dir(out_dir, "geovo compare", inputs) as tmp:
+        all_metrics = [
+            evaluate_to_folder(p, gps, frame_times, cfg, tmp / name, f"evaluating {p}")
+            for name, p in zip(names, poses, strict=True)
+        ]
+        atomic_write_text(tmp / "compare.csv", compare_table_csv(names, all_metrics))
+        atomic_write_text(tmp / "compare.md", compare_table_md(names, all_metrics))
     table = Table(title="geovo compare", header_style="bold")
     table.add_column("metric")
     for n in names:

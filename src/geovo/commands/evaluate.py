@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
@@ -13,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from geovo.config import AlignConfig, EvaluateConfig, MetricsConfig, SyncConfig
-from geovo.errors import ConfigError, DataError
+from geovo.errors import DataError
 
 
 class PosesFormat(StrEnum):
@@ -43,17 +42,20 @@ def default_out_dir(prefix: str = "") -> Path:
     return Path("results") / (prefix + datetime.now().strftime("%Y%m%d-%H%M%S"))
 
 
-def check_out_dir(out_dir: Path) -> None:
-    """Refuse an --out that cannot become a folder, before any work is done."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"--out {out_dir}: exists and is not a folder")
-    anc = out_dir
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir():
-        raise ConfigError(f"--out {out_dir}: {anc} is a file, so the folder cannot be created")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise ConfigError(f"--out {out_dir}: {anc} is not writable")
+# What `geovo evaluate` writes (report.evaluation_output, report.georef_output).
+EVALUATE_FILES = ("metrics.json", "intervals.csv", "aligned_vo.csv", "sync_curve.csv",
+                  "config.json", "figures", "report.html", "frames_georef.csv",
+                  "tracks.geojson", "tracks.kml", "vo.gpx")
+
+
+def check_out_dir(out_dir: Path, command: str = "geovo evaluate",
+                  own_files: tuple[str, ...] = EVALUATE_FILES,
+                  inputs: dict[str, Path | None] | None = None) -> None:
+    """Refuse an --out before any work: not a folder, unwritable, another command's output
+    or a folder holding the inputs (it is replaced whole, see io.atomic.replace_dir)."""
+    from geovo.io.atomic import check_out_dir as check
+
+    check(out_dir, own_files, command, inputs)
 
 
 def check_inputs_exist(**paths: Path | None) -> None:
@@ -267,12 +269,18 @@ def main(
                        align_start, align, low_speed, lever_arm=lever_arm, clock=clock,
                        align_distance=align_distance, max_drift_ppm=max_drift_ppm,
                        clock_window=clock_window)
+    from geovo.io.atomic import replace_dir
+
     out_dir = out or default_out_dir()
-    check_out_dir(out_dir)
+    inputs = {"--poses": poses, "--gps": gps, "--frame-times": frame_times}
+    check_out_dir(out_dir, inputs=inputs)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
-    metrics = evaluate_to_folder(poses, gps, frame_times, cfg, out_dir,
-                                 "reading, synchronising, aligning, scoring, writing", crs=crs,
-                                 gps_topic=gps_topic)
+    # Written into a fresh sibling folder that replaces --out whole at the end: a rerun or
+    # Ctrl-C never leaves files of two evaluations mixed, or a half-written folder.
+    with replace_dir(out_dir, "geovo evaluate", inputs) as tmp:
+        metrics = evaluate_to_folder(poses, gps, frame_times, cfg, tmp,
+                                     "reading, synchronising, aligning, scoring, writing",
+                                     crs=crs, gps_topic=gps_topic)
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
     console.print(f"results in {out_dir}/ (report.html with map, metrics.json, intervals.csv, "

@@ -42,7 +42,7 @@ def main(
     spec = load_experiment(file)
     out_dir = out if out is not None else str(Path("results") / spec.name)
     if "://" not in out_dir:  # object storage has no folder to check
-        check_out_dir(out_dir)
+        check_out_dir(out_dir, command="geovo experiment", inputs={"FILE": file})
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     console = Console(stderr=True)
     progress = Progress(

@@ -43,7 +43,7 @@ def main(
 ) -> None:
     if out.resolve() == raw_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the raw folder")
-    check_out_dir(out, EXTRACT_FILES)
+    check_out_dir(out, EXTRACT_FILES, "geovo extract", {"RAW_DIR": raw_dir, "--calib": calib})
     calibration = read_calibration(calib) if calib is not None else None
     frames, times_s, late = scan_raw_folder(raw_dir)
     for p in late:
@@ -53,7 +53,7 @@ def main(
             file=sys.stderr,
         )
     # Written into a fresh sibling folder that replaces --out at the end (no half folder).
-    with progress_bar() as bar, replace_dir(out, "geovo extract") as tmp:
+    with progress_bar() as bar, replace_dir(out, "geovo extract", {"raw": raw_dir}) as tmp:
         for k in bar.track(range(len(frames)), description="extracting"):
             left, right, _ = read_bumblebee_raw(frames[k])
             if calibration is not None:

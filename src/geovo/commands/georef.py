@@ -22,6 +22,10 @@ from geovo.commands.evaluate import (
     default_out_dir,
 )
 
+# What `geovo georef` writes (report.georef_output.georef_files).
+GEOREF_FILES = ("frames_georef.csv", "tracks.geojson", "tracks.kml", "vo.gpx", "map.html",
+                "georef.json")
+
 FromOpt = Annotated[
     Path | None,
     typer.Option("--from", help="A `geovo evaluate` output folder: take its inputs, offset "
@@ -87,9 +91,19 @@ def main(
     timing = timing_from_metrics(
         metrics if offset is None else {"offset_s": offset}, cfg.align.method,
         cfg.align.n_intervals, cfg.align.start_interval)
+    from geovo.io.atomic import check_out_dir, replace_dir
+
     out_dir = out or default_out_dir("georef-")
-    with Console(stderr=True).status("aligning at the given offset, georeferencing, writing"):
-        prod, files = georef_files(poses, gps, frame_times, cfg, timing, out_dir, crs)
+    in_paths = {"--poses": poses, "--gps": gps, "--frame-times": frame_times,
+                "--from": from_dir}
+    check_out_dir(out_dir, GEOREF_FILES, "geovo georef", in_paths)
+    # One folder swapped in whole at the end (never georef.json of one VO beside the
+    # tracks of another, nothing half-written on Ctrl-C).
+    with Console(stderr=True).status("aligning at the given offset, georeferencing, "
+                                     "writing"), replace_dir(out_dir, "geovo georef",
+                                                             in_paths) as tmp:
+        prod, files = georef_files(poses, gps, frame_times, cfg, timing, tmp, crs)
+    files = [out_dir / f.relative_to(tmp) for f in files]
     console = Console()
     console.print(f"{len(prod.frames)} frames georeferenced at offset {timing.offset_s:.4f} s"
                   + (f", projected to {crs}" if crs else ""))

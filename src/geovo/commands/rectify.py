@@ -57,12 +57,14 @@ def main(
 ) -> None:
     if out.resolve() == images_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the input folder")
-    check_out_dir(out, ("left", "right", "calib.yaml", *TIME_FILES))
+    check_out_dir(out, ("left", "right", "calib.yaml", *TIME_FILES), "geovo rectify",
+                  {"IMAGES_DIR": images_dir, "--calib": calib})
     calibration = read_calibration(calib)
     pairs = find_pairs(images_dir)
     names = unique_output_names(pairs)
     # Written into a fresh sibling folder that replaces --out at the end (no half folder).
-    with progress_bar() as bar, replace_dir(out, "geovo rectify") as tmp:
+    with progress_bar() as bar, replace_dir(out, "geovo rectify",
+                                                 {"images": images_dir, "calib": calib}) as tmp:
         for pair, name in bar.track(list(zip(pairs, names, strict=True)),
                                     description="rectifying"):
             left, right = read_gray_pair(pair.left, pair.right)

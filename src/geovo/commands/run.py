@@ -124,7 +124,9 @@ def main(
     out_dir = out if out is not None else Path("results") / datetime.now().strftime(
         "run-%Y%m%d-%H%M%S"
     )
-    check_out_dir(out_dir, RUN_FILES)  # before any work: `--out FILE` fails now, not after VO
+    # Before any work: `--out FILE`, another command's folder or --out holding the dataset
+    # fail now, not after the VO.
+    check_out_dir(out_dir, RUN_FILES, "geovo run", {"DATASET": dataset_dir, "--config": config})
     data = _load_config(config)
     if frame_step is not None:
         data["frame_step"] = frame_step

@@ -37,6 +37,9 @@ def _numbers(text: str, option: str) -> tuple[float, ...]:
     return values
 
 
+# What `simulate baseline-study` writes.
+STUDY_FILES = ("results.csv", "results.json", "trajectories.png", "error_vs_baseline.png",
+               "config.json")
 # What `simulate drive` writes at the top of its folder (sim.drive.generate_drive).
 DRIVE_FILES = ("left", "right", "frame_times.txt", "calib.yaml", "gps.gpx", "poses_true.txt",
                "poses_true_tum.txt", "vo_sim.txt", "config.json", "truth.json")
@@ -101,7 +104,7 @@ def baseline_study(
     from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
     from geovo.sim.config import StudyConfig
 
-    check_out_dir(out)
+    check_out_dir(out, STUDY_FILES, "geovo simulate baseline-study", {"--config": config})
     data = _load_config(config)
     if baselines is not None:
         data["baselines_m"] = _numbers(baselines, "--baselines")
@@ -120,15 +123,16 @@ def baseline_study(
     with _progress(err) as bar:
         task = bar.add_task("baseline study", total=cfg.seeds * len(cfg.baselines_m))
         result = run_study(cfg, on_step=lambda _label: bar.advance(task))
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "results.csv", results_csv(result))
-    atomic_write_text(out / "results.json", results_json(result))
-    for name, fig in (
-        ("trajectories.png", figures.trajectories_figure(result)),
-        ("error_vs_baseline.png", figures.error_figure(result)),
-    ):
-        atomic_write_bytes(out / name, figures.png_bytes(fig))
-    atomic_write_text(out / "config.json", json_text(cfg.model_dump(mode="json")))
+    # One folder swapped in whole: a rerun never mixes old figures with new tables.
+    with replace_dir(out, "geovo simulate baseline-study", {"config": config}) as tmp:
+        atomic_write_text(tmp / "results.csv", results_csv(result))
+        atomic_write_text(tmp / "results.json", results_json(result))
+        for name, fig in (
+            ("trajectories.png", figures.trajectories_figure(result)),
+            ("error_vs_baseline.png", figures.error_figure(result)),
+        ):
+            atomic_write_bytes(tmp / name, figures.png_bytes(fig))
+        atomic_write_text(tmp / "config.json", json_text(cfg.model_dump(mode="json")))
 
     agg = aggregate(result)
     table = Table(title=f"baseline study: final position error, {cfg.seeds} seed(s)")
@@ -218,7 +222,7 @@ def drive(
 
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers: expected at least 1 render thread, found {workers}")
-    check_out_dir(out, DRIVE_FILES)
+    check_out_dir(out, DRIVE_FILES, "geovo simulate drive", {"--config": config})
     data = _load_config(config)
     if seed is not None:
         data["seed"] = seed
@@ -246,7 +250,7 @@ def drive(
     err = Console(stderr=True)
     # Rendered into a fresh sibling folder that replaces --out at the end, so Ctrl-C or an
     # error never leaves a half-rendered drive (or new frames beside an old truth.json).
-    with _progress(err) as bar, replace_dir(out, "geovo simulate drive") as tmp:
+    with _progress(err) as bar, replace_dir(out, "geovo simulate drive", {"config": config}) as tmp:
         task = bar.add_task("rendering" if cfg.render.enabled else "simulating", total=None)
 
         def on_frame(i: int, n: int) -> None:

@@ -89,6 +89,11 @@ def atomic_write_json(path: str | os.PathLike, obj) -> None:
 
 
 MANIFEST = "manifest.json"
+# Names a recording or dataset folder has: a folder without a manifest that holds one of
+# them is someone's data, even when a command writes the same names.
+DATASET_NAMES = frozenset({"left", "right", "image_0", "image_1", "image_00", "image_01",
+                           "frame_times.txt", "times.txt", "calib.yaml", "calib.txt",
+                           "gps.gpx", "poses_true.txt", "truth.json", "oxts", "mav0"})
 
 
 def _check_parent(p: Path) -> None:
@@ -115,26 +120,104 @@ def check_out_file(path: str | os.PathLike, option: str = "--out") -> Path:
     return p
 
 
-def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] | None = None) -> Path:
+def read_manifest(folder: str | os.PathLike) -> dict | None:
+    """The manifest.json of a geovo output folder, None when there is none.
+
+    A manifest that is not a JSON object is a one-line DataError: the folder's owner is
+    then unknown, and guessing could replace someone's data.
+    """
+    from geovo.errors import DataError
+
+    p = Path(folder) / MANIFEST
+    if not p.is_file():
+        return None
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DataError(f"{p}: not readable JSON ({err}); cannot tell which command owns "
+                        f"{p.parent}, so it is left alone") from None
+    if not isinstance(data, dict):
+        raise DataError(f"{p}: expected a JSON object, found {type(data).__name__}; cannot "
+                        f"tell which command owns {p.parent}, so it is left alone")
+    return data
+
+
+def folder_owner(folder: str | os.PathLike) -> str | None:
+    """The command that wrote a folder ("geovo run", ...) from its manifest, else None."""
+    m = read_manifest(folder)
+    if m is None:
+        return None
+    owner = m.get("command", m.get("what"))
+    return owner if isinstance(owner, str) else "an unknown command"
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    try:
+        child.relative_to(parent)
+    except ValueError:
+        return False
+    return True
+
+
+def check_inputs_outside(out: Path, inputs: dict[str, str | os.PathLike | None],
+                         option: str = "--out") -> None:
+    """Refuse an --out that holds (or is) one of the inputs: replacing it would delete it."""
+    from geovo.errors import ConfigError
+
+    o = Path(os.path.abspath(out))
+    for name, value in inputs.items():
+        if value is None or str(value) == "":
+            continue
+        p = Path(os.path.abspath(value))
+        if _inside(p, o):
+            raise ConfigError(
+                f"{option} {out}: holds the input {value} ({name}); the output folder is "
+                "replaced whole, which would delete it; give another output folder")
+
+
+def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] | None = None,
+                  command: str | None = None,
+                  inputs: dict[str, str | os.PathLike | None] | None = None) -> Path:
     """Refuse an output folder before any work: a file, an unwritable place, or someone's folder.
 
     With `own_files` (the folder is replaced whole, see `replace_dir`), an existing
     folder is ours only when it is empty, holds a geovo manifest, or holds nothing
-    but names a run writes (e.g. one written before manifests existed).
+    but names a run writes (e.g. one written before manifests existed). With
+    `command`, a manifest must also name that command: a folder another command
+    wrote (a simulated drive, an evaluation, a run) is refused with a line naming its
+    owner, so one command never replaces another's output. `inputs` (option name ->
+    path) must lie outside the folder.
     """
     from geovo.errors import ConfigError
 
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"--out {p}: exists and is not a folder; give a folder name")
-    if own_files is not None and p.is_dir():
+    if inputs:
+        check_inputs_outside(p, inputs)
+    if p.is_dir() and (own_files is not None or command is not None):
         names = {c.name for c in p.iterdir()}
-        if names and MANIFEST not in names and not names <= set(own_files):
+        owner = folder_owner(p) if MANIFEST in names else None
+        if command is not None and owner is not None and owner != command:
             raise ConfigError(
-                f"--out {p}: folder holds other files ({sorted(names - set(own_files))[0]}, "
-                f"...) and no geovo {MANIFEST}; give a new or empty folder so nothing of yours "
-                "is replaced"
-            )
+                f"--out {p}: holds the output of `{owner}` ({MANIFEST}); `{command}` only "
+                "replaces a folder it wrote itself; give another output folder")
+        if owner is not None and owner == command:
+            listed = read_manifest(p) or {}
+            files = listed.get("files") if isinstance(listed.get("files"), list) else []
+            known = {str(f).split("/")[0] for f in files} | {MANIFEST}
+            stray = sorted(names - known)
+            if stray:
+                raise ConfigError(
+                    f"--out {p}: {stray[0]} is not among the files `{owner}` wrote there "
+                    f"({MANIFEST}); replacing the folder would delete it; move it or give "
+                    "another output folder")
+        if own_files is not None and names and MANIFEST not in names:
+            foreign = sorted(names - set(own_files)) or sorted(names & DATASET_NAMES)
+            if foreign:
+                raise ConfigError(
+                    f"--out {p}: folder holds other files ({foreign[0]}, ...) and no geovo "
+                    f"{MANIFEST}; give a new or empty folder so nothing of yours is replaced")
     if p.is_dir() and not os.access(p, os.W_OK | os.X_OK):
         raise ConfigError(f"--out {p}: cannot write in this folder (permission denied)")
     _check_parent(p)
@@ -142,11 +225,13 @@ def check_out_dir(path: str | os.PathLike, own_files: tuple[str, ...] | None = N
 
 
 @contextlib.contextmanager
-def replace_dir(path: str | os.PathLike, what: str = "run") -> Iterator[Path]:
+def replace_dir(path: str | os.PathLike, what: str = "run",
+                inputs: dict[str, str | os.PathLike | None] | None = None) -> Iterator[Path]:
     """Yield an empty temporary sibling folder that replaces `path` whole if the block succeeds.
 
     On an error or Ctrl-C the temporary folder is removed and `path` is untouched,
-    so a failed rerun never leaves new files beside an old summary.
+    so a failed rerun never leaves new files beside an old summary. The manifest
+    names the command (`what`), its inputs as absolute paths and every file written.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -155,7 +240,10 @@ def replace_dir(path: str | os.PathLike, what: str = "run") -> Iterator[Path]:
     try:
         yield tmp
         files = sorted(str(f.relative_to(tmp)) for f in tmp.rglob("*") if f.is_file())
-        manifest = {"what": what, "written_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        manifest = {"what": what, "command": what,
+                    "written_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+                    "inputs": {k: os.path.abspath(v) for k, v in (inputs or {}).items()
+                               if v is not None and str(v) != ""},
                     "files": files}
         atomic_write_json(tmp / MANIFEST, manifest)
         old = None

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -185,10 +186,11 @@ def evaluate_files(
                                               gps_topic)
     res = evaluate(traj, track, cfg, poses_name=str(poses_path))
     res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
+    # Absolute, so `georef --from` finds them from any directory.
     inputs = {
-        "poses": str(poses_path),
-        "gps": str(gps_path),
-        "frame_times": str(frame_times_path or ""),
+        "poses": os.path.abspath(poses_path),
+        "gps": os.path.abspath(gps_path),
+        "frame_times": os.path.abspath(frame_times_path) if frame_times_path else "",
     }
     write_evaluation(res, Path(out_dir), inputs, title=Path(poses_path).name,
                      georef=georef_for(res, frame_times_path, crs))

@@ -9,6 +9,7 @@ VO, the start and the GPS fixes of the alignment window.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -162,8 +163,9 @@ def georef_files(poses_path: str | Path, gps_path: str | Path,
     files.append(write_map_page(out / "map.html", res, prod,
                                 f"geovo georef: {Path(poses_path).name}"))
     summary = {
-        "inputs": {"poses": str(poses_path), "gps": str(gps_path),
-                   "frame_times": str(frame_times_path or "")},
+        "inputs": {"poses": os.path.abspath(poses_path), "gps": os.path.abspath(gps_path),
+                   "frame_times": os.path.abspath(frame_times_path) if frame_times_path
+                   else ""},
         "offset_s": timing.offset_s, "clock_rate": timing.clock_rate,
         "align_window": list(timing.align_window) if timing.align_window else None,
         "crs": crs, "n_frames_georeferenced": len(prod.frames),

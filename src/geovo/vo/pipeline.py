@@ -397,7 +397,7 @@ def run_to_dir(
     from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 
     cfg = cfg or VOConfig()
-    check_out_dir(out_dir, RUN_FILES)
+    check_out_dir(out_dir, RUN_FILES, "geovo run", {"DATASET": dataset_dir})
     seq = open_sequence(dataset_dir, **(sequence_options or {}))
     if evaluate and seq.ground_truth is None:
         why = getattr(seq, "ground_truth_error", "")
@@ -413,7 +413,7 @@ def run_to_dir(
     if evaluate:
         summary["evaluation"] = evaluate_against(seq, result)
     # All files go into a fresh sibling folder that replaces out_dir whole at the end.
-    with replace_dir(out_dir, "geovo run") as out:
+    with replace_dir(out_dir, "geovo run", {"dataset": dataset_dir}) as out:
         write_kitti_poses(out / "poses_kitti.txt", result.trajectory)
         write_tum_trajectory(out / "poses_tum.txt", result.trajectory)
         if result.smoothed is not None:
