@@ -67,6 +67,51 @@ def _register() -> None:
     app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
     app.add_typer(gps.app, name="gps", help=gps.__doc__)
     app.add_typer(bag.app, name="bag", help=bag.__doc__)
+    for sub in (app, simulate.app, gps.app, bag.app):
+        for cmd in sub.registered_commands:
+            cmd.callback = finite_numbers(cmd.callback)
+
+
+def _option_name(name: str, annotation) -> str:
+    """The spelling a user typed: the typer.Option's first --long name, else --name."""
+    for meta in getattr(annotation, "__metadata__", ()):
+        for decl in getattr(meta, "param_decls", None) or ():
+            if decl.startswith("--"):
+                return decl.split("/")[0]
+    return "--" + name.replace("_", "-")
+
+
+def finite_numbers(fn):
+    """Refuse NaN and inf in every float option at the edge, in one line naming the option.
+
+    click parses "nan" and "inf" as floats, and min/max bounds let NaN through; a NaN
+    option then surfaced deep inside as "VO positions contain NaN" or an overflow.
+    """
+    import functools
+    import inspect
+    import math
+    import typing
+
+    from geovo.errors import ConfigError
+
+    sig = inspect.signature(fn)
+    try:
+        hints = typing.get_type_hints(fn, include_extras=True)
+    except (NameError, TypeError):  # an annotation that does not resolve: default names
+        hints = {}
+
+    @functools.wraps(fn)
+    def checked(*args, **kwargs):
+        bound = sig.bind_partial(*args, **kwargs)
+        for name, value in bound.arguments.items():
+            values = value if isinstance(value, tuple | list) else (value,)
+            for v in values:
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ConfigError(f"{_option_name(name, hints.get(name))} {v}: expected a "
+                                      "finite number")
+        return fn(*args, **kwargs)
+
+    return checked
 
 
 _register()
