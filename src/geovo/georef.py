@@ -17,6 +17,7 @@ HTRS96/TM) come from pyproj. Nothing here reads or writes files.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -172,9 +173,35 @@ def projector(crs: str):
             "easting/northing in metres, e.g. EPSG:3765 (HTRS96/TM) or a UTM zone"
         )
     tr = pyproj.Transformer.from_crs("EPSG:4326", target, always_xy=True)
+    # The columns say metres: a CRS in US survey feet (EPSG:2263) or feet is converted.
+    axes = [a for a in target.axis_info if a.direction in ("east", "north")] or target.axis_info
+    m_per_unit = float(axes[0].unit_conversion_factor) if axes else 1.0
+    area = target.area_of_use
+    warned: list[bool] = []
 
     def project(lat_deg, lon_deg) -> tuple[np.ndarray, np.ndarray]:
-        e, n = tr.transform(np.asarray(lon_deg, np.float64), np.asarray(lat_deg, np.float64))
-        return np.asarray(e, np.float64), np.asarray(n, np.float64)
+        lat = np.asarray(lat_deg, np.float64)
+        lon = np.asarray(lon_deg, np.float64)
+        ok = np.isfinite(lat) & np.isfinite(lon)
+        if area is not None and ok.any() and not warned:
+            outside = ~((lat[ok] >= area.south) & (lat[ok] <= area.north) & _lon_inside(
+                lon[ok], area.west, area.east))
+            if outside.any():
+                warned.append(True)
+                warnings.warn(
+                    f"--crs {crs}: {int(outside.sum())} of {int(ok.sum())} positions lie "
+                    f"outside its area of use ({area.name}: lat {area.south:g}..{area.north:g}, "
+                    f"lon {area.west:g}..{area.east:g} deg); its easting/northing are "
+                    "distorted there", UserWarning, stacklevel=2)
+        e, n = tr.transform(lon, lat)
+        return (np.asarray(e, np.float64) * m_per_unit,
+                np.asarray(n, np.float64) * m_per_unit)
 
     return project
+
+
+def _lon_inside(lon: np.ndarray, west: float, east: float) -> np.ndarray:
+    """Longitude inside [west, east], for areas that cross the antimeridian (west > east)."""
+    if west <= east:
+        return (lon >= west) & (lon <= east)
+    return (lon >= west) | (lon <= east)

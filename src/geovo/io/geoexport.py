@@ -66,9 +66,32 @@ def _position(lat: float, lon: float, h: float) -> list[float]:
     return pos
 
 
-def _line(lat, lon, h) -> list[list[float]]:
+def line_geometry(lat, lon, h) -> dict:
+    """A GeoJSON LineString, cut at the antimeridian into a MultiLineString (RFC 7946 §3.1.9).
+
+    A step whose longitude changes by more than 180° crosses ±180°: the line ends at the
+    crossing on one side and starts again there on the other, the crossing's latitude
+    and height interpolated along the step (in unwrapped longitude), so no segment spans
+    the globe the wrong way.
+    """
+    lat, lon, h = (np.asarray(a, np.float64) for a in (lat, lon, h))
     ok = np.isfinite(lat) & np.isfinite(lon)
-    return [_position(a, b, c) for a, b, c in zip(lat[ok], lon[ok], h[ok], strict=True)]
+    lat, lon, h = lat[ok], lon[ok], h[ok]
+    parts: list[list[list[float]]] = [[]]
+    for i in range(lat.size):
+        if i and abs(lon[i] - lon[i - 1]) > 180.0:
+            east = lon[i] < lon[i - 1]  # 179.9 -> -179.9 goes east over +180
+            edge = 180.0 if east else -180.0
+            lon_u = lon[i] + (360.0 if east else -360.0)
+            f = (edge - lon[i - 1]) / (lon_u - lon[i - 1])
+            lat_x = lat[i - 1] + f * (lat[i] - lat[i - 1])
+            h_x = h[i - 1] + f * (h[i] - h[i - 1])
+            parts[-1].append(_position(lat_x, edge, h_x))
+            parts.append([_position(lat_x, -edge, h_x)])
+        parts[-1].append(_position(lat[i], lon[i], h[i]))
+    if len(parts) == 1:
+        return {"type": "LineString", "coordinates": parts[0]}
+    return {"type": "MultiLineString", "coordinates": parts}
 
 
 def _opt(x) -> float | None:
@@ -80,12 +103,9 @@ def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (alig
     utc = utc_iso_ms(gps.t0_utc, gps.t_s)
     features = [
         {"type": "Feature", "properties": {"name": "GPS", "kind": "gps_track"},
-         "geometry": {"type": "LineString",
-                      "coordinates": _line(gps.lat_deg, gps.lon_deg, gps.height_m)}},
+         "geometry": line_geometry(gps.lat_deg, gps.lon_deg, gps.height_m)},
         {"type": "Feature", "properties": {"name": vo_name, "kind": "vo_track"},
-         "geometry": {"type": "LineString",
-                      "coordinates": _line(np.asarray(vo_lat), np.asarray(vo_lon),
-                                           np.asarray(vo_h))}},
+         "geometry": line_geometry(vo_lat, vo_lon, vo_h)},
     ]
     for i in range(len(gps)):
         if not (np.isfinite(gps.lat_deg[i]) and np.isfinite(gps.lon_deg[i])):
