@@ -116,6 +116,11 @@ def check_out_file(path: str | os.PathLike, option: str = "--out") -> Path:
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"{option} {p}: is a folder; give a file name")
+    owner = folder_owner(p.parent) if p.parent.is_dir() else None
+    if owner is not None:
+        raise ConfigError(f"{option} {p}: {p.parent} holds the output of `{owner}` "
+                          f"({MANIFEST}); a file written into it would mix two commands' "
+                          "outputs; give a file elsewhere")
     _check_parent(p)
     return p
 
