@@ -9,6 +9,7 @@ VO, the start and the GPS fixes of the alignment window.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,7 +113,6 @@ def write_map_page(path: str | Path, res: EvaluationResult, prod: GeorefProducts
 
 def read_evaluate_folder(folder: str | Path) -> tuple[dict, dict, dict]:
     """(inputs, evaluate config dict, metrics) of a `geovo evaluate` output folder."""
-    import json
 
     from geovo.errors import DataError
 
@@ -129,11 +129,53 @@ def read_evaluate_folder(folder: str | Path) -> tuple[dict, dict, dict]:
         except (json.JSONDecodeError, UnicodeDecodeError) as err:
             raise DataError(f"{p}: not valid JSON ({err})") from None
     cfg, metrics = loaded["config.json"], loaded["metrics.json"]
+    cfg_path, metrics_path = folder / "config.json", folder / "metrics.json"
     if not isinstance(cfg, dict) or not isinstance(cfg.get("evaluate"), dict):
-        raise DataError(f"{folder / 'config.json'}: expected an object with key 'evaluate'")
-    if not isinstance(metrics, dict) or not isinstance(metrics.get("offset_s"), (int, float)):
-        raise DataError(f"{folder / 'metrics.json'}: expected a number under 'offset_s'")
-    return cfg.get("inputs") or {}, cfg["evaluate"], metrics
+        raise DataError(f"{cfg_path}: expected an object with key 'evaluate'")
+    inputs = cfg.get("inputs") or {}
+    if not isinstance(inputs, dict) or not all(isinstance(v, str) for v in inputs.values()):
+        raise DataError(f"{cfg_path}: 'inputs': expected an object of file paths, found "
+                        f"{json.dumps(inputs)[:80]}")
+    from pydantic import ValidationError
+
+    from geovo.config import EvaluateConfig
+
+    try:
+        EvaluateConfig.model_validate(cfg["evaluate"])
+    except ValidationError as err:
+        e = err.errors()[0]
+        where = ".".join(str(x) for x in e["loc"])
+        raise DataError(f"{cfg_path}: 'evaluate.{where}': {e['msg']}") from None
+    if not isinstance(metrics, dict):
+        raise DataError(f"{metrics_path}: expected a JSON object")
+    # Read back like user input: a file edited by hand or by another tool gives one line.
+    _number_field(metrics_path, metrics, "offset_s", required=True)
+    _number_field(metrics_path, metrics, "clock_t0_s")
+    rate = _number_field(metrics_path, metrics, "clock_rate")
+    if rate is not None and abs(rate) >= 0.01:
+        raise DataError(f"{metrics_path}: 'clock_rate' {rate!r}: expected a rate error below "
+                        "0.01 (10,000 ppm)")
+    w = metrics.get("align_window")
+    if w is not None and not (isinstance(w, list) and len(w) == 2 and all(
+            isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in w)
+            and w[0] <= w[1]):
+        raise DataError(f"{metrics_path}: 'align_window' {json.dumps(w)[:60]}: expected "
+                        "[first, last] interval numbers, first <= last")
+    return inputs, cfg["evaluate"], metrics
+
+
+def _number_field(path: Path, obj: dict, key: str, required: bool = False) -> float | None:
+    import math
+
+    from geovo.errors import DataError
+
+    v = obj.get(key)
+    if v is None and not required:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise DataError(f"{path}: {key!r}: expected a finite number, found "
+                        f"{json.dumps(v)[:60]}")
+    return float(v)
 
 
 def georef_files(poses_path: str | Path, gps_path: str | Path,
@@ -144,7 +186,6 @@ def georef_files(poses_path: str | Path, gps_path: str | Path,
     The spatial alignment is recomputed at `timing.offset_s` with `cfg.align`
     (cheap and deterministic); the time offset search is not run.
     """
-    import json
 
     from geovo.evaluation import evaluate, load_inputs
     from geovo.io.atomic import atomic_write_text
