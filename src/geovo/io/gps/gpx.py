@@ -94,6 +94,10 @@ def _times_s(stamps: list[str]) -> tuple[np.ndarray, datetime]:
         whole_s[i] = int((whole - first).total_seconds())
         frac_s[i] = frac
     assert first is not None
+    # A leap second (23:59:60, parsed as :59 + 1 s) is one second before the next
+    # 00:00:00: every point after one moves on by a second (datetime has no :60).
+    leap_bases = np.sort(whole_s[frac_s >= 1.0])
+    whole_s = whole_s + np.searchsorted(leap_bases, whole_s, side="left")
     t0 = first + timedelta(seconds=float(frac_s[0]))
     return (whole_s - whole_s[0]).astype(np.float64) + (frac_s - frac_s[0]), t0
 

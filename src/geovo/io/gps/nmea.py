@@ -192,6 +192,15 @@ def _assign_days(tod: np.ndarray, known: list[int | None]) -> tuple[np.ndarray, 
     return day, first is not None
 
 
+def _elapsed_s(day: np.ndarray, tod: np.ndarray) -> np.ndarray:
+    """Seconds since day[0]'s midnight, counting leap seconds: a fix at 23:59:60 (time of
+    day 86400) is one second before the next 00:00:00, so every later day moves on by one
+    second per leap second before it."""
+    leap_days = np.unique(day[tod >= 86400.0])
+    leaps = np.searchsorted(leap_days, day, side="left")
+    return (day - day[0]).astype(np.float64) * 86400.0 + tod + leaps
+
+
 def read_stream_bytes(path: str | os.PathLike) -> tuple[Path, bytes]:
     """A receiver log's bytes for framing: UTF-16 (with its BOM) as UTF-8, a UTF-8 BOM
     removed, CR-only line ends as '\\n'; otherwise the bytes as they are (the scanner
@@ -368,14 +377,14 @@ def _build(p: Path, s: _Sentences) -> tuple[GpsTrack, NmeaStats]:
         # days over all epochs, so a date in an epoch without a fix dates its neighbours
         all_day, dated = _assign_days(np.array([e[0].tod_s for e in epochs]), epoch_day)
         day = all_day[np.array(fix_epoch, dtype=np.int64)]
-        t_abs = (day - day[0]).astype(np.float64) * 86400.0 + tod
+        t_abs = _elapsed_s(day, tod)
         keep, order_notes = drop_disorder(p, t_abs, lambda i: int(line_no[i]))
         notes += order_notes
         n_dropped += int((~keep).sum())
         if keep.sum() >= 2:
             fixes = [f for f, k in zip(fixes, keep, strict=True) if k]
             tod, day, line_no = tod[keep], day[keep], line_no[keep]
-            t_rel = (day - day[0]).astype(np.float64) * 86400.0 + (tod - tod[0])
+            t_rel = _elapsed_s(day, tod) - _elapsed_s(day, tod)[0]
             t0_utc = None
             if dated:
                 t0_utc = datetime.fromordinal(int(day[0])).replace(tzinfo=UTC) + timedelta(
