@@ -25,7 +25,8 @@ app = typer.Typer(
 def degrade(
     gps_in: Annotated[Path, typer.Argument(
         help="Input GPS: OXTS folder (or KITTI raw drive), GPX, NMEA, CSV, or a ROS bag.")],
-    out: Annotated[Path, typer.Option("--out", help="Output GPX file; truth.json goes beside it.")],
+    out: Annotated[Path, typer.Option(
+        "--out", help="Output GPX file; its truth goes beside it (OUT.gpx -> OUT.truth.json).")],
     topic: Annotated[str | None, typer.Option(
         "--topic", help="Bag topic (NavSatFix or nmea_msgs/Sentence); default: the only one.")
     ] = None,
@@ -42,8 +43,13 @@ def degrade(
     dropout_p: Annotated[float, typer.Option(
         help="Probability that a fix is missing (independent per fix).")] = 0.0,
     seed: Annotated[int, typer.Option(help="Seed of the noise and the dropouts.")] = 0,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace an existing output GPX and its truth file.")] = False,
 ) -> None:
-    """Degrade a precise GPS track into a consumer-grade GPX log plus truth.json."""
+    """Degrade a precise GPS track into a consumer-grade GPX log plus OUT.truth.json.
+
+    Epochs inside the input's outages get no fix (counted as n_outage in the truth).
+    """
     from geovo.io.atomic import atomic_write_text
     from geovo.io.gps import read_gps, write_gpx
     from geovo.sim.gps_degrade import DegradeOptions
@@ -53,6 +59,15 @@ def degrade(
         raise ConfigError(f"--out {out}: expected a .gpx file name")
     if out.exists() and gps_in.exists() and out.resolve() == gps_in.resolve():
         raise ConfigError(f"--out {out}: is the input; geovo never overwrites an input")
+    truth_path = truth_path_for(out)
+    if gps_in.exists() and truth_path.exists() and truth_path.resolve() == gps_in.resolve():
+        raise ConfigError(f"--out {out}: its truth file {truth_path} is the input; geovo "
+                          f"never overwrites an input")
+    if not force:  # a truth file may be the only record of a hidden offset: never lost silently
+        for path, what in ((truth_path, "truth file"), (out, "output")):
+            if path.exists():
+                raise ConfigError(f"--out {out}: the {what} {path} already exists; --force "
+                                  f"replaces it")
     opts = DegradeOptions(rate_hz, offset_s, noise_m, bias_m, bias_tau_s, vertical_factor,
                           dropout_p, seed)
     opts.check()
@@ -60,10 +75,15 @@ def degrade(
     result, truth = run_degrade(track, opts)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_gpx(out, result, name=f"geovo gps degrade {gps_in.name}")
-    truth_path = out.parent / "truth.json"
     atomic_write_text(truth_path, json.dumps({"output": str(out), **truth.to_dict()},
                                              indent=2) + "\n")
     Console(stderr=True).print(
-        f"{truth.n_input} fixes -> {truth.n_output} at {rate_hz:g} Hz ({truth.n_dropped} "
-        f"dropped), offset {offset_s:+g} s, hdop {truth.hdop:g}; GPS time of the input's "
-        f"start {truth.gps_time_of_input_start_s:.3f} s -> {out}, {truth_path}")
+        f"{truth.n_input} fixes -> {truth.n_output} at {rate_hz:g} Hz ({truth.n_outage} in "
+        f"the input's outages, {truth.n_dropped} dropped), offset {offset_s:+g} s, hdop "
+        f"{truth.hdop:g}; GPS time of the input's start {truth.gps_time_of_input_start_s:.3f}"
+        f" s -> {out}, {truth_path}", markup=False, highlight=False, soft_wrap=True)
+
+
+def truth_path_for(out: Path) -> Path:
+    """The truth file of a degraded GPX: named after it, so two degradations never collide."""
+    return out.with_name(out.stem + ".truth.json")
