@@ -92,3 +92,114 @@ def test_ximea_matches_reference(ximea_result):
     assert np.sign(c.T[0]) == np.sign(ref_t[0, 0])
     ang = np.degrees(np.arccos(np.clip((np.trace(c.R.T @ ref_r) - 1) / 2, -1, 1)))
     assert ang < 0.5
+
+
+# ---- the set's own reference file, and a --swap calibration used end to end (issue 19) ----
+
+XIMEA_FLAGS = ("--rational-model", "--same-focal-length", "--fix-aspect-ratio",
+               "--zero-tangent-dist", "--fix-k", "4,5", "--alpha", "1")
+
+
+def test_ximea_reference_file_loads():
+    """OpenCV's FileStorage (%YAML:1.0, !!opencv-matrix) pair, read as cv2.FileStorage does."""
+    from conftest import require_data
+    from geovo.calib.calibfile import read_calibration
+
+    folder = require_data("calibration", "ximea-chessboard-9x6")
+    c = read_calibration(folder / "intrinsics.yml", image_size=(640, 512))
+    ref = read_opencv_yml(folder / "intrinsics.yml", "M1", "D1", "M2", "D2") + read_opencv_yml(
+        folder / "extrinsics.yml", "R", "T", "R1", "R2", "P1", "P2", "Q")
+    for name, want in zip(("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"), ref,
+                          strict=True):
+        np.testing.assert_array_equal(getattr(c, name), want.reshape(getattr(c, name).shape))
+    # 14 stored coefficients, of which the rational model's 8 (k1 k2 p1 p2 k3 k4 k5 k6)
+    assert c.D1.size == 14 and not c.D1[8:].any()
+    assert c.image_size == (640, 512) and c.meta["rectification"] == "from the file"
+
+
+@pytest.fixture(scope="module")
+def ximea_swapped(tmp_path_factory):
+    """`geovo calibrate --swap` on 12 of the 25 pairs (the set's files are named the other
+    way round: without --swap the baseline comes out negative)."""
+    from conftest import require_data
+    from test_evaluate_cli import run_geovo
+
+    folder = require_data("calibration", "ximea-chessboard-9x6")
+    tmp = tmp_path_factory.mktemp("ximea")
+    sub = tmp / "pairs"
+    sub.mkdir()
+    for k in range(1, 13):
+        for side in ("left", "right"):
+            (sub / f"{side}{k:02d}.jpg").symlink_to(folder / f"{side}{k:02d}.jpg")
+    out = tmp / "swapped.yaml"
+    r = run_geovo("calibrate", sub, "--swap", *XIMEA_FLAGS, "--out", out)
+    assert r.returncode == 0, r.stderr
+    return folder, sub, out
+
+
+def test_ximea_compare_with_reference(ximea_swapped):
+    from test_evaluate_cli import run_geovo
+
+    folder, _, ours = ximea_swapped
+    r = run_geovo("calibrate", "--compare", folder / "intrinsics.yml", ours)
+    assert r.returncode == 0, r.stderr
+    print(r.stdout)
+    rows = {ln[:20].strip(): ln.split() for ln in r.stdout.splitlines()}
+    # the same cameras in the same order (ours exchanged back): fx within 1 %, the rig's
+    # rotation and baseline direction within 0.5 deg (ours is 12 pairs, theirs 25)
+    assert abs(float(rows["left fx [px]"][-1])) < 1.0
+    assert abs(float(rows["right fx [px]"][-1])) < 1.0
+    assert float(rows["rotation R_a^T R_b"][3]) < 0.5
+    assert float(rows["T direction angle"][3]) < 0.5
+    assert "was made with --swap" in r.stdout
+    # theirs is in the author's unit (24 mm squares), ours in squares
+    assert float(rows["baseline"][1]) / float(rows["baseline"][2]) == pytest.approx(24.0,
+                                                                                   rel=0.01)
+
+
+def _corners(img: np.ndarray) -> np.ndarray | None:
+    ok, c = cv2.findChessboardCorners(img, BOARD)
+    if not ok:
+        return None
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
+    return cv2.cornerSubPix(img, c, (5, 5), (-1, -1), crit).reshape(-1, 2)
+
+
+def test_rectify_honours_swapped(ximea_swapped, tmp_path: Path):
+    from geovo.calib.calibfile import read_calibration
+    from test_evaluate_cli import run_geovo
+
+    _, sub, calib = ximea_swapped
+    pairs = tmp_path / "pairs"
+    pairs.mkdir()
+    for k in (1, 5, 9):  # three pairs to rectify
+        for side in ("left", "right"):
+            (pairs / f"{side}{k:02d}.jpg").symlink_to((sub / f"{side}{k:02d}.jpg").resolve())
+    out = tmp_path / "rect"
+    r = run_geovo("rectify", pairs, "--calib", calib, "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "swapped calibration" in r.stdout
+    dy, disp = [], []
+    for k in (1, 5, 9):
+        cl = _corners(cv2.imread(str(out / "left" / f"{k:02d}.png"), 0))
+        cr = _corners(cv2.imread(str(out / "right" / f"{k:02d}.png"), 0))
+        assert cl is not None and cr is not None
+        dy.append(cl[:, 1] - cr[:, 1])
+        disp.append(cl[:, 0] - cr[:, 0])
+    dy, disp = np.concatenate(dy), np.concatenate(disp)
+    print(f"rectified row difference: max {np.abs(dy).max():.3f} px, disparity "
+          f"{disp.min():.1f}..{disp.max():.1f} px")
+    # stereo RMS ~0.17 px: the same corner's rows agree to well under half a pixel
+    assert np.abs(dy).max() < 0.5
+    assert disp.min() > 0  # the board is in front of the rig: positive disparities
+    # the output is an ordinary (unswapped, rectified) plain folder
+    back = read_calibration(out / "calib.yaml")
+    assert back.swapped is False
+    # what rectify did before: the files in their named order (camera 1 = 'left' file);
+    # the rows are tens of pixels apart, so this test can tell the two apart
+    c = read_calibration(calib)
+    left, right = (cv2.imread(str(pairs / f"{s}01.jpg"), 0) for s in ("left", "right"))
+    wl, wr = c.rectify_pair(left, right)
+    bl, br = _corners(wl), _corners(wr)
+    assert bl is not None and br is not None
+    assert np.abs(bl[:, 1] - br[:, 1]).min() > 5.0  # measured: 47..58 px on this pair

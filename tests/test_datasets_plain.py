@@ -84,3 +84,37 @@ def test_plain_errors(tmp_path: Path):
     seq = open_sequence(root)
     with pytest.raises(DataError, match=r"left/000001.png: image is 66x48, expected 64x48"):
         seq.load_pair(1)
+
+
+def test_plain_swapped_calibration_takes_right_as_camera_1(tmp_path: Path):
+    import dataclasses
+
+    root = make_plain(tmp_path / "p")
+    c = rig()
+    write_calibration(root / "calib.yaml", dataclasses.replace(c, meta={"swapped": True}))
+    seq = open_sequence(root)
+    raw_l = cv2.imread(str(root / "left" / "000001.png"), 0)
+    raw_r = cv2.imread(str(root / "right" / "000001.png"), 0)
+    # camera 1 of a --swap calibration is the camera of the files named 'right'
+    want_1, want_2 = c.rectify_pair(raw_r, raw_l)
+    np.testing.assert_array_equal(seq[1].left, want_1)
+    np.testing.assert_array_equal(seq[1].right, want_2)
+
+
+def test_plain_opencv_calibration_beside_images(tmp_path: Path):
+    # OpenCV stereo_calib's pair of files, written by OpenCV; it records no image size, which
+    # comes from the images
+    root = make_plain(tmp_path / "p")
+    (root / "calib.yaml").unlink()
+    c = rig()
+    for name, values in (("intrinsics.yml", {"M1": c.K1, "D1": c.D1, "M2": c.K2, "D2": c.D2}),
+                         ("extrinsics.yml", {"R": c.R, "T": c.T, "R1": c.R1, "R2": c.R2,
+                                             "P1": c.P1, "P2": c.P2, "Q": c.Q})):
+        fs = cv2.FileStorage(str(root / name), cv2.FILE_STORAGE_WRITE)
+        for k, v in values.items():
+            fs.write(k, np.asarray(v, dtype=np.float64))
+        fs.release()
+    seq = open_sequence(root)
+    assert seq.camera == c.camera
+    raw = [cv2.imread(str(root / s / "000002.png"), 0) for s in ("left", "right")]
+    np.testing.assert_array_equal(seq[2].left, c.rectify_pair(*raw)[0])

@@ -6,7 +6,12 @@ consumes); an optional `meta` block records how it was made (RMS, flags, ...).
 `images_rectified: true` marks a copy stored beside images that were already
 rectified with it (by `geovo extract --calib` / `geovo rectify`), so readers
 must not rectify them again.
+`fisheye: true` marks cv2.fisheye's equidistant model (written only then).
 A missing or malformed field is a DataError naming the file and the field.
+
+`read_calibration` also reads other tools' stereo calibrations (OpenCV
+FileStorage from stereo_calib, ROS camera_calibration, Kalibr camchain; see
+geovo.calib.formats), told apart by content, not by name.
 """
 
 from __future__ import annotations
@@ -17,10 +22,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from geovo.calib.formats import is_opencv_storage, load_document, read_foreign
 from geovo.calib.rectify import StereoCalibration
 from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_text, json_text
 from geovo.io.text import read_text
+
+GEOVO_MARKERS = ("rectified", "image_size", "images_rectified")
 
 MATRIX_FIELDS: dict[str, tuple[int, ...] | None] = {
     "K1": (3, 3), "D1": None, "K2": (3, 3), "D2": None, "R": (3, 3), "T": (3,),
@@ -47,10 +55,12 @@ def calibration_to_dict(calib: StereoCalibration, images_rectified: bool = False
     if images_rectified:
         d["images_rectified"] = True
     d["image_size"] = list(calib.image_size)
+    if calib.fisheye:
+        d["fisheye"] = True
     d["rectified"] = _plain(calib.camera.to_dict())
     if calib.meta:
         d["meta"] = _plain(calib.meta)
-    order = ["images_rectified", "image_size", "rectified", *MATRIX_FIELDS, "meta"]
+    order = ["images_rectified", "image_size", "fisheye", "rectified", *MATRIX_FIELDS, "meta"]
     return {k: d[k] for k in order if k in d}
 
 
@@ -85,34 +95,48 @@ def _matrix(p: Path, data: dict, name: str, shape: tuple[int, ...] | None) -> np
 
 
 def _load(p: Path) -> dict:
-    if not p.is_file():
-        raise DataError(f"{p}: calibration file not found")
-    try:
-        data = yaml.safe_load(read_text(p, "calibration"))
-    except yaml.YAMLError as err:
-        line = getattr(getattr(err, "problem_mark", None), "line", None)
-        where = f":{line + 1}" if line is not None else ""
-        raise DataError(f"{p}{where}: not a readable YAML/JSON calibration file") from None
-    if not isinstance(data, dict):
-        raise DataError(
-            f"{p}: expected a mapping of calibration fields, found {type(data).__name__}"
-        )
-    return data
+    return load_document(p)
+
+
+def is_geovo_file(path: str | os.PathLike) -> bool:
+    """Whether a calibration file is geovo's own layout (not another tool's)."""
+    p = Path(path)
+    if is_opencv_storage(read_text(p, "calibration")):
+        return False
+    return any(k in _load(p) for k in GEOVO_MARKERS)
 
 
 def images_rectified(path: str | os.PathLike) -> bool:
-    """Whether the file marks the images beside it as already rectified."""
+    """Whether the file marks the images beside it as already rectified (geovo files only)."""
     p = Path(path)
+    if not is_geovo_file(p):
+        return False
     flag = _load(p).get("images_rectified", False)
     if not isinstance(flag, bool):
         raise DataError(f"{p}: field 'images_rectified' must be true or false, found {flag!r}")
     return flag
 
 
-def read_calibration(path: str | os.PathLike) -> StereoCalibration:
-    """Read a file written by `write_calibration` (or by hand in the same shape)."""
+def read_calibration(
+    path: str | os.PathLike, image_size: tuple[int, int] | None = None
+) -> StereoCalibration:
+    """Read a geovo calibration file (from `write_calibration`, or by hand in its shape),
+    or another tool's (geovo.calib.formats).
+
+    `image_size` (width, height of the images it will rectify) is only used for files that
+    record none (OpenCV's stereo_calib); without it such a file is refused in one line.
+    """
     p = Path(path)
+    if not p.is_file():
+        raise DataError(f"{p}: calibration file not found")
+    text = read_text(p, "calibration")
     data = _load(p)
+    if is_opencv_storage(text) or not any(k in data for k in GEOVO_MARKERS):
+        return read_foreign(p, data, image_size)
+    return _read_geovo(p, data)
+
+
+def _read_geovo(p: Path, data: dict) -> StereoCalibration:
     mats = {name: _matrix(p, data, name, shape) for name, shape in MATRIX_FIELDS.items()}
     size = _matrix(p, data, "image_size", (2,))
     rect = data.get("rectified")
@@ -122,9 +146,17 @@ def read_calibration(path: str | os.PathLike) -> StereoCalibration:
         if key not in rect:
             raise DataError(f"{p}: missing field 'rectified.{key}'")
     meta = data.get("meta") or {}
+    if not isinstance(meta, dict):
+        raise DataError(f"{p}: field 'meta' must be a mapping, found {type(meta).__name__}")
+    fisheye = data.get("fisheye", False)
+    if not isinstance(fisheye, bool):
+        raise DataError(f"{p}: field 'fisheye' must be true or false, found {fisheye!r}")
+    if not isinstance(meta.get("swapped", False), bool):
+        raise DataError(f"{p}: field 'meta.swapped' must be true or false, "
+                        f"found {meta['swapped']!r}")
     try:
         calib = StereoCalibration(
-            image_size=(int(size[0]), int(size[1])), meta=dict(meta), **mats
+            image_size=(int(size[0]), int(size[1])), meta=dict(meta), fisheye=fisheye, **mats
         )
         cam = calib.camera.to_dict()
     except DataError as err:

@@ -6,6 +6,15 @@ R, T (x_right = R x_left + T, in the unit of the board square), the
 `cv2.initUndistortRectifyMap` maps computed once and cached.
 The rectified camera the VO consumes is f = P1[0,0], cx = P1[0,2], cy = P1[1,2],
 baseline = -P2[0,3] / P2[0,0] (same unit as T).
+
+`fisheye` marks the equidistant (Kannala-Brandt) model of cv2.fisheye, four
+coefficients k1..k4 (Kalibr's `equidistant`, ROS's `equidistant`); otherwise D
+is OpenCV's pinhole distortion (k1 k2 p1 p2 [k3 [k4 k5 k6 ...]]).
+
+`meta["swapped"]` (written by `geovo calibrate --swap`) says the calibration's
+camera 1 is the one whose photos are named 'right': `rectify_files_pair` then
+takes the 'right' file as camera 1, so the rectified pair is left/right in the
+calibration's order (positive disparities).
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ class StereoCalibration:
     P2: np.ndarray
     Q: np.ndarray
     meta: dict = field(default_factory=dict, compare=False)
+    fisheye: bool = False  # cv2.fisheye's equidistant model (D = k1..k4)
 
     def __post_init__(self) -> None:
         shapes = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "R1": (3, 3), "R2": (3, 3),
@@ -53,6 +63,9 @@ class StereoCalibration:
                     f"calibration field {name}: expected 4, 5, 8, 12 or 14 distortion "
                     f"coefficients, got {v.size}"
                 )
+            if self.fisheye and v.size != 4:
+                raise DataError(f"calibration field {name}: the fisheye (equidistant) model "
+                                f"has 4 coefficients k1..k4, got {v.size}")
             object.__setattr__(self, name, v)
         for name in (*shapes, "D1", "D2"):
             if not np.isfinite(getattr(self, name)).all():
@@ -97,12 +110,32 @@ class StereoCalibration:
             height_px=h,
         )
 
+    @property
+    def swapped(self) -> bool:
+        """Camera 1 is the camera of the files named 'right' (`geovo calibrate --swap`)."""
+        return bool(self.meta.get("swapped", False))
+
     @cached_property
     def _maps(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         size = self.image_size
-        m1 = cv2.initUndistortRectifyMap(self.K1, self.D1, self.R1, self.P1, size, cv2.CV_16SC2)
-        m2 = cv2.initUndistortRectifyMap(self.K2, self.D2, self.R2, self.P2, size, cv2.CV_16SC2)
+        init = cv2.fisheye.initUndistortRectifyMap if self.fisheye else \
+            cv2.initUndistortRectifyMap
+        m1 = init(self.K1, self.D1, self.R1, self.P1, size, cv2.CV_16SC2)
+        m2 = init(self.K2, self.D2, self.R2, self.P2, size, cv2.CV_16SC2)
         return m1, m2
+
+    def rectify_files_pair(
+        self, left_file: np.ndarray, right_file: np.ndarray,
+        interpolation: int = cv2.INTER_LINEAR,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Rectify the images of the files named left and right, honouring `swapped`.
+
+        Returns (camera 1, camera 2) rectified: for a swapped calibration the 'right'
+        file's image comes first, so the pair is a proper left/right pair.
+        """
+        if self.swapped:
+            return self.rectify_pair(right_file, left_file, interpolation)
+        return self.rectify_pair(left_file, right_file, interpolation)
 
     def rectify_pair(
         self, left: np.ndarray, right: np.ndarray, interpolation: int = cv2.INTER_LINEAR
@@ -122,6 +155,20 @@ class StereoCalibration:
         )
 
 
+def exchange_cameras(calib: StereoCalibration) -> StereoCalibration:
+    """The same rig with cameras 1 and 2 exchanged (and `swapped` flipped), rectified again.
+
+    x2 = R x1 + T gives x1 = R^T x2 - R^T T. The rectification is recomputed with the
+    calibration's own alpha (meta, default 0), as `geovo calibrate` would have made it.
+    """
+    meta = dict(calib.meta)
+    meta["swapped"] = not calib.swapped
+    r_inv = calib.R.T
+    return stereo_rectify(calib.K2, calib.D2, calib.K1, calib.D1, r_inv, -r_inv @ calib.T,
+                          calib.image_size, alpha=float(meta.get("alpha", 0.0)), meta=meta,
+                          fisheye=calib.fisheye)
+
+
 def stereo_rectify(
     K1: np.ndarray,
     D1: np.ndarray,
@@ -132,18 +179,32 @@ def stereo_rectify(
     image_size: tuple[int, int],
     alpha: float = 0.0,
     meta: dict | None = None,
+    fisheye: bool = False,
 ) -> StereoCalibration:
     """Run `cv2.stereoRectify` (principal points made equal, CALIB_ZERO_DISPARITY).
 
     alpha = 0 keeps only valid pixels (no black border, f grows), 1 keeps every
-    source pixel (f shrinks), -1 is OpenCV's default scaling.
+    source pixel (f shrinks), -1 is OpenCV's default scaling. For the fisheye model
+    `cv2.fisheye.stereoRectify` is used, whose `balance` plays alpha's part (0..1).
     """
-    K1, K2, R = (np.asarray(a, dtype=np.float64).reshape(3, 3) for a in (K1, K2, R))
-    D1, D2 = (np.asarray(a, dtype=np.float64).ravel() for a in (D1, D2))
-    T = np.asarray(T, dtype=np.float64).reshape(3)
-    R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        K1, D1, K2, D2, tuple(int(x) for x in image_size), R, T.reshape(3, 1),
-        flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha),
-    )
-    return StereoCalibration(K1, D1, K2, D2, R, T, tuple(image_size), R1, R2, P1, P2, Q,
-                             dict(meta or {}))
+    # contiguous copies: OpenCV refuses strided views (e.g. R sliced out of a 4x4 transform)
+    K1, K2, R = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(3, 3))
+                 for a in (K1, K2, R))
+    D1, D2 = (np.ascontiguousarray(np.asarray(a, dtype=np.float64).ravel()) for a in (D1, D2))
+    T = np.ascontiguousarray(np.asarray(T, dtype=np.float64).reshape(3))
+    size = tuple(int(x) for x in image_size)
+    if fisheye:
+        for name, d in (("D1", D1), ("D2", D2)):
+            if d.size != 4:
+                raise DataError(f"calibration field {name}: the fisheye (equidistant) model "
+                                f"has 4 coefficients k1..k4, got {d.size}")
+        R1, R2, P1, P2, Q = cv2.fisheye.stereoRectify(
+            K1, D1.reshape(4, 1), K2, D2.reshape(4, 1), size, R, T.reshape(3, 1),
+            flags=cv2.CALIB_ZERO_DISPARITY, balance=float(np.clip(alpha, 0.0, 1.0)))
+    else:
+        R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
+            K1, D1, K2, D2, size, R, T.reshape(3, 1),
+            flags=cv2.CALIB_ZERO_DISPARITY, alpha=float(alpha),
+        )
+    return StereoCalibration(K1, D1, K2, D2, R, T, size, R1, R2, P1, P2, Q,
+                             dict(meta or {}), fisheye=fisheye)

@@ -19,6 +19,7 @@ from geovo.calib.calibrate import (
     rectified_check_image,
 )
 from geovo.calib.compare import compare_calibrations, format_diff
+from geovo.calib.formats import NoImageSizeError
 from geovo.commands.extract import progress_bar
 from geovo.errors import CalibrationError, ConfigError
 from geovo.io.atomic import atomic_write_bytes, check_out_file
@@ -38,6 +39,23 @@ def _parse_fix_k(text: str) -> tuple[int, ...]:
         raise ConfigError(
             f"--fix-k: expected comma-separated numbers like 4,5, got {text!r}"
         ) from None
+
+
+def read_pair_for_compare(path_a: Path, path_b: Path):
+    """Both calibrations; one that records no image size (OpenCV's stereo_calib) takes the
+    other's, as both describe the same rig."""
+    got: dict[int, object] = {}
+    missing: dict[int, NoImageSizeError] = {}
+    for k, p in enumerate((path_a, path_b)):
+        try:
+            got[k] = read_calibration(p)
+        except NoImageSizeError as err:
+            missing[k] = err
+    if len(missing) == 2:
+        raise missing[0]
+    for k in missing:
+        got[k] = read_calibration((path_a, path_b)[k], got[1 - k].image_size)
+    return got[0], got[1]
 
 
 def main(
@@ -83,12 +101,14 @@ def main(
     ] = False,
     compare: Annotated[
         tuple[Path, Path] | None,
-        typer.Option(help="Compare two calibration files A B instead of calibrating."),
+        typer.Option(help="Compare two calibration files A B instead of calibrating (geovo, "
+                          "OpenCV FileStorage, ROS camera_calibration or Kalibr camchain)."),
     ] = None,
 ) -> None:
     if compare is not None:
-        a, b = (read_calibration(p) for p in compare)
-        print(format_diff(compare_calibrations(a, b), compare[0].name, compare[1].name))
+        a, b = read_pair_for_compare(*compare)
+        na, nb = compare[0].name, compare[1].name
+        print(format_diff(compare_calibrations(a, b, na, nb), na, nb))
         return
     if images_dir is None:
         raise ConfigError("calibrate: give IMAGES_DIR (board photos) or --compare A B")

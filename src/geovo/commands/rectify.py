@@ -1,10 +1,18 @@
-"""Rectify a folder of left/right image pairs with a calibration file from `geovo calibrate`."""
+"""Rectify a folder of left/right image pairs with a stereo calibration file.
+
+The file is geovo's (`geovo calibrate`) or another tool's (OpenCV FileStorage, ROS
+camera_calibration, Kalibr camchain); one without an image size takes the images'.
+A calibration made with `calibrate --swap` takes the photos named 'right' as its
+camera 1, so they are written to the output's left/.
+"""
 
 # The output is a plain stereo folder: left/NAME.png, right/NAME.png, the input's
-# timestamps file when it has one, and calib.yaml marked images_rectified.
+# timestamps file when it has one, and calib.yaml marked images_rectified (and no
+# longer swapped: its left/ now holds camera 1).
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 from typing import Annotated
@@ -16,7 +24,7 @@ from geovo.calib.calibrate import find_pairs
 from geovo.commands.extract import progress_bar, write_png
 from geovo.errors import DataError
 from geovo.io.atomic import atomic_write_bytes, check_out_dir, replace_dir
-from geovo.io.datasets.base import read_gray_pair
+from geovo.io.datasets.base import read_gray, read_gray_pair
 from geovo.io.datasets.plain import TIME_FILES
 
 
@@ -52,14 +60,20 @@ def main(
     images_dir: Annotated[
         Path, typer.Argument(help="left/ + right/ folders, or leftNN/rightNN image pairs.")
     ],
-    calib: Annotated[Path, typer.Option(help="Calibration file written by geovo calibrate.")],
+    calib: Annotated[Path, typer.Option(
+        help="Calibration file: geovo calibrate's, OpenCV FileStorage (intrinsics.yml + "
+             "extrinsics.yml), ROS camera_calibration (left.yaml + right.yaml) or Kalibr "
+             "camchain.yaml.")],
     out: Annotated[Path, typer.Option(help="Output folder for rectified left/ and right/.")],
 ) -> None:
     if out.resolve() == images_dir.resolve():
         raise DataError(f"{out}: output folder must differ from the input folder")
     check_out_dir(out, ("left", "right", "calib.yaml", *TIME_FILES))
-    calibration = read_calibration(calib)
     pairs = find_pairs(images_dir)
+    first = read_gray(pairs[0].left) if pairs else None
+    size = None if first is None else (first.shape[1], first.shape[0])
+    calibration = read_calibration(calib, image_size=size)
+    calibration.camera  # noqa: B018 - refuses a vertical or negative-baseline rig up front
     names = unique_output_names(pairs)
     # Written into a fresh sibling folder that replaces --out at the end (no half folder).
     with progress_bar() as bar, replace_dir(out, "geovo rectify") as tmp:
@@ -67,7 +81,7 @@ def main(
                                     description="rectifying"):
             left, right = read_gray_pair(pair.left, pair.right)
             try:
-                rl, rr = calibration.rectify_pair(left, right)
+                rl, rr = calibration.rectify_files_pair(left, right)
             except DataError as err:
                 raise DataError(f"{pair.left}: {err}") from None
             write_png(tmp / "left" / name, rl)
@@ -75,5 +89,12 @@ def main(
         for tname in TIME_FILES:
             if (images_dir / tname).is_file():
                 atomic_write_bytes(tmp / tname, (images_dir / tname).read_bytes())
-        write_calibration(tmp / "calib.yaml", calibration, images_rectified=True)
-    print(f"wrote {len(pairs)} rectified pairs to {out}")
+        written = calibration
+        if calibration.swapped:
+            meta = {**calibration.meta, "swapped": False,
+                    "rectified_from": "photos named 'right' written to left/ (swapped)"}
+            written = dataclasses.replace(calibration, meta=meta)
+        write_calibration(tmp / "calib.yaml", written, images_rectified=True)
+    note = " (swapped calibration: the photos named 'right' are in left/)" \
+        if calibration.swapped else ""
+    print(f"wrote {len(pairs)} rectified pairs to {out}{note}")

@@ -6,7 +6,10 @@ either file the sequence is refused rather than given invented times.
 `calib.yaml` is a file written by `geovo calibrate`: the reader rectifies the
 images with it, unless it carries `images_rectified: true` (written by
 `geovo extract --calib` / `geovo rectify`), in which case only its rectified
-camera is used.
+camera is used. A calibration made with `calibrate --swap` takes right/ as its
+camera 1. Other tools' calibrations beside the images are read too (OpenCV's
+intrinsics.yml + extrinsics.yml, ROS left.yaml + right.yaml or ost.yaml, Kalibr
+camchain*.yaml; geovo.calib.formats), with the images' size where the file has none.
 """
 
 from __future__ import annotations
@@ -23,12 +26,17 @@ from geovo.io.datasets.base import (
     check_size,
     list_images,
     match_right_images,
+    read_gray,
     read_gray_pair,
     read_times,
 )
 
 TIME_FILES = ("frame_times.txt", "times.txt")
 CALIB_FILES = ("calib.yaml", "calib.yml", "calib.json")
+# Other tools' names, looked for after geovo's own (geovo.calib.formats reads them).
+OTHER_CALIB_FILES = ("intrinsics.yml", "intrinsics.yaml", "intrinsics.xml", "extrinsics.yml",
+                     "extrinsics.yaml", "extrinsics.xml", "ost.yaml", "left.yaml",
+                     "camchain.yaml")
 
 
 def is_plain(path: Path) -> bool:
@@ -63,13 +71,18 @@ class PlainSequence(StereoSequence):
             )
         timestamps_s = read_times(times_path, len(self.left_paths))
 
-        calib_path = _first_existing(root, CALIB_FILES)
+        calib_path = _first_existing(root, CALIB_FILES + OTHER_CALIB_FILES)
+        if calib_path is None:
+            calib_path = next(iter(sorted(root.glob("camchain*.yaml"))), None)
         if calib_path is None:
             raise DataError(
-                f"{root}: calibration file not found (looked for {', '.join(CALIB_FILES)}; "
-                "write one with `geovo calibrate`)"
+                f"{root}: calibration file not found (looked for {', '.join(CALIB_FILES)}, "
+                "OpenCV's intrinsics.yml + extrinsics.yml, ROS left.yaml + right.yaml or "
+                "ost.yaml, Kalibr camchain*.yaml; write one with `geovo calibrate`)"
             )
-        self.calibration = read_calibration(calib_path)
+        first = read_gray(self.left_paths[0])
+        self.calibration = read_calibration(calib_path, image_size=(first.shape[1],
+                                                                    first.shape[0]))
         self.rectify = not images_rectified(calib_path)
         super().__init__(f"plain/{root.name}", self.calibration.camera, timestamps_s)
 
@@ -77,6 +90,6 @@ class PlainSequence(StereoSequence):
         lp, rp = self.left_paths[i], self.right_paths[i]
         left, right = read_gray_pair(lp, rp)
         check_size(left, lp, self.camera)
-        if self.rectify:
-            left, right = self.calibration.rectify_pair(left, right)
+        if self.rectify:  # honours a swapped calibration (right/ is then camera 1)
+            left, right = self.calibration.rectify_files_pair(left, right)
         return left, right
