@@ -117,3 +117,30 @@ def test_synthetic_errors(tmp_path: Path, euroc_v101: Path):
     (root / "cam1/sensor.yaml").write_text(text)
     with pytest.raises(DataError, match=r"cam1/sensor.yaml: missing field 'intrinsics'"):
         open_sequence(root)
+
+
+def test_run_evaluate_on_the_static_head_gives_no_ratios(euroc_v101: Path, tmp_path: Path):
+    """The head barely moves (millimetres): RPE %, drift % and deg/m are null, one warning.
+
+    (Before: "86 %" and "34 deg/m" printed as if they meant something.)
+    """
+    import json
+
+    from test_evaluate_cli import run_geovo
+
+    out = tmp_path / "run"
+    r = run_geovo("run", euroc_v101, "--evaluate", "--max-frames", 12, "--out", out)
+    assert r.returncode == 0, r.stderr
+    ev = json.loads((out / "summary.json").read_text())["evaluation"]
+    # the ground-truth path of the key-frames, from the file geovo wrote beside the poses
+    g = np.loadtxt(out / "ground_truth_kitti.txt").reshape(-1, 3, 4)[:, :, 3]
+    dist = float(np.sum(np.linalg.norm(np.diff(g, axis=0), axis=1)))
+    assert dist < 0.05 and ev["distance_m"] == pytest.approx(dist, rel=1e-6)
+    for key in ("rpe_translation_percent", "rpe_rotation_deg_per_m", "final_drift_percent",
+                "kitti_segments"):
+        assert ev[key] is None, key
+    want = f"path {dist:.3g} m is shorter than 1 m: RPE %, drift % and deg/m are not meaningful"
+    assert ev["warnings"] == [want]
+    warned = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+    assert warned == [f"geovo: warning: {want}"]
+    assert "RPE %, drift % and deg/m null" in r.stderr and "ATE(SE3)" in r.stderr

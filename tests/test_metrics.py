@@ -223,3 +223,64 @@ def test_kitti_segments_too_short_sequence():
         kitti_segment_errors(gt, gt, (100.0, 200.0))
     res = kitti_segment_errors(gt, gt, (10.0, 100.0))
     assert res.lengths_used == (10.0,)
+
+
+# ---- per-metre ratios over too short a path (issue 19, point 9) ----
+
+def test_short_path_warning_thresholds():
+    from geovo.metrics import short_path_warning
+
+    assert short_path_warning(0.004) == ("path 0.004 m is shorter than 1 m: RPE %, drift % and "
+                                         "deg/m are not meaningful")
+    assert short_path_warning(1.0) is None and short_path_warning(250.0) is None
+    # a known translation noise of 0.5 m raises the bar to 10 x 0.5 = 5 m
+    w = short_path_warning(4.0, noise_m=0.5, ratios="drift %")
+    assert w == ("path 4 m is shorter than 5 m (10x the translation noise 0.5 m): drift % is "
+                 "not meaningful")
+    assert short_path_warning(6.0, noise_m=0.5) is None
+    assert short_path_warning(0.5, noise_m=0.01) is not None  # 1 m still applies
+    assert short_path_warning(float("nan")) is not None
+
+
+def _creeping(n: int, step_m: float, wobble_m: float = 0.0) -> Trajectory:
+    """Forward by step_m per frame, zigzagging step_m / 2 sideways (not collinear: the SE(3)
+    ATE alignment needs that), plus a wobble of the estimate."""
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 2, 3] = np.arange(n) * step_m
+    poses[:, 1, 3] = 0.5 * step_m * (np.arange(n) % 2)
+    poses[:, 0, 3] = wobble_m * np.sin(np.arange(n))
+    return Trajectory(poses, np.arange(n) * 0.05)
+
+
+def test_run_evaluation_nulls_ratios_over_a_near_static_path():
+    from types import SimpleNamespace
+
+    from geovo.vo.pipeline import evaluate_against
+
+    # ground truth creeps 0.2 mm per frame with a 0.1 mm zigzag (19 x 0.2236 mm = 4.25 mm in
+    # 20 frames), the estimate wobbles by 1 mm: per-metre ratios would divide millimetres
+    # by millimetres
+    gt = _creeping(20, 0.0002)
+    est = _creeping(20, 0.0002, wobble_m=0.001)
+    seq = SimpleNamespace(ground_truth=gt, name="static")
+    res = SimpleNamespace(frame_index=np.arange(20), trajectory=est)
+    with pytest.warns(UserWarning, match=r"path 0.00425 m is shorter than 1 m: RPE %, drift % "
+                                         r"and deg/m are not meaningful") as rec:
+        ev = evaluate_against(seq, res)
+    assert len(rec) == 1
+    assert ev["rpe_translation_percent"] is None and ev["rpe_rotation_deg_per_m"] is None
+    assert ev["final_drift_percent"] is None and ev["kitti_segments"] is None
+    assert ev["distance_m"] == pytest.approx(19 * np.hypot(0.0002, 0.0001))
+    assert len(ev["warnings"]) == 1
+    # what it was before: a ratio of the same errors over the same path, tens of percent
+    from geovo.metrics import rpe_percent
+
+    assert rpe_percent(gt, est, 10).translation_percent.mean > 10
+    # and a 19 m path keeps its numbers, without a warning
+    gt, est = _creeping(20, 1.0), _creeping(20, 1.0, wobble_m=0.001)
+    ev = evaluate_against(SimpleNamespace(ground_truth=gt, name="moving"),
+                          SimpleNamespace(frame_index=np.arange(20), trajectory=est))
+    assert ev["warnings"] == [] and ev["rpe_translation_percent"]["mean"] > 0
+    # final error: the wobble at frame 19; path 19 x hypot(1, 0.5) m
+    assert ev["final_drift_percent"] == pytest.approx(
+        100 * 0.001 * abs(np.sin(19)) / (19 * np.hypot(1.0, 0.5)))

@@ -248,10 +248,20 @@ def evaluate(
         gps_ov, vo_at_gps_aligned, cfg.metrics.low_speed_threshold_m
     )
     errors = metrics_mod.absolute_position_errors_m(gps_ov, vo_at_gps_aligned)
-    drift = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
+    drift: float | None = metrics_mod.final_drift_percent(gps_ov, vo_at_gps_aligned)
+    # the GPS's own noise where the receiver gives it (accuracy_m): a path shorter than 10x
+    # that is mostly noise, and so is a drift % over it
+    acc = gps.accuracy_m[overlap]
+    noise_m = float(np.median(acc[np.isfinite(acc)])) if np.isfinite(acc).any() else None
+    short = metrics_mod.short_path_warning(float(np.nansum(intervals.ds_gps_m)), noise_m,
+                                           "drift %")
+    if short is not None:
+        drift = None
 
     # conditioning warnings first: they decide whether the absolute numbers mean anything
     warnings = list(alignment.warnings) + dim_warnings + list(sync.warnings) + clock_warnings
+    if short is not None:
+        warnings.append(short)
     summary = intervals.summary()
     metrics = {
         "offset_s": float(tau),
@@ -291,7 +301,7 @@ def evaluate(
         "ape_rmse_m": float(np.sqrt(np.mean(errors**2))),
         "ape_mean_m": float(np.mean(errors)),
         "ape_max_m": float(np.max(errors)),
-        "final_drift_percent": float(drift),
+        "final_drift_percent": None if drift is None else float(drift),
         "gps_distance_m": float(np.nansum(intervals.ds_gps_m)),
         "vo_distance_m": float(np.nansum(intervals.ds_vo_m)),
         "warnings": warnings,

@@ -20,6 +20,14 @@ from geovo.errors import DataError
 from geovo.sync import step_lengths_m, turn_angles_deg
 from geovo.types import Trajectory
 
+# A ratio per metre travelled (RPE %, drift %, deg/m) over a path shorter than this, or
+# shorter than NOISE_FACTOR times the reference's translation noise where that is known,
+# divides by a distance that is mostly noise: EuRoC's near-static 40-frame head moves 4 mm
+# and gave "86 %" and "34 deg/m". Such ratios are null, with one warning.
+MIN_PATH_M = 1.0
+NOISE_FACTOR = 10.0
+PER_METRE_RATIOS = "RPE %, drift % and deg/m"
+
 Relation = Literal[
     "translation", "rotation_angle_deg", "rotation_angle_rad", "rotation_part", "full"
 ]
@@ -110,6 +118,24 @@ def absolute_position_errors_m(gps_p_m: np.ndarray, vo_aligned_p_m: np.ndarray) 
     """Distance between each GPS fix and the aligned VO position at the same time, (K,)."""
     g, v = _matched(gps_p_m, vo_aligned_p_m)
     return np.linalg.norm(v - g, axis=1)
+
+
+def short_path_warning(distance_m: float, noise_m: float | None = None,
+                       ratios: str = PER_METRE_RATIOS) -> str | None:
+    """Why per-metre ratios over a path of `distance_m` mean nothing, or None when they do.
+
+    The threshold is MIN_PATH_M, or NOISE_FACTOR x `noise_m` (the reference's translation
+    noise) when that is known and larger.
+    """
+    threshold, why = MIN_PATH_M, ""
+    if noise_m is not None and np.isfinite(noise_m) and NOISE_FACTOR * noise_m > threshold:
+        threshold = NOISE_FACTOR * float(noise_m)
+        why = f" ({NOISE_FACTOR:g}x the translation noise {float(noise_m):.3g} m)"
+    if np.isfinite(distance_m) and distance_m >= threshold:
+        return None
+    verb = "are" if "," in ratios or " and " in ratios else "is"
+    return (f"path {distance_m:.3g} m is shorter than {threshold:.3g} m{why}: {ratios} {verb} "
+            f"not meaningful")
 
 
 def final_drift_percent(gps_p_m: np.ndarray, vo_aligned_p_m: np.ndarray) -> float:

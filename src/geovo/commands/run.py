@@ -179,7 +179,10 @@ def main(
         f"{summary['median_ms_per_frame']:.1f} ms/frame"
     )
     ev = summary.get("evaluation")
-    if ev:
+    if ev and ev.get("rpe_translation_percent") is None:  # too short a path (warned)
+        line += (f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), "
+                 f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m")
+    elif ev:
         line += (
             f"; RPE {ev['rpe_translation_percent']['mean']:.2f} % "
             f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, "

@@ -133,9 +133,15 @@ def _gt_metrics(run_dir: Path, gt_all, est, frame_index: np.ndarray, source: str
     dist_m = float(np.sum(np.linalg.norm(np.diff(gt.positions_m, axis=0), axis=1)))
     out = {"gt.ape_rmse_m": a.rmse, "gt.ape_max_m": a.max, "gt.rpe_trans_rmse_m": rpe_t.rmse,
            "gt.rpe_rot_rmse_deg": rpe_r.rmse, "gt.distance_m": dist_m, "gt.n_poses": len(gt)}
-    if dist_m > 0:
-        out["gt.final_drift_percent"] = float(
-            100 * np.linalg.norm(est.positions_m[-1] - gt.positions_m[-1]) / dist_m)
+    short = m.short_path_warning(dist_m, ratios="drift % and KITTI segment % and deg/m")
+    if short is not None:  # per-metre ratios over millimetres: left out, with the reason
+        warnings.append(f"gt: {short}")
+        write_track(run_dir / "track_reference_gt.csv", _gt_frame_plan(gt.positions_m))
+        est_o = m.aligned_poses(gt, est, "origin")[:, :3, 3]
+        write_track(run_dir / "track_estimate_gt.csv", _gt_frame_plan(est_o))
+        return out, warnings
+    out["gt.final_drift_percent"] = float(
+        100 * np.linalg.norm(est.positions_m[-1] - gt.positions_m[-1]) / dist_m)
     lengths = tuple(eval_cfg.metrics.segment_lengths_m)
     if dist_m <= min(lengths):
         # Short sequence: KITTI's 100..800 m never fit; use quarters of the path instead.

@@ -31,6 +31,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -353,16 +354,24 @@ def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
     est = result.trajectory
     out: dict = {}
     delta = min(10, len(gt) - 1)
-    drift = metrics.rpe_percent(gt, est, delta_frames=delta, all_pairs=True)
-    out["rpe_delta_frames"] = delta
-    out["rpe_translation_percent"] = drift.translation_percent.to_dict()
-    out["rpe_rotation_deg_per_m"] = drift.rotation_deg_per_m.to_dict()
-    out["ate_se3_m"] = metrics.ape(gt, est, "translation", "se3").to_dict()
     step = np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1)
     dist_m = float(step.sum())
+    out["rpe_delta_frames"] = delta
+    out["ate_se3_m"] = metrics.ape(gt, est, "translation", "se3").to_dict()
     out["distance_m"] = dist_m
+    short = metrics.short_path_warning(dist_m)
+    if short is not None:
+        # per-metre ratios over a few millimetres are noise over noise: null, one warning
+        warnings.warn(short, UserWarning, stacklevel=2)
+        out.update(rpe_translation_percent=None, rpe_rotation_deg_per_m=None,
+                   final_drift_percent=None, kitti_segments=None, warnings=[short])
+        return out
+    drift = metrics.rpe_percent(gt, est, delta_frames=delta, all_pairs=True)
+    out["rpe_translation_percent"] = drift.translation_percent.to_dict()
+    out["rpe_rotation_deg_per_m"] = drift.rotation_deg_per_m.to_dict()
     final_err = float(np.linalg.norm(est.poses[-1, :3, 3] - g[-1, :3, 3]))
-    out["final_drift_percent"] = final_err / dist_m * 100.0 if dist_m > 0 else float("nan")
+    out["final_drift_percent"] = final_err / dist_m * 100.0
+    out["warnings"] = []
     lengths = (100, 200, 300, 400, 500, 600, 700, 800)
     if dist_m < 100:  # short sequence: the devkit lengths do not fit, use 10 m steps
         lengths = tuple(float(x) for x in range(10, int(dist_m), 10)) or (dist_m / 2,)
