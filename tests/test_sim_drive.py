@@ -112,33 +112,3 @@ def test_written_recording_reads_back(tmp_path):
     assert cal.camera == info.camera
     vo = read_kitti_poses(tmp_path / "vo_sim.txt").poses
     assert vo.shape == poses.shape
-
-
-def test_simulated_vo_with_parallel_occlusion_cache_equals_the_plain_path():
-    """The occlusion masks computed up front on every core give the same VO, bit for bit."""
-    from geovo.sim.config import MotionConfig
-    from geovo.sim.drive import (
-        STREAM_NOISE,
-        STREAM_RANSAC,
-        STREAM_TRACK,
-        _rng,
-        simulate_drive,
-        simulated_vo,
-    )
-    from geovo.sim.project import iter_matches
-    from geovo.sim.study import chain
-    from geovo.vo.config import EstimatorConfig
-    from geovo.vo.estimate import make_estimator
-
-    cfg = DriveConfig(keyframe_step=3, motion=MotionConfig(
-        **(DriveConfig().motion.model_dump() | {"duration_s": 6.0})))
-    data = simulate_drive(cfg)
-    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))  # as simulated_vo
-    rng = _rng(cfg.seed, STREAM_RANSAC)
-    plain = chain([
-        est.estimate(m, data.camera, rng).T_prev_cur
-        for m in iter_matches(data.street, data.poses_world[data.key_indices], data.camera,
-                              cfg.observation, _rng(cfg.seed, STREAM_NOISE),
-                              _rng(cfg.seed, STREAM_TRACK))
-    ])
-    np.testing.assert_array_equal(simulated_vo(data), plain)

@@ -16,6 +16,7 @@ offset, the true VO -> ENU rotation, the rig, the seed) and `config.json`.
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -38,8 +39,8 @@ from geovo.sim.camera import make_camera, rectified_calibration
 from geovo.sim.config import DriveConfig, GpsConfig, TimingConfig
 from geovo.sim.gps_noise import gauss_markov
 from geovo.sim.motion import Motion, frame_count, make_motion
-from geovo.sim.project import iter_matches, unoccluded_masks
 from geovo.sim.study import chain
+from geovo.sim.window import index_street, iter_window_matches
 from geovo.sim.world import Street, make_street
 from geovo.types import GpsTrack, StereoCamera, Trajectory
 from geovo.vo.config import EstimatorConfig
@@ -191,23 +192,46 @@ def simulate_drive(cfg: DriveConfig) -> DriveData:
     )
 
 
-def simulated_vo(data: DriveData) -> np.ndarray:
-    """(K, 4, 4) VO poses from the simulated key-frame feature tracks via the VO estimator."""
+def simulated_vo(data: DriveData, workers: int | None = None) -> np.ndarray:
+    """(K, 4, 4) VO poses from the simulated key-frame feature tracks via the VO estimator.
+
+    Linear in the drive's length (sim.window): each key-frame sees the points
+    within `DRIVE_RANGE_M` and the far field, and draws its noise, tracker and
+    RANSAC numbers from its own streams [seed, STREAM, k]. So the visibility of
+    coming key-frames and the estimation of past pairs run on `workers` threads
+    (None: every core) beside the sequential tracker; the poses do not depend on
+    the number.
+    """
     cfg = data.config
     # the paper's estimator (METHOD §6.6 clamp): the simulated VO models the study's VO
     est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))
     pw = data.poses_world[data.key_indices]
-    rng = _rng(cfg.seed, STREAM_RANSAC)
-    # occlusion tests (most of the cost) for all key-frames at once, on every core
-    unoccluded = unoccluded_masks(data.street, pw, data.camera)
-    rel = [
-        est.estimate(m, data.camera, rng).T_prev_cur
-        for m in iter_matches(
-            data.street, pw, data.camera, cfg.observation,
-            _rng(cfg.seed, STREAM_NOISE), _rng(cfg.seed, STREAM_TRACK),
-            unoccluded=unoccluded,
-        )
-    ]
+    n_threads = max(1, workers or os.cpu_count() or 1)
+    index = index_street(data.street)
+
+    def one(k: int, m: np.ndarray) -> np.ndarray:
+        return est.estimate(m, data.camera, _rng(cfg.seed, STREAM_RANSAC, k)).T_prev_cur
+
+    rel: list[np.ndarray] = []
+    pending: deque = deque()
+    with ThreadPoolExecutor(max_workers=n_threads) as pool:
+        try:
+            matches = iter_window_matches(
+                index, pw, data.camera, cfg.observation, cfg.seed, STREAM_NOISE, STREAM_TRACK,
+                pool=pool if n_threads > 1 else None,
+            )
+            for k, m in enumerate(matches, start=1):
+                if n_threads == 1:
+                    rel.append(one(k, m))
+                    continue
+                pending.append(pool.submit(one, k, m))
+                while len(pending) > 2 * n_threads:  # bounded: flat memory in the drive length
+                    rel.append(pending.popleft().result())
+            while pending:
+                rel.append(pending.popleft().result())
+        finally:
+            for fut in pending:
+                fut.cancel()
     return chain(rel)
 
 

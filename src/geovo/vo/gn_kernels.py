@@ -214,7 +214,7 @@ def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
     return R, t, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # no GIL: the simulated VO estimates key-frames on threads
 def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
     """Best [R|t] over minimal samples (rows of `samples`) by inlier count.
 
