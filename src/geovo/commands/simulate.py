@@ -209,8 +209,8 @@ def drive(
     workers: Annotated[
         int | None,
         typer.Option(help="Render threads, each rendering whole frames (default: every "
-                     "core, at most NUMBA_NUM_THREADS); the images are the same for any "
-                     "number."),
+                     "core, at most NUMBA_NUM_THREADS), also the simulated VO's threads; the "
+                     "files are the same for any number."),
     ] = None,
 ) -> None:
     """A synthetic recording: stereo images, frame times, 1 Hz GPS (GPX), truth.json."""

@@ -387,14 +387,15 @@ def generate_drive(
     """Write the synthetic recording of `cfg` into `out_dir`; returns the truth and the paths.
 
     `on_frame(i, n)` is called after each rendered frame (progress bars). `workers`:
-    render threads (None = every core); the files are the same for any number.
+    render and simulated-VO threads (None = every core); the files are the same for
+    any number.
     """
     cfg = DriveConfig() if cfg is None else cfg
     out = Path(out_dir)
     data = simulate_drive(cfg)
     n = int(data.frame_times_s.shape[0])
     # the feature-track VO first: a camera that sees nothing fails here, before any rendering
-    vo_sim = simulated_vo(data)
+    vo_sim = simulated_vo(data, workers)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.render.enabled:
         from geovo.sim.render import render_threads
