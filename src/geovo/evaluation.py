@@ -137,11 +137,17 @@ def _check_trajectory(traj: Trajectory, name: str) -> None:
 
 def _local_positions(gps: GpsTrack, geo: str, name: str) -> tuple[np.ndarray, int, list[str]]:
     """(local positions, gps_dims, warnings); if any fix lacks a height, every fix is put on
-    the origin's height, so no height (known or not) reaches east/north, and z = 0."""
+    the origin's height, so no height (known or not) reaches east/north, and z = 0.
+
+    z = 0 exactly, not the local up of those height-0 points: on the ellipsoid the tangent
+    frame's up falls by ~d^2/2R with the distance d from the origin (4.6 m at 7.7 km), a
+    drop the 2-D VO (height zeroed) does not have; kept, it would be scored as error.
+    """
     no_h = ~np.isfinite(gps.height_m)
     if not no_h.any():
         return track_to_local_m(gps, geo), 3, []
     out = to_local_m(gps.lat_deg, gps.lon_deg, np.zeros(len(gps)), geo)
+    out[:, 2] = 0.0  # the horizontal plane of the local tangent frame, no curvature term
     warnings = []
     if not no_h.all():  # a mix: 2-D as a whole, never a log that jumps in height
         warnings.append(
