@@ -231,6 +231,45 @@ def test_gps_gaps_are_reported(fer_bumble, tmp_path):
     assert m["gps_gaps"][0][1] == pytest.approx(4.0)
 
 
+def test_tum_epoch_stamps_give_the_gps_time_of_frame_0(fer_bumble, tmp_path):
+    """Issue 20: TUM poses stamped in Unix epoch seconds gave offset_s = -1432235497.9 (GPS
+    time minus the absolute camera time); offset_s is the GPS time of camera frame 0, the
+    value the same poses give with relative stamps, for every pose format."""
+    from geovo.io.poses import write_tum_trajectory
+
+    epoch_s = 1432235497.9  # the camera clock of the issue's log (2015-05-21)
+    cfg = EvaluateConfig(frame_step=3)
+    traj, gps, _ = load_inputs(fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+                               fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt", cfg)
+    rel_file, epoch_file = tmp_path / "rel.txt", tmp_path / "epoch.txt"
+    write_tum_trajectory(rel_file, traj)
+    write_tum_trajectory(epoch_file, traj.with_timestamps(traj.timestamps_s + epoch_s))
+    rel = evaluate(*load_inputs(rel_file, fer_bumble / "gps_track.gpx", None,
+                                EvaluateConfig())[:2], EvaluateConfig()).metrics
+    r = run_geovo("evaluate", "--poses", epoch_file, "--gps", fer_bumble / "gps_track.gpx",
+                  "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    # float64 spacing at 1.4e9 s is 2.4e-7 s: the stamps lose that much, nothing more
+    assert m["offset_s"] == pytest.approx(rel["offset_s"], abs=1e-5)
+    assert abs(m["offset_s"] - 3.054) < 0.05  # Table I's offset, not -1.4e9
+    assert m["camera_t0_s"] == epoch_s
+    lo, hi = m["offset_ci_s"]
+    assert lo <= m["offset_s"] <= hi and hi - lo < 1.0
+    assert m["mse_trans_m2"] == pytest.approx(rel["mse_trans_m2"], rel=1e-4)
+    # the outputs map the user's epoch camera times to GPS time with that one offset
+    aligned = np.genfromtxt(tmp_path / "o" / "aligned_vo.csv", delimiter=",", names=True)
+    assert aligned["t_camera_s"][0] == pytest.approx(epoch_s, abs=1e-6)
+    assert aligned["t_gps_s"][0] == pytest.approx(m["offset_s"], abs=1e-6)
+    # and georef with that offset by hand (GPS time of frame 0) reproduces the evaluation
+    r = run_geovo("georef", "--poses", epoch_file, "--gps", fer_bumble / "gps_track.gpx",
+                  "--offset", m["offset_s"], "--out", tmp_path / "g")
+    assert r.returncode == 0, r.stderr
+    geo = json.loads((tmp_path / "g" / "georef.json").read_text())
+    assert geo["offset_s"] == m["offset_s"] and geo["camera_t0_s"] == epoch_s
+    assert geo["ape_rmse_m"] == pytest.approx(m["ape_rmse_m"], rel=1e-6)
+
+
 def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):
     # The same VO written as TUM with its key-frame times must give the same offset as the
     # KITTI file + frame-time file: format detected by column count, no --frame-times.

@@ -96,6 +96,24 @@ def test_timing_reads_window_and_rate_when_present():
     assert t == Timing(1.0, 4e-5, (2, 9))
 
 
+def test_timing_counts_the_offset_from_camera_frame_0():
+    """offset_s is the GPS time of camera frame 0 (issue 20): g = tau + (1 + rho)(t - t0)
+    for an epoch camera clock; metrics.json of older geovo (no camera_t0_s) stored
+    g - t_cam and still reads that way; an offset given by hand takes frame 0 of the data."""
+    epoch = 1.7e9
+    t = np.array([epoch, epoch + 10.0])
+    new = timing_from_metrics({"offset_s": 3.0, "clock_rate": 1e-4, "clock_t0_s": epoch,
+                               "camera_t0_s": epoch}, "se3")
+    np.testing.assert_allclose(new.gps_time_s(t), [3.0, 3.0 + 10.0 * (1 + 1e-4)], atol=1e-6)
+    old = timing_from_metrics({"offset_s": 3.0 - epoch, "clock_rate": 1e-4,
+                               "clock_t0_s": epoch}, "se3")
+    np.testing.assert_allclose(old.gps_time_s(t), new.gps_time_s(t), atol=1e-6)
+    by_hand = timing_from_metrics({"offset_s": 3.0, "camera_t0_s": None}, "se3")
+    with pytest.raises(ValueError, match="unresolved"):
+        by_hand.gps_time_s(t)
+    np.testing.assert_allclose(by_hand.for_camera_t0(epoch).gps_time_s(t), [3.0, 13.0])
+
+
 def test_iso_time_is_rounded_to_the_millisecond():
     # Rounding carries across a second, a day and a year; one day later is the next date.
     t0 = datetime(2012, 12, 31, 23, 59, 59, tzinfo=UTC)

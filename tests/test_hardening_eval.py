@@ -176,7 +176,9 @@ def test_epoch_camera_clock_gives_the_same_offset_and_metrics():
     rel = evaluate(_traj(vo_t, vo_p), _track(g, gp), cfg)
     for shift in (EPOCH_S, EPOCH_S + 0.123456):
         epoch = evaluate(_traj(vo_t + shift, vo_p), _track(g, gp), cfg)
-        assert abs(epoch.metrics["offset_s"] + shift - rel.metrics["offset_s"]) < 1e-4
+        # offset_s is the GPS time of camera frame 0 whatever the clock's origin (issue 20)
+        assert abs(epoch.metrics["offset_s"] - rel.metrics["offset_s"]) < 1e-4
+        assert epoch.metrics["camera_t0_s"] == vo_t[0] + shift
         # epoch times carry ~2.4e-7 s rounding (float64 spacing at 1.7e9): at ~12 m/s that is
         # ~3 um per position, so the metrics agree to ~1e-6 relative, not to the last bit
         for key in ("mse_trans_m2", "mae_rot_deg", "ape_rmse_m", "final_drift_percent",
@@ -209,7 +211,7 @@ def test_fer_frame_times_in_epoch_seconds_give_the_same_answer(fer_bumble, tmp_p
     epo = evaluate(*load_inputs(poses, fer_bumble / "gps_track.gpx", tmp_path / "epoch.txt",
                                 cfg)[:2], cfg).metrics
     # the file's own 1 us rounding bounds the difference; the issue asks < 0.1 ms
-    assert abs(epo["offset_s"] + EPOCH_S - rel["offset_s"]) < 1e-4
+    assert abs(epo["offset_s"] - rel["offset_s"]) < 1e-4  # GPS time of frame 0 (issue 20)
     for key in ("mse_trans_m2", "mae_rot_deg", "ape_rmse_m", "scale_error_median"):
         assert epo[key] == pytest.approx(rel[key], rel=1e-4), key
 
@@ -496,7 +498,8 @@ def test_range_errors_print_plain_numbers(tmp_path):
 
 
 def test_reports_print_epoch_scale_offsets_to_the_millisecond():
-    """An epoch camera clock gives offset_s ~ -1.7e9 s: 6 significant digits would hide it."""
+    """Epoch-scale numbers (clock_t0_s of an epoch camera clock, offsets of old metrics)
+    must still read to the millisecond: 6 significant digits would hide them."""
     from geovo.report.html import fmt_value
 
     assert fmt_value(-1699999996.9462) == "-1699999996.946"

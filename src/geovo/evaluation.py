@@ -48,7 +48,7 @@ class EvaluationResult:
     gps: GpsTrack
     gps_local_m: np.ndarray  # (M, 3) every fix in the local frame
     overlap: np.ndarray  # (M,) bool, fixes inside the shifted VO time span
-    vo_times_s: np.ndarray  # (N,) camera time of every pose
+    vo_times_s: np.ndarray  # (N,) camera time of every pose, on the camera's own clock
     vo_aligned_m: np.ndarray  # (N, 3) every VO position in the GPS frame (z NaN in 2-D)
     vo_at_gps_aligned_m: np.ndarray  # (K, 3) aligned VO at the overlapping GPS times
     intervals: metrics_mod.IntervalMetrics
@@ -57,6 +57,9 @@ class EvaluationResult:
     warnings: list[str] = field(default_factory=list)
     gps_dims: int = 3  # 2: no (complete) GPS heights, evaluated in the horizontal plane
     clock: sync_mod.ClockFit | None = None  # tau, rho and their intervals (None: offset only)
+    # camera time of frame 0 (pose 0): sync and clock run on camera time since frame 0, so
+    # offset_s is the GPS time of frame 0 whatever the camera clock's origin (epoch stamps)
+    camera_t0_s: float = 0.0
 
     @property
     def gps_times_overlap_s(self) -> np.ndarray:
@@ -68,10 +71,11 @@ class EvaluationResult:
         return 0.0 if self.clock is None else self.clock.rate
 
     def gps_time_s(self, t_cam_s: np.ndarray) -> np.ndarray:
-        """GPS time of camera times: tau + (1 + rho) t_cam (METHOD §8)."""
+        """GPS time of camera times: tau + (1 + rho) (t_cam - t_cam0) (METHOD §8)."""
+        t_rel = np.asarray(t_cam_s, dtype=float) - self.camera_t0_s
         if self.clock is None:
-            return self.sync.offset_s + np.asarray(t_cam_s, dtype=float)
-        return self.clock.gps_time_s(t_cam_s)
+            return self.sync.offset_s + t_rel
+        return self.clock.gps_time_s(t_rel)
 
 
 def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source: str) -> np.ndarray:
@@ -195,7 +199,11 @@ def evaluate(
     """
     gps_name = gps.source or "GPS log"
     _check_trajectory(traj, poses_name)
-    t_vo = traj.timestamps_s
+    # One meaning of offset_s for every camera clock (KITTI + --frame-times, TUM stamps,
+    # relative or Unix epoch): the GPS time of camera frame 0. Everything below runs on
+    # camera time since frame 0 (exact: Sterbenz), the user's own clock is kept for outputs.
+    camera_t0 = float(traj.timestamps_s[0])
+    t_vo = traj.timestamps_s - camera_t0
     p_vo = antenna_positions_m(traj, cfg.lever_arm_m)
     gps_p, gps_dims, dim_warnings = _local_positions(gps, cfg.geo, gps_name)
     _check_moves(gps_p, gps_name, "")
@@ -282,7 +290,10 @@ def evaluate(
         "clock_model": clock.model,
         "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
         "clock_rate": float(clock.rate),  # rho, for georeferencing (geovo georef --from)
-        "clock_t0_s": float(clock.t0_cam_s),  # camera time the rate counts from
+        # camera time of frame 0 (the user's clock), where offset_s and the rate count from:
+        # t_gps = offset_s + (1 + rho) (t_cam - camera_t0_s)
+        "camera_t0_s": camera_t0,
+        "clock_t0_s": float(clock.t0_cam_s) + camera_t0,
         "clock_drift_ci_ppm": (None if clock.rate_ci_ppm is None
                                else [float(x) for x in clock.rate_ci_ppm]),
         # which stage gave the affine clock: "positions" (per-window rigid fits) or "ds"
@@ -309,7 +320,7 @@ def evaluate(
         gps=gps,
         gps_local_m=gps_p,
         overlap=overlap,
-        vo_times_s=t_vo,
+        vo_times_s=traj.timestamps_s,
         vo_aligned_m=vo_aligned,
         vo_at_gps_aligned_m=vo_at_gps_aligned,
         intervals=intervals,
@@ -318,6 +329,7 @@ def evaluate(
         warnings=warnings,
         gps_dims=gps_dims,
         clock=clock,
+        camera_t0_s=camera_t0,
     )
 
 

@@ -1,7 +1,8 @@
 """Georeference of every camera frame: GPS time, GPS position and aligned VO position (METHOD §8).
 
 Once the offset τ (and a clock rate ρ, 0 unless estimated) is known, frame i
-taken at camera time t_cam,i has GPS time g_i = τ + (1 + ρ)·t_cam,i. Its GPS
+taken at camera time t_cam,i has GPS time g_i = τ + (1 + ρ)·(t_cam,i - t_cam,0), τ being
+the GPS time of camera frame 0 whatever the camera clock's origin. Its GPS
 position is the linear interpolation of the two fixes that bracket g_i, done in
 the local metric frame of the evaluation (ENU or the reference sphere, origin
 the first fix) and converted back to WGS84 with the exact inverse of that
@@ -17,7 +18,7 @@ HTRS96/TM) come from pyproj. Nothing here reads or writes files.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 
 import numpy as np
@@ -33,15 +34,27 @@ class Timing:
     """The camera-to-GPS clock model and the alignment window used by an evaluation."""
 
     offset_s: float  # τ: GPS time (s after the first fix) of camera frame 0
-    clock_rate: float = 0.0  # ρ: g = τ + t_cam + ρ (t_cam - t0); t0 = 0: τ + (1 + ρ) t_cam
+    clock_rate: float = 0.0  # ρ: g = τ + (t_cam - c0) + ρ (t_cam - t0)
     # First and last GPS interval of the alignment; interval j joins the j-th and (j+1)-th
     # fix inside the VO time span (the numbering of --align-start).
     align_window: tuple[int, int] | None = None
-    clock_t0_s: float = 0.0  # camera time of frame 0, where the rate counts from
+    clock_t0_s: float = 0.0  # t0: camera time where the rate counts from (frame 0)
+    # c0: camera time of frame 0, where τ counts from; None: frame 0 of the data the timing
+    # is applied to (an offset given by hand). 0 reads metrics.json of geovo before issue
+    # 20, whose offset_s was g - t_cam (-1.7e9 s for an epoch camera clock).
+    camera_t0_s: float | None = 0.0
 
     def gps_time_s(self, t_camera_s: np.ndarray) -> np.ndarray:
         t = np.asarray(t_camera_s, np.float64)
-        return self.offset_s + t + self.clock_rate * (t - self.clock_t0_s)
+        if self.camera_t0_s is None:
+            raise ValueError("Timing.camera_t0_s is unresolved: call for_camera_t0 first")
+        return self.offset_s + (t - self.camera_t0_s) + self.clock_rate * (t - self.clock_t0_s)
+
+    def for_camera_t0(self, camera_t0_s: float) -> Timing:
+        """This timing with an unresolved frame-0 time (None) set to `camera_t0_s`."""
+        if self.camera_t0_s is not None:
+            return self
+        return replace(self, camera_t0_s=float(camera_t0_s), clock_t0_s=float(camera_t0_s))
 
 
 def timing_from_metrics(metrics: dict, align_method: str, n_intervals: int = 4,
@@ -52,6 +65,8 @@ def timing_from_metrics(metrics: dict, align_method: str, n_intervals: int = 4,
     window as `align_window` = [first, last] interval; older ones have neither:
     then ρ = 0 and, for first-n, the window is the N intervals from the start
     interval (METHOD §4). Other methods without a stored window have none.
+    `camera_t0_s` (the camera time of frame 0 that offset_s refers to) is absent from older
+    metrics (0: their offset was g - t_cam) and None in an offset given by hand.
     """
     rate = metrics.get("clock_rate")
     window = metrics.get("align_window")
@@ -59,8 +74,9 @@ def timing_from_metrics(metrics: dict, align_method: str, n_intervals: int = 4,
         window = (int(window[0]), int(window[1]))
     elif align_method == "first-n":
         window = (start_interval, start_interval + n_intervals - 1)
+    c0 = metrics.get("camera_t0_s", 0.0)
     return Timing(float(metrics["offset_s"]), float(rate or 0.0), window,
-                  float(metrics.get("clock_t0_s") or 0.0))
+                  float(metrics.get("clock_t0_s") or 0.0), None if c0 is None else float(c0))
 
 
 @dataclass(frozen=True)

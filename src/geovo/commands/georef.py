@@ -85,13 +85,14 @@ def main(
     cfg = EvaluateConfig.model_validate({**cfg_dict, "align": align_dict})
     # Given by hand: the offset, rate 0 and the window of the chosen alignment settings.
     timing = timing_from_metrics(
-        metrics if offset is None else {"offset_s": offset}, cfg.align.method,
+        metrics if offset is None else {"offset_s": offset, "camera_t0_s": None},
+        cfg.align.method,
         cfg.align.n_intervals, cfg.align.start_interval)
     out_dir = out or default_out_dir("georef-")
     with Console(stderr=True).status("aligning at the given offset, georeferencing, writing"):
         prod, files = georef_files(poses, gps, frame_times, cfg, timing, out_dir, crs)
     console = Console()
-    console.print(f"{len(prod.frames)} frames georeferenced at offset {timing.offset_s:.4f} s"
+    console.print(f"{len(prod.frames)} frames georeferenced at offset {prod.timing.offset_s:.4f} s"
                   + (f", projected to {crs}" if crs else ""))
     console.print(f"results in {out_dir}/ ({', '.join(p.name for p in files)})")
 

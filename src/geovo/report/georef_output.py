@@ -9,7 +9,7 @@ VO, the start and the GPS fixes of the alignment window.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -151,9 +151,15 @@ def georef_files(poses_path: str | Path, gps_path: str | Path,
 
     if crs:
         projector(crs)  # a bad --crs fails before the work
-    cfg = cfg.model_copy(update={"sync": cfg.sync.model_copy(
-        update={"offset_s": timing.offset_s})})
     traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg)
+    # an offset given by hand is the GPS time of this pose file's frame 0; one from an older
+    # metrics.json (g - t_cam) is converted to that meaning, which evaluate's offset has
+    t_cam0 = float(traj.timestamps_s[0])
+    timing = timing.for_camera_t0(t_cam0)
+    offset_frame0_s = float(timing.gps_time_s(np.array([t_cam0]))[0])
+    timing = replace(timing, offset_s=offset_frame0_s, camera_t0_s=t_cam0)
+    cfg = cfg.model_copy(update={"sync": cfg.sync.model_copy(
+        update={"offset_s": offset_frame0_s})})
     res = evaluate(traj, track, cfg)
     frame_times = None if frame_times_path is None else read_frame_times(frame_times_path)
     prod = georef_products(res, frame_times, crs, timing)
@@ -164,7 +170,8 @@ def georef_files(poses_path: str | Path, gps_path: str | Path,
     summary = {
         "inputs": {"poses": str(poses_path), "gps": str(gps_path),
                    "frame_times": str(frame_times_path or "")},
-        "offset_s": timing.offset_s, "clock_rate": timing.clock_rate,
+        "offset_s": timing.offset_s, "camera_t0_s": timing.camera_t0_s,
+        "clock_rate": timing.clock_rate, "clock_t0_s": timing.clock_t0_s,
         "align_window": list(timing.align_window) if timing.align_window else None,
         "crs": crs, "n_frames_georeferenced": len(prod.frames),
         "align_method": res.alignment.method,
