@@ -231,6 +231,49 @@ def test_gps_gaps_are_reported(fer_bumble, tmp_path):
     assert m["gps_gaps"][0][1] == pytest.approx(4.0)
 
 
+def test_forgotten_frame_step_is_refused_with_the_step_to_give(fer_bumble, tmp_path):
+    """Issue 20: fer-bumble's 929 poses of every 3rd frame against its 2786 frame times,
+    without --frame-step, warned about coverage and then reported an offset of 108 s."""
+    args = ("evaluate", "--poses", fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+            "--frame-times", fer_bumble / "frame_times.txt", "--gps",
+            fer_bumble / "gps_track.gpx")
+    r = run_geovo(*args, "--out", tmp_path / "o")
+    assert_one_line_error(r, "libviso2_lcd_corrected.txt", "929 poses for 2786 frame times",
+                          "one pose every 3 frames", "give --frame-step 3")
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+
+
+def test_frame_step_check_covers_1_over_k_and_trusts_an_explicit_step(fer_bumble, tmp_path):
+    from geovo.errors import DataError
+    from geovo.io.poses import read_kitti_poses, write_kitti_poses
+    from geovo.types import Trajectory
+
+    gpx, times = fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt"
+    poses = read_kitti_poses(fer_bumble / "vo" / "libviso2_lcd_corrected.txt").poses
+    n_frames = 2786  # data README
+
+    def load(n_poses, **cfg):
+        f = tmp_path / f"p{n_poses}.txt"
+        reps = -(-n_poses // len(poses))
+        write_kitti_poses(f, Trajectory(np.concatenate([poses] * reps)[:n_poses]))
+        return load_inputs(f, gpx, times, EvaluateConfig(**cfg))
+
+    # ceil(2786/K) poses, or one fewer/more, for K = 2, 3, 7: refused, naming K
+    for k in (2, 3, 7):
+        for n in (-(-n_frames // k) - 1, -(-n_frames // k), -(-n_frames // k) + 1):
+            with pytest.raises(DataError, match=rf"{n} poses for {n_frames} frame times: .*"
+                               rf"give --frame-step {k} \(or --frame-step 1 if"):
+                load(n)
+    # an explicit step is trusted: step 1 warns about coverage, step 3 is the right timing
+    _, _, warnings = load(929, frame_step=1)
+    assert any("929 poses cover only the first 929 of 2786 frames" in w for w in warnings)
+    traj, _, warnings = load(929, frame_step=3)
+    assert not warnings and traj.timestamps_s[1] == np.loadtxt(times)[3]
+    # poses that stopped early, not near any 1/K: a coverage warning, not an error
+    _, _, warnings = load(1200)  # 2786/1200 = 2.3: ceil(2786/2) = 1393 is 193 off
+    assert any("1200 poses cover only" in w for w in warnings)
+
+
 def test_tum_epoch_stamps_give_the_gps_time_of_frame_0(fer_bumble, tmp_path):
     """Issue 20: TUM poses stamped in Unix epoch seconds gave offset_s = -1432235497.9 (GPS
     time minus the absolute camera time); offset_s is the GPS time of camera frame 0, the

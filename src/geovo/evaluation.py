@@ -89,6 +89,26 @@ def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source:
     return frame_times_s[: needed : frame_step].copy()
 
 
+def _check_forgotten_frame_step(n_poses: int, n_frames: int, cfg: EvaluateConfig,
+                                source: str) -> None:
+    """Refuse poses that cover ~1/K of the frame times (K >= 2) when no frame step was given.
+
+    VO run on every K-th frame gives ceil(F/K) poses for F frame times; read with step 1
+    they would be timed K times too fast and the offset search would settle somewhere
+    (fer-bumble: 108 s instead of 3.05 s) behind a mere coverage warning. A frame step
+    set explicitly (--frame-step, also 1 for a VO that stopped early) is trusted.
+    """
+    if "frame_step" in cfg.model_fields_set or n_poses < 2 or n_poses >= n_frames:
+        return
+    k = round(n_frames / n_poses)
+    if k >= 2 and abs(-(-n_frames // k) - n_poses) <= 1:
+        raise DataError(
+            f"{source}: {n_poses} poses for {n_frames} frame times: that is one pose every "
+            f"{k} frames (ceil({n_frames}/{k}) = {-(-n_frames // k)}); give --frame-step {k} "
+            f"(or --frame-step 1 if the poses are the first {n_poses} frames)"
+        )
+
+
 def load_inputs(
     poses_path: str | Path,
     gps_path: str | Path,
@@ -108,6 +128,7 @@ def load_inputs(
         )
     if frame_times_path is not None:
         frame_times = read_frame_times(frame_times_path)
+        _check_forgotten_frame_step(len(traj), len(frame_times), cfg, str(poses_path))
         t = pose_times(len(traj), frame_times, cfg.frame_step, str(poses_path))
         covered = (len(frame_times) - 1) // cfg.frame_step + 1
         if len(traj) < covered:

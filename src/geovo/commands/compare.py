@@ -111,7 +111,7 @@ def main(
     gps: GpsOpt,
     frame_times: FramesOpt = None,
     poses_format: FormatOpt = None,
-    frame_step: StepOpt = 1,
+    frame_step: StepOpt = None,
     offset: OffsetOpt = None,
     offset_range: RangeOpt = None,
     geo: GeoOpt = Geo.enu,

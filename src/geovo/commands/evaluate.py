@@ -80,7 +80,7 @@ def evaluate_to_folder(poses: Path, gps: Path, frame_times: Path | None, cfg: Ev
 
 def build_config(
     poses_format: PosesFormat | None,
-    frame_step: int,
+    frame_step: int | None,
     offset: float | None,
     offset_range: tuple[float, float] | None,
     geo: Geo,
@@ -95,9 +95,12 @@ def build_config(
     clock_window: float = 120.0,
 ) -> EvaluateConfig:
     fmt = poses_format.value if poses_format else None
+    # a frame step only when given: load_inputs refuses poses covering ~1/K of the frames
+    # unless the user set one (EvaluateConfig.model_fields_set)
+    step = {} if frame_step is None else {"frame_step": frame_step}
     return EvaluateConfig(
         geo=geo.value,
-        frame_step=frame_step,
+        **step,
         poses_format=fmt,
         lever_arm_m=lever_arm or (0.0, 0.0, 0.0),
         sync=SyncConfig(offset_s=offset, offset_range_s=offset_range, clock=clock.value,
@@ -124,7 +127,9 @@ FormatOpt = Annotated[
         "--poses-format", help="Pose file format (default: detect, 12 columns KITTI, 8 TUM)."
     ),
 ]
-StepOpt = Annotated[int, typer.Option("--frame-step", min=1, help="Pose i belongs to frame i*K.")]
+StepOpt = Annotated[int | None, typer.Option(
+    "--frame-step", min=1, help="Pose i belongs to frame i*K (default 1; poses covering ~1/K "
+    "of the frame times without --frame-step are refused).")]
 OffsetOpt = Annotated[
     float | None,
     typer.Option("--offset", help="Known GPS time of camera frame 0, in seconds; skips the "
@@ -235,7 +240,7 @@ def main(
     gps: GpsOpt,
     frame_times: FramesOpt = None,
     poses_format: FormatOpt = None,
-    frame_step: StepOpt = 1,
+    frame_step: StepOpt = None,
     offset: OffsetOpt = None,
     offset_range: RangeOpt = None,
     geo: GeoOpt = Geo.enu,
