@@ -195,3 +195,52 @@ def test_report_lists_the_runs_warnings_once_each(exp_dir, tmp_path):
     assert text.count("vo: same for two runs &lt;b&gt;") == 1  # once, and escaped
     assert "(2 of 6 runs: " in text and "(1 of 6 runs: " in text
     assert ok[2].parent.name in text.split("gps: only this one")[1].split("</div>")[0]
+
+
+# Issue 20: only scores get a direction. The names are those of a VO-task run (metrics.json
+# flattened under gps., gt., vo.); the settings and nuisance figures the issue found marked
+# with an arrow and a best cell come first.
+NOT_SCORES = ("vo.key_frames", "vo.ba_window", "gps.align_heading_deg", "gps.clock_t0_s",
+              "gps.clock_rate", "gps.clock_drift_ppm", "gps.offset_s", "gps.camera_t0_s",
+              "gps.align_rotation_deg", "gps.align_tilt_ci_deg", "gps.n_intervals",
+              "gps.gps_distance_m", "vo.frames", "vo.first_frame_ms", "gps.sync_step_s")
+SCORES = ("gps.ape_rmse_m", "gps.ape_max_m", "gps.mse_trans_m2", "gps.mae_rot_deg",
+          "gps.mse_rot_deg2_highspeed", "gps.final_drift_percent", "gps.sync_cost",
+          "gps.scale_error_iqr", "gt.ape_rmse_m", "gt.rpe_trans_rmse_m", "gt.rpe_rot_rmse_deg",
+          "gt.kitti_t_err_percent", "gt.kitti_r_err_deg_per_m", "gt.final_drift_percent",
+          "vo.median_ms_per_frame", "vo.failures")
+
+
+def test_only_scores_get_a_direction(tmp_path):
+    from geovo.experiment.vo_task import BETTER
+    from geovo.report.experiment_report import is_score
+
+    assert not [m for m in NOT_SCORES if is_score(m)]
+    assert [m for m in SCORES if is_score(m)] == list(SCORES)
+    # a small experiment of three runs; each metric has a distinct minimum in run 1, so a
+    # row that is ranked at all would show a best cell there
+    names = ("k=1", "k=2", "k=3")
+    values = (2.0, 1.0, 3.0)
+    extra = {"gps.scale_error_median": (0.9, 1.3, 1.02), "vo.median_inliers": (50, 40, 80)}
+    for name, i in zip(names, range(3), strict=True):
+        metrics = {m: values[i] for m in NOT_SCORES + SCORES}
+        metrics.update({m: v[i] for m, v in extra.items()})
+        d = tmp_path / name
+        d.mkdir()
+        (d / "run.json").write_text(json.dumps({"name": name, "dataset": {"name": "ds"}}))
+        (d / "result.json").write_text(json.dumps(
+            {"name": name, "dataset": "ds", "swept": {"k": i + 1}, "metrics": metrics,
+             "better": BETTER}))
+    p = Tables()
+    p.feed(write_report(tmp_path, with_map=False).read_text(encoding="utf-8"))
+    rows = {r[0][0].split()[0]: (r[0][0], [cls for _, cls in r[1:]]) for r in p.tables[0][2:]}
+    for m in NOT_SCORES:
+        label, classes = rows[m]
+        assert label == m and "best" not in classes, (m, label, classes)  # no arrow, no best
+    for m in SCORES:
+        label, classes = rows[m]
+        assert label == f"{m} ↓" and classes == ["", "best", ""], (m, label, classes)
+    # a run's explicit direction still wins: a target (closest to 1) and "higher"
+    assert rows["gps.scale_error_median"][1] == ["", "", "best"]
+    assert rows["gps.scale_error_median"][0] == "gps.scale_error_median →1.0"
+    assert rows["vo.median_inliers"] == ("vo.median_inliers ↑", ["", "", "best"])

@@ -25,27 +25,11 @@ from geovo.experiment.records import write_track
 from geovo.experiment.registry import TaskKind, register
 from geovo.experiment.spec import DatasetSpec
 
-# Directions of the metrics in the comparison table ("lower" is the default).
+# Directions that the report's rule (geovo.report.experiment_report.SCORE_PATTERNS: scores
+# are lower-is-better, everything else has no direction) does not give by itself.
 BETTER: dict[str, Any] = {
     "gps.scale_error_median": 1.0,
     "gps.scale_error_median_highspeed": 1.0,
-    "gps.low_speed_threshold_m": "none",
-    "gps.align_degenerate": "none",
-    "gps.align_scale": "none",
-    "gps.align_rotation_deg": "none",
-    "gps.offset_s": "none",
-    "gps.n_intervals": "none",
-    "gps.n_low_speed": "none",
-    "gps.n_gps_fixes": "none",
-    "gps.n_gps_fixes_overlap": "none",
-    "gps.n_poses": "none",
-    "gps.gps_distance_m": "none",
-    "gps.vo_distance_m": "none",
-    "gps.sync_step_s": "none",
-    "gt.n_poses": "none",
-    "gt.distance_m": "none",
-    "vo.frames": "none",
-    "vo.first_frame_ms": "none",
     "vo.median_matches": "higher",
     "vo.median_inliers": "higher",
 }

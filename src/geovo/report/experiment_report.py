@@ -2,8 +2,12 @@
 
 For every dataset one table with rows = metrics and columns = configurations
 (the swept values), like the reference study's table, the best value of each
-row highlighted: lower is better unless the run's `better` entry says
-"higher", "none" (not a score) or a target number (closest wins). Below it an
+score row highlighted. Only scores get a direction (`direction_of`): a metric
+whose name matches SCORE_PATTERNS (errors, drift in percent, RPE/ATE/APE,
+MSE/MAE, costs, time per frame, failures) is lower-is-better; every other
+metric (settings, angles, offsets, clock parameters, counts, distances) gets no
+arrow and no best cell. A run's own `better` entry overrides the rule for its
+metric: "higher", "lower", "none" or a target number (closest wins). Below it an
 overlay of every configuration's trajectory against the reference (GPS or
 ground truth), then per-run figures. report.html embeds every figure as a
 base64 PNG and loads nothing from the network; the optional web map is a
@@ -17,6 +21,7 @@ import html
 import io
 import json
 import math
+import re
 import tempfile
 import warnings
 from dataclasses import dataclass, field
@@ -149,6 +154,7 @@ def collect(exp_dir: str | Path | Store) -> list[RunRecord]:
     else:
         dirs = [root.child(n) for n in sorted(present) if root.exists(f"{n}/{RUN}")]
     records = []
+    skipped: list[str] = []
     for d in dirs:
         try:
             if d.exists(RESULT):
@@ -156,9 +162,11 @@ def collect(exp_dir: str | Path | Store) -> list[RunRecord]:
             elif d.exists(RUN):
                 records.append(_unfinished_record(d))
         except DataError as err:
+            skipped.append(f"{d.name}: {err}")
             warnings.warn(f"skipped run {d.name}: {err}", ReportWarning, stacklevel=2)
     if not records:
-        raise DataError(f"{root}: no run folders (with run.json/result.json) found")
+        why = f" ({len(skipped)} skipped, first {skipped[0]})" if skipped else ""
+        raise DataError(f"{root}: no run folders (with run.json/result.json) found{why}")
     return records
 
 
@@ -176,6 +184,34 @@ def metric_names(records: list[RunRecord]) -> list[str]:
             if _numeric(v) is not None and k not in names:
                 names.append(k)
     return names
+
+
+# Which metrics are scores (lower is better), by the last part of their name
+# ("gps.ape_rmse_m" -> "ape_rmse_m"). A rule, not a list of exceptions: a metric that
+# matches none of these (vo.key_frames, gps.align_heading_deg, gps.clock_t0_s, ...) is not
+# ranked at all, so a new setting can never get a "best" cell by accident.
+SCORE_PATTERNS: tuple[str, ...] = (
+    r"(^|_)(ape|rpe|ate|rmse|mse|mae)(_|$)",  # pose errors, Table I's MSE/MAE of Δs, Δφ
+    r"(^|_)err(or)?(_|$)",  # kitti_t_err_percent, scale_error_iqr, ...
+    r"(^|_)drift_(percent|pct)$",  # final drift over the distance (not clock_drift_ppm)
+    r"(^|_)cost(_|$)",  # sync_cost, ...
+    r"(^|_)ms_per_frame$",  # time per frame
+    r"(^|_)failures$",  # frames the VO lost
+)
+_SCORE_RE = re.compile("|".join(f"(?:{p})" for p in SCORE_PATTERNS))
+
+
+def is_score(metric: str) -> bool:
+    """Whether a metric name is a score by SCORE_PATTERNS (lower is better)."""
+    return _SCORE_RE.search(metric.rsplit(".", 1)[-1]) is not None
+
+
+def direction_of(metric: str, records: list[RunRecord]) -> Any:
+    """"lower"/"higher"/"none"/a target: the runs' own `better` entry, else the score rule."""
+    given = next((r.better[metric] for r in records if metric in r.better), None)
+    if given is not None:
+        return given
+    return "lower" if is_score(metric) else "none"
 
 
 def best_columns(values: list[float | None], better: Any) -> set[int]:
@@ -211,7 +247,7 @@ def comparison_table(records: list[RunRecord]) -> str:
         status.append(f"<td{cls} title='{html.escape(r.message)}'>{html.escape(r.status)}</td>")
     rows.append("".join(status) + "</tr>")
     for m in names:
-        better = next((r.better[m] for r in records if m in r.better), "lower")
+        better = direction_of(m, records)
         vals = [_numeric(r.metrics.get(m)) for r in records]
         best = best_columns(vals, better)
         hint = {"lower": "↓", "higher": "↑", "none": ""}.get(better, f"→{better}")
@@ -346,7 +382,9 @@ def write_report(exp_dir: str | Path | Store, with_map: bool = True) -> Path | s
     body = [f"<style>{EXTRA_STYLE}</style>",
             f"<p>{len(records)} runs, {n_ok} finished, {len(records) - n_ok} failed or "
             f"unfinished; folder <code>{html.escape(str(root))}</code>. "
-            "Best value per row in green (arrow: lower/higher is better, or target).</p>"]
+            "Best value per score row in green (arrow: lower/higher is better, or target); "
+            "settings, angles, offsets and clock parameters are not scores and get "
+            "none.</p>"]
     for ds, recs in by_ds.items():
         body.append(f"<h2 id='ds-{html.escape(ds)}'>Dataset {html.escape(ds)}</h2>")
         body.append(f"<div class='scroll'>{comparison_table(recs)}</div>")
