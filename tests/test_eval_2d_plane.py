@@ -57,7 +57,10 @@ def _pseudo_vo(t, lat, lon, track, keep_up: bool) -> Trajectory:
     poses = np.tile(np.eye(4), (t.size, 1, 1))
     poses[:, :3, :3] = CAMERA_TO_LEVEL.T
     poses[:, :3, 3] = enu @ CAMERA_TO_LEVEL  # = CAMERA_TO_LEVEL.T @ p per row
-    return Trajectory(poses, t - OFFSET_S)
+    # the camera starts OFFSET_S after the first fix, its clock at 0 (offset_s is the GPS
+    # time of camera frame 0)
+    keep = t >= OFFSET_S
+    return Trajectory(poses[keep], t[keep] - OFFSET_S)
 
 
 @pytest.fixture(scope="module")
