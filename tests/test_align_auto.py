@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from align_bounds import rotation_ci_bounds_deg
 from geovo import align
 from geovo.config import AlignConfig, EvaluateConfig
 from geovo.evaluation import evaluate
@@ -104,6 +105,19 @@ def test_auto_on_consumer_gps_beats_first_n_and_covers(seed):
     assert e_auto < _err_deg(first, d)
     assert e_auto <= auto.metrics["align_rotation_ci_deg"]
     m = auto.metrics
+    # the interval is as wide as the simulated GPS error model (= the configured one: 1 m
+    # Gauss-Markov bias over 30 s, 0.3 m white, heights x 1.5, HDOP scaling) makes it over
+    # the fitted stretch, not any width that contains the error; the bias sigma is the
+    # larger of the configured one and the residuals' RMS, as align_auto documents
+    i0, j = m["align_stretch"]
+    fit = slice(i0, j + 2)  # intervals i0..j join fixes i0..j+1
+    q = auto.vo_at_gps_aligned_m[fit]
+    g = auto.gps_local_m[auto.overlap][fit]
+    hdop = auto.gps.hdop[auto.overlap][fit]
+    sigma_b = max(1.0, float(np.sqrt(np.mean((g - q)[:, :2] ** 2))))
+    lo, hi = rotation_ci_bounds_deg(q, auto.gps_times_overlap_s[fit], sigma_b, 30.0, 0.3, 1.5,
+                                    gls=False, rel=hdop / np.median(auto.gps.hdop[auto.overlap]))
+    assert 0.8 * lo <= m["align_rotation_ci_deg"] <= 1.2 * hi
     assert m["align_window"][0] == 0 and m["align_stretch"][1] >= m["align_window"][1]
     assert abs(m["align_heading_deg"] - align.heading_of(d.rotation_vo_to_enu)) < 3.0
     assert m["align_tilt_deg"] < 3.0  # the simulated camera is level up to 0.1 deg jitter

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from align_bounds import rotation_ci_bounds_deg
 from geovo.align import _whitener, align_auto, rotation_errors_deg
 from geovo.config import AlignConfig
 
@@ -41,3 +42,8 @@ def test_gauss_markov_fit_recovers_a_noise_free_rotation():
                                                        refine_distance_m=None))
     err = rotation_errors_deg(fit.rotation, rot)[0]
     assert err <= fit.rotation_ci_deg  # 0.3 m over ~600 m: far inside its 95 % radius
+    # ... and the radius is the one the configured error model (1 m bias over 30 s, 0.3 m
+    # white, heights x 1.5) implies for this geometry, not any width that would contain the
+    # error: 0.8 / 1.2 allow the bootstrap's quantile noise (1000 replicates) and Huber
+    lo, hi = rotation_ci_bounds_deg(gps, s, 1.0, 30.0, 0.3, 1.5, gls=True)
+    assert 0.8 * lo <= fit.rotation_ci_deg <= 1.2 * hi, (lo, fit.rotation_ci_deg, hi)

@@ -52,7 +52,8 @@ def test_simulate_drive_cli_records_gps_model_lever_arm_and_clock(tmp_path):
     assert truth["drive"]["start_straight_m"] == 50.0
     r = run_geovo("simulate", "drive", "--out", tmp_path / "bad", "--no-render",
                   "--gps-bias-sigma", -1)
-    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr  # a usage error, in words:
+    assert "'--gps-bias-sigma'" in r.stderr and "greater than or equal to 0" in r.stderr
 
 
 def test_evaluate_cli_new_options_and_outputs(tmp_path):
@@ -88,7 +89,8 @@ def test_evaluate_cli_new_options_and_outputs(tmp_path):
         assert opt in help_text
     bad = run_geovo("evaluate", "--poses", sim / "poses_true.txt", "--frame-times",
                     sim / "frame_times.txt", "--gps", sim / "gps.gpx", "--clock", "linear")
-    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "'--clock'" in bad.stderr and "'linear' is not one of 'offset', 'affine'" in bad.stderr
 
 
 def test_fer_bumble_straight_start_default_alignment(fer_bumble):

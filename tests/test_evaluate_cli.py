@@ -62,6 +62,21 @@ def test_fer_offset_is_global_minimum_of_cost_curve(fer_result):
     assert res.metrics["n_intervals"] >= 90  # ~111 s of VO inside 127 s of 1 Hz GPS
 
 
+def test_fer_table_one_of_the_study(fer_result):
+    """Table I of the reference study on fer-bumble (libviso2, LCD calibration, every 3rd
+    frame, --align first-n): the study's own printed numbers are the reference, not a value
+    geovo once produced. Tolerance: the study prints 4-5 significant digits; 0.1 %
+    relative is about one unit in that last digit (the issue allowed ~1 %), and the offset
+    must round to the printed 3.054 s (half a unit of the third decimal)."""
+    m = fer_result[3].metrics
+    assert m["align_method"] == "first-n"
+    table_one = {"mse_trans_m2": 0.1018, "mae_trans_m": 0.2493, "mse_rot_deg2": 24.118,
+                 "mae_rot_deg": 2.882}
+    for key, printed in table_one.items():
+        assert m[key] == pytest.approx(printed, rel=1e-3), (key, m[key])
+    assert abs(m["offset_s"] - 3.054) <= 0.0005, m["offset_s"]
+
+
 def test_fer_trajectory_follows_gps_loop(fer_result):
     _, _, _, res = fer_result
     # A loop of ~1 km: after a 4-interval first-n alignment the libviso2 run stays within tens
@@ -328,6 +343,8 @@ def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     ref = evaluate(traj, gps, cfg).metrics
-    # TUM stores 9 significant digits of time and quaternions: offsets agree far below a frame.
-    assert m["offset_s"] == pytest.approx(ref["offset_s"], abs=1e-3)
-    assert m["mse_trans_m2"] == pytest.approx(ref["mse_trans_m2"], rel=1e-3)
+    # TUM is written like numpy.savetxt %.18e (evo's format): times and positions read back
+    # exactly, so the answer is the same to float round-off (it was checked to 1e-3 under a
+    # wrong "9 significant digits" rationale, loose enough to hide a real difference)
+    assert m["offset_s"] == pytest.approx(ref["offset_s"], abs=1e-9)
+    assert m["mse_trans_m2"] == pytest.approx(ref["mse_trans_m2"], rel=1e-9)

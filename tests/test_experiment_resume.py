@@ -10,12 +10,22 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
+
 N_RUNS = 12
 
 
 def geovo(*args: str, **kw) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "geovo", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _running(p: psutil.Process) -> bool:
+    """Alive and not a zombie (an orphan reparented to a PID 1 that never reaps it)."""
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
 
 
 def finished(out: Path) -> set[str]:
@@ -39,15 +49,21 @@ def test_kill_then_resume_finishes_grid_without_repeating(tmp_path):
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "no runs finished in time"
         time.sleep(0.05)
+    workers = psutil.Process(proc.pid).children(recursive=True)
+    assert workers, "the experiment started no worker processes"
     os.kill(proc.pid, signal.SIGKILL)  # only the parent: its workers must not live on
     proc.wait(timeout=30)
     done_at_kill = finished(out)
     starts_before = log.read_text().split()
     assert 3 <= len(done_at_kill) < N_RUNS
-    # Dask's worker processes exit when their nanny (in the killed parent) is gone; give an
-    # orphan time (5 x the run length) to show itself by finishing or starting a run.
-    time.sleep(2.0)
-    assert log.read_text().split() == starts_before, "a worker outlived the killed parent"
+    # Dask's worker processes exit when their nanny (in the killed parent) is gone: wait for
+    # that event itself (every process the parent had started is gone), with a deadline,
+    # instead of sleeping and hoping an orphan would have shown itself by then.
+    deadline = time.monotonic() + 60
+    while alive := [p for p in workers if _running(p)]:
+        assert time.monotonic() < deadline, f"workers outlived the killed parent: {alive}"
+        time.sleep(0.05)
+    assert log.read_text().split() == starts_before, "a worker started a run after the kill"
     assert finished(out) == done_at_kill
     done_after_wait = done_at_kill
 

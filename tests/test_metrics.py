@@ -99,7 +99,7 @@ def test_position_error_and_final_drift():
     vo = gps + np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]])
     np.testing.assert_allclose(absolute_position_errors_m(gps, vo), [0, 1, 2, 3])
     assert final_drift_percent(gps, vo) == pytest.approx(3 / 20 * 100)
-    with pytest.raises(DataError):
+    with pytest.raises(DataError, match=r"must both be \(K, 3\), got \(4, 3\) and \(3, 3\)"):
         absolute_position_errors_m(gps, vo[:3])
 
 

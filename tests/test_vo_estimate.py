@@ -194,14 +194,25 @@ def test_signed_floor_policy_removes_the_pitch_bias_of_clamped_far_points():
 
 
 def test_signed_policy_equals_clamp_above_the_floor():
-    """Points with d >= floor are the same Cartesian points (w = 1) under both policies."""
+    """Points with d >= floor are the same Cartesian points (w = 1) under both policies.
+
+    Both policies are named: the default is signed now, so comparing the default with
+    signed would compare signed with signed and could not fail (issue 20).
+    """
     T = _T([0.01, 0.03, -0.005], [0.1, -0.02, 1.0])
     m, _ = _matches(T, outliers=0.0)
     assert np.all(m[:, 0] - m[:, 2] > 0.01)
-    a = make_estimator(EstimatorConfig()).estimate(m, CAM, np.random.default_rng(0))
-    b = make_estimator(EstimatorConfig(floor_policy="signed")).estimate(
-        m, CAM, np.random.default_rng(0))
-    np.testing.assert_array_equal(a.T_prev_cur, b.T_prev_cur)
+
+    def estimate(policy, matches):
+        return make_estimator(EstimatorConfig(floor_policy=policy)).estimate(
+            matches, CAM, np.random.default_rng(0)).T_prev_cur
+
+    np.testing.assert_array_equal(estimate("clamp", m), estimate("signed", m))
+    # the comparison can fail: with far points below the floor (d ~ 0 +- noise) the two
+    # policies see different points and give different motions
+    m_far, _ = _matches(T, outliers=0.0, far=0.3)
+    assert np.any(m_far[:, 0] - m_far[:, 2] < 0.01)
+    assert not np.array_equal(estimate("clamp", m_far), estimate("signed", m_far))
 
 
 def test_signed_triangulation_is_the_inverse_depth_with_its_sign():
