@@ -62,6 +62,21 @@ def test_fer_offset_is_global_minimum_of_cost_curve(fer_result):
     assert res.metrics["n_intervals"] >= 90  # ~111 s of VO inside 127 s of 1 Hz GPS
 
 
+def test_fer_table_one_of_the_study(fer_result):
+    """Table I of the reference study on fer-bumble (libviso2, LCD calibration, every 3rd
+    frame, --align first-n): the study's own printed numbers are the reference, not a value
+    geovo once produced. Tolerance: the study prints 4-5 significant digits; 0.1 %
+    relative is about one unit in that last digit (the issue allowed ~1 %), and the offset
+    must round to the printed 3.054 s (half a unit of the third decimal)."""
+    m = fer_result[3].metrics
+    assert m["align_method"] == "first-n"
+    table_one = {"mse_trans_m2": 0.1018, "mae_trans_m": 0.2493, "mse_rot_deg2": 24.118,
+                 "mae_rot_deg": 2.882}
+    for key, printed in table_one.items():
+        assert m[key] == pytest.approx(printed, rel=1e-3), (key, m[key])
+    assert abs(m["offset_s"] - 3.054) <= 0.0005, m["offset_s"]
+
+
 def test_fer_trajectory_follows_gps_loop(fer_result):
     _, _, _, res = fer_result
     # A loop of ~1 km: after a 4-interval first-n alignment the libviso2 run stays within tens
@@ -231,6 +246,88 @@ def test_gps_gaps_are_reported(fer_bumble, tmp_path):
     assert m["gps_gaps"][0][1] == pytest.approx(4.0)
 
 
+def test_forgotten_frame_step_is_refused_with_the_step_to_give(fer_bumble, tmp_path):
+    """Issue 20: fer-bumble's 929 poses of every 3rd frame against its 2786 frame times,
+    without --frame-step, warned about coverage and then reported an offset of 108 s."""
+    args = ("evaluate", "--poses", fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+            "--frame-times", fer_bumble / "frame_times.txt", "--gps",
+            fer_bumble / "gps_track.gpx")
+    r = run_geovo(*args, "--out", tmp_path / "o")
+    assert_one_line_error(r, "libviso2_lcd_corrected.txt", "929 poses for 2786 frame times",
+                          "one pose every 3 frames", "give --frame-step 3")
+    assert not (tmp_path / "o").exists()  # refused before anything was written
+
+
+def test_frame_step_check_covers_1_over_k_and_trusts_an_explicit_step(fer_bumble, tmp_path):
+    from geovo.errors import DataError
+    from geovo.io.poses import read_kitti_poses, write_kitti_poses
+    from geovo.types import Trajectory
+
+    gpx, times = fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt"
+    poses = read_kitti_poses(fer_bumble / "vo" / "libviso2_lcd_corrected.txt").poses
+    n_frames = 2786  # data README
+
+    def load(n_poses, **cfg):
+        f = tmp_path / f"p{n_poses}.txt"
+        reps = -(-n_poses // len(poses))
+        write_kitti_poses(f, Trajectory(np.concatenate([poses] * reps)[:n_poses]))
+        return load_inputs(f, gpx, times, EvaluateConfig(**cfg))
+
+    # ceil(2786/K) poses, or one fewer/more, for K = 2, 3, 7: refused, naming K
+    for k in (2, 3, 7):
+        for n in (-(-n_frames // k) - 1, -(-n_frames // k), -(-n_frames // k) + 1):
+            with pytest.raises(DataError, match=rf"{n} poses for {n_frames} frame times: .*"
+                               rf"give --frame-step {k} \(or --frame-step 1 if"):
+                load(n)
+    # an explicit step is trusted: step 1 warns about coverage, step 3 is the right timing
+    _, _, warnings = load(929, frame_step=1)
+    assert any("929 poses cover only the first 929 of 2786 frames" in w for w in warnings)
+    traj, _, warnings = load(929, frame_step=3)
+    assert not warnings and traj.timestamps_s[1] == np.loadtxt(times)[3]
+    # poses that stopped early, not near any 1/K: a coverage warning, not an error
+    _, _, warnings = load(1200)  # 2786/1200 = 2.3: ceil(2786/2) = 1393 is 193 off
+    assert any("1200 poses cover only" in w for w in warnings)
+
+
+def test_tum_epoch_stamps_give_the_gps_time_of_frame_0(fer_bumble, tmp_path):
+    """Issue 20: TUM poses stamped in Unix epoch seconds gave offset_s = -1432235497.9 (GPS
+    time minus the absolute camera time); offset_s is the GPS time of camera frame 0, the
+    value the same poses give with relative stamps, for every pose format."""
+    from geovo.io.poses import write_tum_trajectory
+
+    epoch_s = 1432235497.9  # the camera clock of the issue's log (2015-05-21)
+    cfg = EvaluateConfig(frame_step=3)
+    traj, gps, _ = load_inputs(fer_bumble / "vo" / "libviso2_lcd_corrected.txt",
+                               fer_bumble / "gps_track.gpx", fer_bumble / "frame_times.txt", cfg)
+    rel_file, epoch_file = tmp_path / "rel.txt", tmp_path / "epoch.txt"
+    write_tum_trajectory(rel_file, traj)
+    write_tum_trajectory(epoch_file, traj.with_timestamps(traj.timestamps_s + epoch_s))
+    rel = evaluate(*load_inputs(rel_file, fer_bumble / "gps_track.gpx", None,
+                                EvaluateConfig())[:2], EvaluateConfig()).metrics
+    r = run_geovo("evaluate", "--poses", epoch_file, "--gps", fer_bumble / "gps_track.gpx",
+                  "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    # float64 spacing at 1.4e9 s is 2.4e-7 s: the stamps lose that much, nothing more
+    assert m["offset_s"] == pytest.approx(rel["offset_s"], abs=1e-5)
+    assert abs(m["offset_s"] - 3.054) < 0.05  # Table I's offset, not -1.4e9
+    assert m["camera_t0_s"] == epoch_s
+    lo, hi = m["offset_ci_s"]
+    assert lo <= m["offset_s"] <= hi and hi - lo < 1.0
+    assert m["mse_trans_m2"] == pytest.approx(rel["mse_trans_m2"], rel=1e-4)
+    # the outputs map the user's epoch camera times to GPS time with that one offset
+    aligned = np.genfromtxt(tmp_path / "o" / "aligned_vo.csv", delimiter=",", names=True)
+    assert aligned["t_camera_s"][0] == pytest.approx(epoch_s, abs=1e-6)
+    assert aligned["t_gps_s"][0] == pytest.approx(m["offset_s"], abs=1e-6)
+    # and georef with that offset by hand (GPS time of frame 0) reproduces the evaluation
+    r = run_geovo("georef", "--poses", epoch_file, "--gps", fer_bumble / "gps_track.gpx",
+                  "--offset", m["offset_s"], "--out", tmp_path / "g")
+    assert r.returncode == 0, r.stderr
+    geo = json.loads((tmp_path / "g" / "georef.json").read_text())
+    assert geo["offset_s"] == m["offset_s"] and geo["camera_t0_s"] == epoch_s
+    assert geo["ape_rmse_m"] == pytest.approx(m["ape_rmse_m"], rel=1e-6)
+
+
 def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):
     # The same VO written as TUM with its key-frame times must give the same offset as the
     # KITTI file + frame-time file: format detected by column count, no --frame-times.
@@ -246,6 +343,8 @@ def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     ref = evaluate(traj, gps, cfg).metrics
-    # TUM stores 9 significant digits of time and quaternions: offsets agree far below a frame.
-    assert m["offset_s"] == pytest.approx(ref["offset_s"], abs=1e-3)
-    assert m["mse_trans_m2"] == pytest.approx(ref["mse_trans_m2"], rel=1e-3)
+    # TUM is written like numpy.savetxt %.18e (evo's format): times and positions read back
+    # exactly, so the answer is the same to float round-off (it was checked to 1e-3 under a
+    # wrong "9 significant digits" rationale, loose enough to hide a real difference)
+    assert m["offset_s"] == pytest.approx(ref["offset_s"], abs=1e-9)
+    assert m["mse_trans_m2"] == pytest.approx(ref["mse_trans_m2"], rel=1e-9)

@@ -48,7 +48,7 @@ class EvaluationResult:
     gps: GpsTrack
     gps_local_m: np.ndarray  # (M, 3) every fix in the local frame
     overlap: np.ndarray  # (M,) bool, fixes inside the shifted VO time span
-    vo_times_s: np.ndarray  # (N,) camera time of every pose
+    vo_times_s: np.ndarray  # (N,) camera time of every pose, on the camera's own clock
     vo_aligned_m: np.ndarray  # (N, 3) every VO position in the GPS frame (z NaN in 2-D)
     vo_at_gps_aligned_m: np.ndarray  # (K, 3) aligned VO at the overlapping GPS times
     intervals: metrics_mod.IntervalMetrics
@@ -57,6 +57,9 @@ class EvaluationResult:
     warnings: list[str] = field(default_factory=list)
     gps_dims: int = 3  # 2: no (complete) GPS heights, evaluated in the horizontal plane
     clock: sync_mod.ClockFit | None = None  # tau, rho and their intervals (None: offset only)
+    # camera time of frame 0 (pose 0): sync and clock run on camera time since frame 0, so
+    # offset_s is the GPS time of frame 0 whatever the camera clock's origin (epoch stamps)
+    camera_t0_s: float = 0.0
 
     @property
     def gps_times_overlap_s(self) -> np.ndarray:
@@ -68,10 +71,11 @@ class EvaluationResult:
         return 0.0 if self.clock is None else self.clock.rate
 
     def gps_time_s(self, t_cam_s: np.ndarray) -> np.ndarray:
-        """GPS time of camera times: tau + (1 + rho) t_cam (METHOD §8)."""
+        """GPS time of camera times: tau + (1 + rho) (t_cam - t_cam0) (METHOD §8)."""
+        t_rel = np.asarray(t_cam_s, dtype=float) - self.camera_t0_s
         if self.clock is None:
-            return self.sync.offset_s + np.asarray(t_cam_s, dtype=float)
-        return self.clock.gps_time_s(t_cam_s)
+            return self.sync.offset_s + t_rel
+        return self.clock.gps_time_s(t_rel)
 
 
 def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source: str) -> np.ndarray:
@@ -83,6 +87,26 @@ def pose_times(n_poses: int, frame_times_s: np.ndarray, frame_step: int, source:
             f"frame timestamps, found {len(frame_times_s)}"
         )
     return frame_times_s[: needed : frame_step].copy()
+
+
+def _check_forgotten_frame_step(n_poses: int, n_frames: int, cfg: EvaluateConfig,
+                                source: str) -> None:
+    """Refuse poses that cover ~1/K of the frame times (K >= 2) when no frame step was given.
+
+    VO run on every K-th frame gives ceil(F/K) poses for F frame times; read with step 1
+    they would be timed K times too fast and the offset search would settle somewhere
+    (fer-bumble: 108 s instead of 3.05 s) behind a mere coverage warning. A frame step
+    set explicitly (--frame-step, also 1 for a VO that stopped early) is trusted.
+    """
+    if "frame_step" in cfg.model_fields_set or n_poses < 2 or n_poses >= n_frames:
+        return
+    k = round(n_frames / n_poses)
+    if k >= 2 and abs(-(-n_frames // k) - n_poses) <= 1:
+        raise DataError(
+            f"{source}: {n_poses} poses for {n_frames} frame times: that is one pose every "
+            f"{k} frames (ceil({n_frames}/{k}) = {-(-n_frames // k)}); give --frame-step {k} "
+            f"(or --frame-step 1 if the poses are the first {n_poses} frames)"
+        )
 
 
 def load_inputs(
@@ -104,6 +128,7 @@ def load_inputs(
         )
     if frame_times_path is not None:
         frame_times = read_frame_times(frame_times_path)
+        _check_forgotten_frame_step(len(traj), len(frame_times), cfg, str(poses_path))
         t = pose_times(len(traj), frame_times, cfg.frame_step, str(poses_path))
         covered = (len(frame_times) - 1) // cfg.frame_step + 1
         if len(traj) < covered:
@@ -137,11 +162,17 @@ def _check_trajectory(traj: Trajectory, name: str) -> None:
 
 def _local_positions(gps: GpsTrack, geo: str, name: str) -> tuple[np.ndarray, int, list[str]]:
     """(local positions, gps_dims, warnings); if any fix lacks a height, every fix is put on
-    the origin's height, so no height (known or not) reaches east/north, and z = 0."""
+    the origin's height, so no height (known or not) reaches east/north, and z = 0.
+
+    z = 0 exactly, not the local up of those height-0 points: on the ellipsoid the tangent
+    frame's up falls by ~d^2/2R with the distance d from the origin (4.6 m at 7.7 km), a
+    drop the 2-D VO (height zeroed) does not have; kept, it would be scored as error.
+    """
     no_h = ~np.isfinite(gps.height_m)
     if not no_h.any():
         return track_to_local_m(gps, geo), 3, []
     out = to_local_m(gps.lat_deg, gps.lon_deg, np.zeros(len(gps)), geo)
+    out[:, 2] = 0.0  # the horizontal plane of the local tangent frame, no curvature term
     warnings = []
     if not no_h.all():  # a mix: 2-D as a whole, never a log that jumps in height
         warnings.append(
@@ -189,7 +220,11 @@ def evaluate(
     """
     gps_name = gps.source or "GPS log"
     _check_trajectory(traj, poses_name)
-    t_vo = traj.timestamps_s
+    # One meaning of offset_s for every camera clock (KITTI + --frame-times, TUM stamps,
+    # relative or Unix epoch): the GPS time of camera frame 0. Everything below runs on
+    # camera time since frame 0 (exact: Sterbenz), the user's own clock is kept for outputs.
+    camera_t0 = float(traj.timestamps_s[0])
+    t_vo = traj.timestamps_s - camera_t0
     p_vo = antenna_positions_m(traj, cfg.lever_arm_m)
     gps_p, gps_dims, dim_warnings = _local_positions(gps, cfg.geo, gps_name)
     _check_moves(gps_p, gps_name, "")
@@ -286,7 +321,10 @@ def evaluate(
         "clock_model": clock.model,
         "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
         "clock_rate": float(clock.rate),  # rho, for georeferencing (geovo georef --from)
-        "clock_t0_s": float(clock.t0_cam_s),  # camera time the rate counts from
+        # camera time of frame 0 (the user's clock), where offset_s and the rate count from:
+        # t_gps = offset_s + (1 + rho) (t_cam - camera_t0_s)
+        "camera_t0_s": camera_t0,
+        "clock_t0_s": float(clock.t0_cam_s) + camera_t0,
         "clock_drift_ci_ppm": (None if clock.rate_ci_ppm is None
                                else [float(x) for x in clock.rate_ci_ppm]),
         # which stage gave the affine clock: "positions" (per-window rigid fits) or "ds"
@@ -316,7 +354,7 @@ def evaluate(
         gps=gps,
         gps_local_m=gps_p,
         overlap=overlap,
-        vo_times_s=t_vo,
+        vo_times_s=traj.timestamps_s,
         vo_aligned_m=vo_aligned,
         vo_at_gps_aligned_m=vo_at_gps_aligned,
         intervals=intervals,
@@ -325,6 +363,7 @@ def evaluate(
         warnings=warnings,
         gps_dims=gps_dims,
         clock=clock,
+        camera_t0_s=camera_t0,
     )
 
 
