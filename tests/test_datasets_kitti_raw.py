@@ -106,7 +106,9 @@ def test_kitti_raw_errors(tmp_path: Path):
     with pytest.raises(DataError, match=r"image_00/timestamps.txt:2: expected 'YYYY-MM-DD"):
         open_sequence(drive)
     (drive / "image_00" / "timestamps.txt").write_text("\n".join(STAMPS[:2]) + "\n")
-    with pytest.raises(DataError, match="expected 3 timestamps"):
+    # line i holds the stamp of file i (devkit): a 2-line file cannot time image 2
+    with pytest.raises(DataError, match=r"image_00/timestamps.txt: has 2 timestamp lines, but "
+                       r"0000000002.png \(index 2\) needs line 3"):
         open_sequence(drive)
     (drive / "image_00" / "timestamps.txt").write_text("\n".join(STAMPS[:3]) + "\n")
     (drive / "image_01/data/0000000001.png").unlink()

@@ -71,7 +71,7 @@ def _load_config(path: Path | None) -> dict:
 def main(
     dataset_dir: Annotated[Path, typer.Argument(
         help="Stereo dataset folder (KITTI odometry/raw, EuRoC, plain, Bumblebee) or a ROS bag "
-        "(.bag file, ROS 2 bag folder).")],
+        "(.bag, .mcap or .db3 file, ROS 2 bag folder).")],
     frame_step: Annotated[
         int | None, typer.Option(help="Key-frame step K: use frames 0, K, 2K, ...")
     ] = None,

@@ -1,15 +1,27 @@
-"""ROS bags through `rosbags` (pure Python): ROS 1 `.bag`, ROS 2 sqlite3 and mcap folders.
+"""ROS bags through `rosbags` (pure Python): ROS 1 `.bag`, ROS 2 sqlite3 and mcap.
+
+A ROS 2 bag is a folder with `metadata.yaml`, or a bare `.mcap` / `.db3` file
+(what `ros2 bag record` leaves when the folder is lost, and what many datasets
+publish): rosbags reads the bare storage file from its own summary (mcap
+channels/schemas, the sqlite `topics` table). A file is also recognised by its
+magic bytes (`#ROSBAG V2.0`, `\x89MCAP0\r\n`, an SQLite database with
+`topics` and `messages` tables), so a bag with an odd extension is still a bag;
+rosbags picks the reader by the extension, so such a file is opened through a
+symlink with the right extension in a temporary folder (nothing is written
+beside the user's file).
 
 One place knows how to open a bag (with a type store that also knows
 nmea_msgs/Sentence), how to stream its messages, and which topics geovo can
 use. Messages are always streamed (`iter_messages`), never loaded all at once,
 so memory stays flat in the number of messages. Header stamps are kept as
-integer nanoseconds.
+integer nanoseconds. A truncated or corrupt bag is one DataError naming the
+file, whether rosbags notices it when opening or while streaming.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -32,16 +44,58 @@ def normalise_type(msgtype: str) -> str:
     return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else msgtype
 
 
-def bag_root(path: str | os.PathLike) -> Path | None:
-    """The path rosbags opens: a ROS 1 .bag file, or a ROS 2 folder (metadata.yaml)."""
+# Storage kind -> (extension rosbags dispatches on, magic bytes at the start of the file).
+_KINDS = {"ros1": (".bag", b"#ROSBAG V2.0"), "mcap": (".mcap", b"\x89MCAP0\r\n"),
+          "sqlite3": (".db3", b"SQLite format 3\x00")}
+_SUFFIX_KIND = {ext: kind for kind, (ext, _) in _KINDS.items()}
+
+
+def _has_bag_tables(path: Path) -> bool:
+    """An SQLite file is a ROS 2 bag when it has rosbag2's topics and messages tables."""
+    import sqlite3
+    from urllib.parse import quote
+
+    try:  # immutable: read-only, no journal or lock file beside the user's file
+        con = sqlite3.connect(f"file:{quote(str(path.resolve()))}?immutable=1", uri=True)
+        try:
+            names = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return False
+    return {"topics", "messages"} <= names
+
+
+def bag_kind(path: str | os.PathLike) -> str | None:
+    """Storage of a bag file from its magic bytes: "ros1", "mcap", "sqlite3", or None."""
     p = Path(path)
-    if p.is_file() and p.suffix == ".bag":
-        return p
-    if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file():
-        return p.parent
-    if p.is_dir() and (p / "metadata.yaml").is_file():
-        return p
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return None
+    for kind, (_ext, magic) in _KINDS.items():
+        if head.startswith(magic):
+            return kind
     return None
+
+
+def bag_root(path: str | os.PathLike) -> Path | None:
+    """The bag at `path`: a bag file (.bag, bare .mcap/.db3, or bag magic bytes), or a ROS 2
+    folder (metadata.yaml; a storage file inside such a folder means the folder)."""
+    p = Path(path)
+    if p.is_dir():
+        return p if (p / "metadata.yaml").is_file() else None
+    if not p.is_file():
+        return None
+    if p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file():
+        return p.parent
+    if p.suffix in _SUFFIX_KIND:
+        return p  # a damaged file of a bag's extension is a bag that cannot be read
+    kind = bag_kind(p)
+    if kind == "sqlite3" and not _has_bag_tables(p):
+        return None  # some other SQLite database (GeoPackage, ...)
+    return p if kind is not None else None
 
 
 def is_bag(path: str | os.PathLike) -> bool:
@@ -57,26 +111,78 @@ def typestore():
     return store
 
 
+def _readable_path(root: Path, tmp: str) -> Path:
+    """`root`, or a symlink in `tmp` with the extension rosbags needs for this storage."""
+    if root.is_dir():
+        return root
+    kind = bag_kind(root) or _SUFFIX_KIND.get(root.suffix)
+    if kind is None:
+        return root
+    ext = _KINDS[kind][0]
+    # rosbags opens sqlite files by URI, where '?', '#' and '%' in a name would be misread
+    if root.suffix == ext and not any(c in str(root) for c in "?#%"):
+        return root
+    link = Path(tmp) / f"bag{ext}"
+    try:
+        link.symlink_to(root.resolve())
+    except OSError as err:
+        raise DataError(f"{root}: a {kind} bag with extension {root.suffix or '(none)'!r}; "
+                        f"cannot link it as {ext} to read it ({err}); rename it to *{ext}") \
+            from None
+    return link
+
+
 @contextmanager
 def open_bag(path: str | os.PathLike):
     """An open rosbags AnyReader; unreadable bags become one-line DataErrors."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
     root = bag_root(path)
     if root is None and not Path(path).exists():
         raise DataError(f"{path}: bag not found")
     if root is None:
-        raise DataError(f"{path}: not a ROS bag (expected a .bag file or a ROS 2 bag folder "
-                        "with metadata.yaml)")
-    try:
-        reader = AnyReader([root], default_typestore=typestore())
-        reader.open()
-    except (AnyReaderError, OSError, ValueError, KeyError) as err:
-        raise DataError(f"{root}: cannot read ROS bag: {err}") from None
-    try:
-        yield reader
-    finally:
-        reader.close()
+        raise DataError(f"{path}: not a ROS bag (expected a .bag, .mcap or .db3 file, or a "
+                        "ROS 2 bag folder with metadata.yaml)")
+    with tempfile.TemporaryDirectory(prefix="geovo-bag-") as tmp:
+        try:
+            reader = AnyReader([_readable_path(root, tmp)], default_typestore=typestore())
+            reader.open()
+        except DataError:
+            raise
+        except Exception as err:  # a damaged file makes rosbags raise
+            # anything (ReaderError, TypeError, UnicodeDecodeError, MemoryError, ...)
+            raise DataError(f"{root}: cannot read ROS bag (truncated or corrupt?): "
+                            f"{_describe(err)}") from None
+        reader.geovo_source = root  # named in errors raised while streaming
+        try:
+            yield reader
+        finally:
+            reader.close()
+
+
+def _describe(err: BaseException) -> str:
+    """One line for an exception from rosbags: its text, else its type."""
+    text = " ".join(str(err).split())
+    return text or type(err).__name__
+
+
+def _source(reader) -> Path | str:
+    return getattr(reader, "geovo_source", "ROS bag")
+
+
+def raw_messages(reader, conns: Sequence | None = None) -> Iterator[tuple[object, int, bytes]]:
+    """rosbags' (connection, log time ns, raw bytes), with stream errors as DataErrors."""
+    stream = reader.messages(connections=list(conns)) if conns is not None \
+        else reader.messages()
+    while True:
+        try:
+            item = next(stream)
+        except StopIteration:
+            return
+        except Exception as err:  # a corrupt chunk or page, see open_bag
+            raise DataError(f"{_source(reader)}: cannot read ROS bag messages (truncated or "
+                            f"corrupt?): {_describe(err)}") from None
+        yield item
 
 
 @dataclass(frozen=True)
@@ -104,13 +210,13 @@ def connections(reader, topics: Sequence[str]) -> list:
 
 def iter_messages(reader, conns: Sequence) -> Iterator[tuple[str, str, int, object]]:
     """(topic, msgtype, log time ns, deserialised message), in log-time order, streamed."""
-    for conn, t_ns, raw in reader.messages(connections=list(conns)):
+    for conn, t_ns, raw in raw_messages(reader, conns):
         msgtype = normalise_type(conn.msgtype)
         try:
             msg = reader.deserialize(raw, conn.msgtype)
         except Exception as err:  # rosbags raises several types for corrupt data
-            raise DataError(f"topic {conn.topic}: cannot decode a {msgtype} message at "
-                            f"{t_ns} ns: {err}") from None
+            raise DataError(f"{_source(reader)}: topic {conn.topic}: cannot decode a "
+                            f"{msgtype} message at {t_ns} ns: {_describe(err)}") from None
         yield conn.topic, msgtype, int(t_ns), msg
 
 
@@ -145,7 +251,7 @@ def topic_infos(path: str | os.PathLike) -> list[TopicInfo]:
         first: dict[str, int] = {}
         last: dict[str, int] = {}
         counts: dict[str, int] = {}
-        for conn, t_ns, _raw in reader.messages():
+        for conn, t_ns, _raw in raw_messages(reader):
             first.setdefault(conn.topic, t_ns)
             last[conn.topic] = t_ns
             counts[conn.topic] = counts.get(conn.topic, 0) + 1

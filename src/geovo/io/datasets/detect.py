@@ -78,4 +78,4 @@ def open_sequence(path: str | os.PathLike, left_topic: str | None = None,
             return seq
     looked_for = "; ".join(d for d, _ in _LAYOUTS)
     raise DataError(f"{p}: no known stereo dataset layout found (looked for: {looked_for}; "
-                    "ROS bag (.bag, or a folder with metadata.yaml))")
+                    "ROS bag (.bag, .mcap or .db3 file, or a folder with metadata.yaml))")

@@ -12,6 +12,11 @@ name), the raw size `S_00` means extract: each camera is rectified on the fly
 with OpenCV from `K_0x, D_0x, R_rect_0x, P_rect_0x` to `S_rect_0x` (maps
 computed once), and left/right are paired by their own timestamps within half
 a frame period; unpaired frames are dropped with one warning listing them.
+
+Image `NNNNNNNNNN.png` has its stamp on line NNNNNNNNNN (0-based) of its
+camera's `timestamps.txt`, as the devkit reads it. Real extract drives miss a
+file on one side now and then but keep one line per index, so a missing image
+is an unused line, and its partner on the other side an unpaired frame.
 Any other size is an error naming the file (calibration and images disagree).
 A calibration without S_* fields cannot be checked and is read as sync.
 
@@ -48,6 +53,7 @@ from geovo.io.gps.oxts import (
     read_oxts_log,
     read_stamps_ns,
     rigid,
+    stamps_of_files,
 )
 from geovo.types import Trajectory
 
@@ -142,7 +148,7 @@ class KittiRawSequence(StereoSequence):
         out_size = _size(calib, "S_rect_00") or size
         camera = camera_from_projections(p0, p1, out_size[0], out_size[1], calib_path)
 
-        left_ns = self._stamps(drive / "image_00" / "timestamps.txt", len(left_paths))
+        left_ns = self._stamps(drive / "image_00" / "timestamps.txt", left_paths)
         self._maps: list[tuple[np.ndarray, np.ndarray]] | None = None
         if self.form == "sync":
             self.left_paths = left_paths
@@ -150,15 +156,20 @@ class KittiRawSequence(StereoSequence):
             frame_ns = left_ns
         else:
             right_paths = list_images(right_dir)
-            right_ns = self._stamps(drive / "image_01" / "timestamps.txt", len(right_paths))
+            if not right_paths:
+                raise DataError(f"{right_dir}: no images found")
+            right_ns = self._stamps(drive / "image_01" / "timestamps.txt", right_paths)
             pairing = pair_by_time(left_ns, right_ns)
             if pairing.left.size == 0:
                 raise DataError(f"{drive}: no left/right frames within half a frame period of "
                                 "each other (check image_00/01 timestamps.txt)")
             if pairing.unpaired_left.size or pairing.unpaired_right.size:
-                warnings.warn(f"{drive}: dropped unpaired "
-                              f"{pairing.describe('left (image_00)', 'right (image_01)')}",
-                              UnpairedFramesWarning, stacklevel=2)
+                # named by file number: with missing files, positions would mislead
+                labels = ([p.stem.lstrip("0") or "0" for p in left_paths],
+                          [p.stem.lstrip("0") or "0" for p in right_paths])
+                which = pairing.describe("left (image_00)", "right (image_01)", labels=labels)
+                warnings.warn(f"{drive}: dropped unpaired {which}", UnpairedFramesWarning,
+                              stacklevel=2)
             self.left_paths = [left_paths[i] for i in pairing.left]
             self.right_paths = [right_paths[i] for i in pairing.right]
             frame_ns = left_ns[pairing.left]
@@ -193,14 +204,9 @@ class KittiRawSequence(StereoSequence):
                         f"{fits}; images and calibration disagree (resized images?)")
 
     @staticmethod
-    def _stamps(path: Path, n: int) -> np.ndarray:
-        ns = read_stamps_ns(path)
-        if ns.shape[0] != n:
-            raise DataError(f"{path}: expected {n} timestamps (one per image), found {ns.shape[0]}")
-        back = np.nonzero(np.diff(ns) < 0)[0]
-        if back.size:
-            raise DataError(f"{path}: line {int(back[0]) + 2} goes back in time")
-        return ns
+    def _stamps(path: Path, images: list[Path]) -> np.ndarray:
+        """Line i of timestamps.txt for image i (devkit); missing images leave lines unused."""
+        return stamps_of_files(path, images, strict=False)
 
     @staticmethod
     def _rect_map(calib: dict, path: Path, cam: str) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ without a partner are reported so the reader can warn once, listing them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,12 +22,18 @@ class Pairing:
     unpaired_right: np.ndarray
 
     def describe(self, left_name: str = "left", right_name: str = "right",
-                 limit: int = 20) -> str:
-        """`left frames 3, 7 and right frames 5 have no partner` (empty when all paired)."""
+                 limit: int = 20,
+                 labels: tuple[Sequence[str], Sequence[str]] | None = None) -> str:
+        """`left frame(s) 3, 7 and right frame(s) 5` (empty when all paired).
+
+        `labels` names the frames (e.g. file numbers) instead of their indices.
+        """
         parts = []
-        for name, idx in ((left_name, self.unpaired_left), (right_name, self.unpaired_right)):
+        for k, (name, idx) in enumerate(((left_name, self.unpaired_left),
+                                         (right_name, self.unpaired_right))):
             if idx.size:
-                shown = ", ".join(str(int(i)) for i in idx[:limit])
+                shown = ", ".join(str(int(i)) if labels is None else labels[k][int(i)]
+                                  for i in idx[:limit])
                 more = f" (+{idx.size - limit} more)" if idx.size > limit else ""
                 parts.append(f"{name} frame(s) {shown}{more}")
         return " and ".join(parts)

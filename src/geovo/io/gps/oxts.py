@@ -1,10 +1,12 @@
 """KITTI OXTS GPS/INS logs: a GPS source, and the ground-truth pose of camera 0 (METHOD §8).
 
 An OXTS folder holds `data/NNNNNNNNNN.txt` (one sample of 30 numbers each) and
-`timestamps.txt` (one `YYYY-MM-DD HH:MM:SS.fffffffff` line per sample), at
-10 Hz in sync drives, 100 Hz in extract drives, or irregular; only strictly
-increasing times are required. As GPS, fields 0-2 (lat, lon, alt) become a
-GpsTrack whose quality is numsats (field 26) and pos_accuracy (field 23, m).
+`timestamps.txt` (one `YYYY-MM-DD HH:MM:SS.fffffffff` line per index: sample
+file i has its stamp on line i, 0-based, as the devkit reads it, so a missing
+sample file leaves its line unused), at 10 Hz in sync drives, 100 Hz in
+extract drives, or irregular; only strictly increasing times are required.
+As GPS, fields 0-2 (lat, lon, alt) become a GpsTrack whose quality is numsats
+(field 26) and pos_accuracy (field 23, m).
 
 As ground truth the devkit convention is followed: Mercator with the scale
 s = cos(lat0) of the first sample, x = s r lon, y = s r ln tan(pi (90 + lat) / 360),
@@ -35,8 +37,15 @@ N_FIELDS = 30
 _STAMP_RE = re.compile(r"(\d{4}-\d{2}-\d{2} \d{2}:\d{2}:\d{2})(?:\.(\d{1,9}))?")
 
 
-def read_stamps_ns(path: Path) -> np.ndarray:
-    """KITTI date-time lines -> absolute int64 nanoseconds since the Unix epoch (UTC)."""
+NO_STAMP = np.iinfo(np.int64).min  # a blank line of a timestamps file
+
+
+def read_stamp_lines_ns(path: Path) -> np.ndarray:
+    """KITTI date-time lines -> absolute int64 ns since the Unix epoch (UTC), one per line.
+
+    Element i is line i + 1 (file i of the devkit); blank lines are NO_STAMP, trailing
+    blank lines are dropped.
+    """
     if not path.is_file():
         raise DataError(f"{path}: timestamps file not found")
     ns: list[int] = []
@@ -44,6 +53,7 @@ def read_stamps_ns(path: Path) -> np.ndarray:
         for lineno, line in enumerate(fh, 1):
             s = line.strip()
             if not s:
+                ns.append(NO_STAMP)
                 continue
             m = _STAMP_RE.fullmatch(s)
             if m is None:
@@ -56,9 +66,63 @@ def read_stamps_ns(path: Path) -> np.ndarray:
                 raise DataError(f"{path}:{lineno}: not a valid date-time: {s!r}") from None
             frac = (m.group(2) or "").ljust(9, "0")
             ns.append(int(dt.timestamp()) * 1_000_000_000 + int(frac))
+    while ns and ns[-1] == NO_STAMP:
+        ns.pop()
     if not ns:
         raise DataError(f"{path}: no timestamps")
     return np.asarray(ns, dtype=np.int64)
+
+
+def read_stamps_ns(path: Path) -> np.ndarray:
+    """The stamps of a KITTI timestamps file in order, blank lines skipped."""
+    ns = read_stamp_lines_ns(path)
+    return ns[ns != NO_STAMP]
+
+
+def file_index(path: Path) -> int | None:
+    """The devkit index of a data file (`0000000042.png` -> 42), None for other names."""
+    return int(path.stem) if path.stem.isdigit() else None
+
+
+def stamps_of_files(stamps_path: Path, files: list[Path], strict: bool = True) -> np.ndarray:
+    """Absolute ns of each data file: line i of `stamps_path` for the file numbered i.
+
+    This is how the devkit reads a drive: real extract drives lose files (a camera
+    missed a frame) but keep one timestamp line per index. Files whose names are not
+    numbers are matched by position instead, which needs one line per file. The
+    stamps of the files must increase (`strict`), or at least never go back.
+    """
+    lines = read_stamp_lines_ns(stamps_path)
+    idx = [file_index(f) for f in files]
+    if any(i is None for i in idx):
+        valid = lines[lines != NO_STAMP]
+        if valid.shape[0] != len(files):
+            raise DataError(f"{stamps_path}: expected {len(files)} timestamps (one per file, "
+                            f"the names are not frame numbers), found {valid.shape[0]}")
+        out, line_of = valid, [int(k) + 1 for k in np.nonzero(lines != NO_STAMP)[0]]
+    else:
+        ii = np.asarray(idx, dtype=np.int64)
+        if ii.size and int(ii.max()) >= lines.shape[0]:
+            k = int(np.argmax(ii))
+            raise DataError(f"{stamps_path}: has {lines.shape[0]} timestamp lines, but "
+                            f"{files[k].name} (index {int(ii[k])}) needs line {int(ii[k]) + 1}; "
+                            "line i holds the stamp of file i")
+        out = lines[ii]
+        blank = np.nonzero(out == NO_STAMP)[0]
+        if blank.size:
+            k = int(blank[0])
+            raise DataError(f"{stamps_path}:{int(ii[k]) + 1}: blank line, but it is the "
+                            f"timestamp of {files[k].name}")
+        line_of = [int(i) + 1 for i in ii]
+    step = np.diff(out)
+    back = np.nonzero(step <= 0 if strict else step < 0)[0]
+    if back.size:
+        k = int(back[0])
+        raise DataError(f"{stamps_path}: line {line_of[k + 1]} ({files[k + 1].name}) "
+                        f"{'is not after' if strict else 'goes back in time from'} line "
+                        f"{line_of[k]} ({files[k].name}); times must "
+                        f"{'strictly increase' if strict else 'not go back'}")
+    return out
 
 
 def ns_to_datetime(t_ns: int) -> datetime:
@@ -93,10 +157,7 @@ def read_oxts_log(path: str | os.PathLike) -> OxtsLog:
     files = sorted((root / "data").glob("*.txt"))
     if not files:
         raise DataError(f"{root / 'data'}: no OXTS sample files (*.txt) found")
-    t_ns = read_stamps_ns(root / "timestamps.txt")
-    if t_ns.shape[0] != len(files):
-        raise DataError(f"{root / 'timestamps.txt'}: expected {len(files)} timestamps (one per "
-                        f"file in data/), found {t_ns.shape[0]}")
+    t_ns = stamps_of_files(root / "timestamps.txt", files)  # sample i: line i
     fields = np.empty((len(files), N_FIELDS))
     for k, f in enumerate(files):
         text = f.read_text(encoding="utf-8", errors="replace").split()
@@ -107,11 +168,6 @@ def read_oxts_log(path: str | os.PathLike) -> OxtsLog:
         except ValueError:
             bad = next(x for x in text if not _is_number(x))
             raise DataError(f"{f}: expected numbers, found {bad[:30]!r}") from None
-    step = np.nonzero(np.diff(t_ns) <= 0)[0]
-    if step.size:
-        i = int(step[0]) + 1
-        raise DataError(f"{root / 'timestamps.txt'}: sample {i + 1} is not after sample {i}; "
-                        "OXTS times must strictly increase")
     return OxtsLog(t_ns, fields, root)
 
 
