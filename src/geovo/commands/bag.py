@@ -21,7 +21,8 @@ app = typer.Typer(
 
 @app.command("info")
 def info(
-    bag: Annotated[Path, typer.Argument(help="ROS 1 .bag, ROS 2 .mcap/.db3 file or ROS 2 bag folder.")],
+    bag: Annotated[Path, typer.Argument(
+        help="ROS 1 .bag, ROS 2 .mcap/.db3 file or ROS 2 bag folder.")],
 ) -> None:
     """Topics with message counts, mean rates and what geovo can use them for."""
     from geovo.io.bag import topic_infos

@@ -344,10 +344,9 @@ def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
     """RPE (10-key-frame windows), ATE after SE(3), drift and KITTI segments vs ground truth."""
     from geovo import metrics
 
-    gt_all = sequence.ground_truth
-    if gt_all is None:
+    if sequence.ground_truth is None:
         raise ConfigError(f"{sequence.name}: --evaluate needs ground truth; the dataset has none")
-    g = gt_all.poses[result.frame_index]
+    g = sequence.ground_truth_at(result.frame_index)
     g = np.linalg.inv(g[0]) @ g  # in the first key-frame's coordinates, like the estimate
     gt = Trajectory(g, result.trajectory.timestamps_s)
     est = result.trajectory
@@ -403,6 +402,8 @@ def run_to_dir(
         why = getattr(seq, "ground_truth_error", "")
         raise ConfigError(f"{dataset_dir}: --evaluate needs ground truth; the dataset has none"
                           + (f" ({why})" if why else ""))
+    if evaluate and cfg.keyframes.policy == "step":
+        seq.ground_truth_at(key_frames(len(seq), cfg))  # a frame without truth: say so now
     if on_start is not None:
         on_start(int(key_frames(len(seq), cfg).size))
     result = run_vo(seq, cfg, progress)
@@ -421,7 +422,7 @@ def run_to_dir(
             write_tum_trajectory(out / "poses_smoothed_tum.txt", result.smoothed)
         atomic_write_text(out / "frames.csv", frames_csv(result))
         if evaluate:
-            g = seq.ground_truth.poses[result.frame_index]
+            g = seq.ground_truth_at(result.frame_index)
             write_kitti_poses(out / "ground_truth_kitti.txt",
                               Trajectory(np.linalg.inv(g[0]) @ g, result.trajectory.timestamps_s))
         atomic_write_text(out / "config.json", cfg.model_dump_json(indent=2) + "\n")

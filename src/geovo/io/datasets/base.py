@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from geovo.errors import DataError
+from geovo.errors import ConfigError, DataError
 from geovo.io.text import read_text
 from geovo.types import GpsTrack, StereoCamera, Trajectory
 
@@ -37,7 +37,9 @@ class StereoSequence(abc.ABC):
     """An indexable, iterable stereo sequence whose images load lazily.
 
     `ground_truth` holds left-camera poses as the dataset gives them (for KITTI:
-    in the frame of camera 0 at frame 0), or None.
+    in the frame of camera 0 at frame 0), or None. Pose i belongs to frame i,
+    unless `ground_truth_frames` names the frame of each pose (a simulated drive
+    keeps the truth of its key-frames only); `ground_truth_at` looks them up.
     """
 
     name: str
@@ -45,6 +47,8 @@ class StereoSequence(abc.ABC):
     timestamps_s: np.ndarray
     ground_truth: Trajectory | None
     gps: GpsTrack | None
+    ground_truth_frames: np.ndarray | None = None  # frame of each ground-truth pose
+    ground_truth_source: str = "the ground truth"  # named in errors
 
     def __init__(
         self,
@@ -62,6 +66,34 @@ class StereoSequence(abc.ABC):
 
     def __len__(self) -> int:
         return int(self.timestamps_s.shape[0])
+
+    def ground_truth_at(self, frame_index: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) ground-truth poses of the given frames; a frame without one is an error."""
+        gt = self.ground_truth
+        if gt is None:
+            raise ConfigError(f"{self.name}: no ground truth in the dataset")
+        idx = np.asarray(frame_index, dtype=np.int64)
+        frames = self.ground_truth_frames
+        if frames is None:
+            if idx.size and int(idx.max()) >= len(gt):
+                raise DataError(f"{self.name}: {self.ground_truth_source} holds {len(gt)} "
+                                f"poses, but the VO used frame {int(idx.max())}")
+            return gt.poses[idx]
+        pos = np.clip(np.searchsorted(frames, idx), 0, frames.size - 1)
+        missing = idx[frames[pos] != idx]
+        if missing.size:
+            step = np.unique(np.diff(frames))
+            if frames[0] == 0 and step.size == 1:
+                k = int(step[0])
+                have = (f"the truth of one frame in {k} only (frames 0, {k}, {2 * k}, ...); "
+                        f"use --frame-step {k} or a multiple of it")
+            else:
+                have = (f"the truth of {frames.size} frames only ("
+                        + ", ".join(str(int(f)) for f in frames[:6])
+                        + (", ..." if frames.size > 6 else "") + ")")
+            raise ConfigError(f"{self.name}: no ground truth for frame {int(missing[0])}: "
+                              f"{self.ground_truth_source} holds {have}")
+        return gt.poses[pos]
 
     def _check_index(self, i: int) -> int:
         n = len(self)

@@ -7,6 +7,13 @@ either file the sequence is refused rather than given invented times.
 images with it, unless it carries `images_rectified: true` (written by
 `geovo extract --calib` / `geovo rectify`), in which case only its rectified
 camera is used.
+
+Ground truth: `poses_true.txt` (KITTI format, left camera in the frame-0
+camera's coordinates), as `geovo simulate drive` writes it. A drive keeps the
+truth of its key-frames only (every `keyframe_step`-th frame), so the frame of
+each pose is found by its time in `poses_true_tum.txt` (the same poses with
+their frame times, written beside it), matched to `frame_times.txt`; without
+that file the poses must be one per frame.
 """
 
 from __future__ import annotations
@@ -26,9 +33,15 @@ from geovo.io.datasets.base import (
     read_gray_pair,
     read_times,
 )
+from geovo.types import Trajectory
 
 TIME_FILES = ("frame_times.txt", "times.txt")
 CALIB_FILES = ("calib.yaml", "calib.yml", "calib.json")
+GROUND_TRUTH_FILE = "poses_true.txt"
+GROUND_TRUTH_TIMES_FILE = "poses_true_tum.txt"
+# Frame times and TUM times are both written from the same doubles (repr, %.18e), so
+# they agree exactly; 1 us only absorbs hand-edited rounding, far below a frame period.
+_TIME_MATCH_S = 1e-6
 
 
 def is_plain(path: Path) -> bool:
@@ -71,7 +84,10 @@ class PlainSequence(StereoSequence):
             )
         self.calibration = read_calibration(calib_path)
         self.rectify = not images_rectified(calib_path)
-        super().__init__(f"plain/{root.name}", self.calibration.camera, timestamps_s)
+        gt, frames = _ground_truth(root, timestamps_s, times_path)
+        super().__init__(f"plain/{root.name}", self.calibration.camera, timestamps_s, gt)
+        self.ground_truth_frames = frames
+        self.ground_truth_source = str(root / GROUND_TRUTH_FILE)
 
     def _load_pair(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         lp, rp = self.left_paths[i], self.right_paths[i]
@@ -80,3 +96,46 @@ class PlainSequence(StereoSequence):
         if self.rectify:
             left, right = self.calibration.rectify_pair(left, right)
         return left, right
+
+
+def _ground_truth(root: Path, frame_t_s: np.ndarray,
+                  times_path: Path) -> tuple[Trajectory | None, np.ndarray | None]:
+    """poses_true.txt and the frame of each pose (see the module docstring), or (None, None)."""
+    from geovo.io.poses import read_kitti_poses, read_tum_trajectory
+
+    path = root / GROUND_TRUTH_FILE
+    if not path.is_file():
+        return None, None
+    poses = read_kitti_poses(path).poses
+    tum_path = root / GROUND_TRUTH_TIMES_FILE
+    if not tum_path.is_file():
+        if poses.shape[0] != frame_t_s.shape[0]:
+            raise DataError(f"{path}: {poses.shape[0]} poses for {frame_t_s.shape[0]} frames, "
+                            f"and no {GROUND_TRUTH_TIMES_FILE} beside it to tell which frame "
+                            "each pose belongs to")
+        frames = np.arange(poses.shape[0])
+        return Trajectory(poses, frame_t_s.copy()), frames
+    tum = read_tum_trajectory(tum_path)
+    if len(tum) != poses.shape[0]:
+        raise DataError(f"{tum_path}: {len(tum)} poses, but {path.name} has {poses.shape[0]}; "
+                        "they must be the same poses")
+    t = np.asarray(tum.timestamps_s, dtype=np.float64)
+    k = np.clip(np.searchsorted(frame_t_s, t), 1, frame_t_s.size - 1) if frame_t_s.size > 1 \
+        else np.zeros(t.size, np.int64)
+    if frame_t_s.size > 1:
+        k = np.where(np.abs(frame_t_s[k - 1] - t) <= np.abs(frame_t_s[k] - t), k - 1, k)
+    off = np.abs(frame_t_s[k] - t)
+    if np.any(off > _TIME_MATCH_S):
+        i = int(np.argmax(off > _TIME_MATCH_S))
+        raise DataError(f"{tum_path}: pose {i + 1} has time {t[i]!r} s, which is no frame "
+                        f"time of {times_path.name} (nearest {frame_t_s[k[i]]!r} s)")
+    if np.any(np.diff(k) <= 0):
+        i = int(np.argmax(np.diff(k) <= 0)) + 1
+        raise DataError(f"{tum_path}: pose {i + 1} is not after pose {i} in frame order")
+    # the TUM copy must hold the same positions (a stale file beside new poses would
+    # give the truth of other frames); both are written from the same numbers
+    dev = np.abs(tum.poses[:, :3, 3] - poses[:, :3, 3]).max()
+    if dev > 1e-6:
+        raise DataError(f"{tum_path}: positions differ from {path.name} by up to {dev:.3g} m; "
+                        "they must be the same poses")
+    return Trajectory(poses, frame_t_s[k]), k.astype(np.int64)
