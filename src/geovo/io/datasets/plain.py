@@ -127,8 +127,8 @@ def _ground_truth(root: Path, frame_t_s: np.ndarray,
     off = np.abs(frame_t_s[k] - t)
     if np.any(off > _TIME_MATCH_S):
         i = int(np.argmax(off > _TIME_MATCH_S))
-        raise DataError(f"{tum_path}: pose {i + 1} has time {t[i]!r} s, which is no frame "
-                        f"time of {times_path.name} (nearest {frame_t_s[k[i]]!r} s)")
+        raise DataError(f"{tum_path}: pose {i + 1} has time {float(t[i])!r} s, which is no frame "
+                        f"time of {times_path.name} (nearest {float(frame_t_s[k[i]])!r} s)")
     if np.any(np.diff(k) <= 0):
         i = int(np.argmax(np.diff(k) <= 0)) + 1
         raise DataError(f"{tum_path}: pose {i + 1} is not after pose {i} in frame order")
