@@ -4,11 +4,15 @@
   encoding: `geovo run` gives the same poses as on the KITTI folder (1e-9).
 - camera_info with distortion: geovo rectifies from K, D, R, P.
 - fer-bumble's GPX fixes as NavSatFix: `evaluate` gives the same metrics as the GPX.
+- bare .mcap / .db3 storage files (no metadata.yaml), also under an odd extension:
+  the same frames, topics, poses and GPS metrics as the folder form; damaged files
+  are one line naming the file.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from datetime import UTC
 
 import cv2
@@ -24,6 +28,7 @@ from geovo.io.datasets.kitti_odometry import KittiOdometrySequence
 from geovo.io.datasets.rosbag import RosbagSequence, UnpairedBagFramesWarning
 from geovo.io.gps import read_gpx
 from geovo.io.gps.nmea import nmea_checksum, read_nmea
+from geovo.vo.config import VOConfig
 from geovo.vo.pipeline import run_to_dir
 from test_evaluate_cli import assert_one_line_error, run_geovo
 
@@ -229,3 +234,149 @@ def test_bag_errors(bags, tmp_path):
                                     paths["ros1"], "--frame-times", tmp_path / "t.txt"))
     (tmp_path / "junk.bag").write_bytes(b"not a bag at all")
     assert_one_line_error(run_geovo("bag", "info", tmp_path / "junk.bag"), "junk.bag")
+
+
+# ----------------------------------------------------------------------------- bare files
+
+
+def _bare(folder, dest_dir, name: str | None = None):
+    """The storage file of a ROS 2 bag folder, copied alone (no metadata.yaml beside it)."""
+    f = next(p for p in folder.iterdir() if p.suffix in (".mcap", ".db3"))
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    out = dest_dir / (name or f.name)
+    shutil.copy(f, out)
+    return out
+
+
+def _table_rows(stdout: str) -> list[str]:
+    """bag info's topic rows (without the title that names the path)."""
+    return [ln for ln in stdout.splitlines() if ln.startswith("│ /")]
+
+
+@pytest.mark.parametrize("form", ["mcap", "sqlite3"])
+def test_bare_storage_file_is_a_bag(bags, form, tmp_path):
+    src, paths = bags
+    bare = _bare(paths[form], tmp_path / "bare")
+    assert not (bare.parent / "metadata.yaml").exists()
+    # an odd extension: recognised by the magic bytes, read through a temporary symlink
+    odd = _bare(paths[form], tmp_path / "odd", "recording.bin")
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    ref = open_sequence(paths[form])
+    for path in (bare, odd):
+        seq = open_sequence(path)
+        assert isinstance(seq, RosbagSequence) and len(seq) == N
+        np.testing.assert_array_equal(seq.timestamps_s, ref.timestamps_s)
+        assert seq.camera == ref.camera
+        for i in (0, N - 1):
+            for got, want in zip(seq.load_pair(i), src.load_pair(i), strict=True):
+                np.testing.assert_array_equal(got, want)
+        seq.close()
+    r_folder, r_bare, r_odd = (run_geovo("bag", "info", p) for p in (paths[form], bare, odd))
+    for r in (r_folder, r_bare, r_odd):
+        assert r.returncode == 0, r.stderr
+    rows = _table_rows(r_folder.stdout)
+    assert len(rows) == 4 and _table_rows(r_bare.stdout) == rows == _table_rows(r_odd.stdout)
+    # nothing written beside the user's files (no metadata.yaml, journal or link left)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
+
+
+def test_run_on_bare_mcap_gives_folder_poses(bags, tmp_path):
+    _, paths = bags
+    bare = _bare(paths["mcap"], tmp_path / "bare", "k06.mcap")
+    r = run_geovo("run", bare, "--max-frames", 3, "--out", tmp_path / "bare_run")
+    assert r.returncode == 0, r.stderr
+    run_to_dir(paths["mcap"], tmp_path / "folder_run", VOConfig(max_frames=3))
+    ref = np.loadtxt(tmp_path / "folder_run" / "poses_kitti.txt")
+    assert np.abs(ref[-1, [3, 7, 11]]).max() > 0.5  # the car moved
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "bare_run" / "poses_kitti.txt"), ref,
+                               rtol=0, atol=1e-9)
+
+
+def test_evaluate_gps_from_bare_bags(fer_bumble, tmp_path):
+    gpx = read_gpx(fer_bumble / "gps_track.gpx")
+    t0_ns = int(gpx.t0_utc.timestamp()) * 10**9 + gpx.t0_utc.microsecond * 1000
+    for form in ("sqlite3", "mcap"):
+        with BagWriter(tmp_path / f"gps_{form}", form) as wr:
+            for i in range(len(gpx)):
+                wr.add_navsatfix("/fix", t0_ns + int(round(gpx.t_s[i] * 1e9)), gpx.lat_deg[i],
+                                 gpx.lon_deg[i], gpx.height_m[i], sigma_m=2.5)
+    inputs = {"folder": tmp_path / "gps_sqlite3",
+              "db3": _bare(tmp_path / "gps_sqlite3", tmp_path / "bare"),
+              "mcap": _bare(tmp_path / "gps_mcap", tmp_path / "bare")}
+    vo, times = fer_bumble / "vo" / "libviso2_lcd_corrected.txt", fer_bumble / "frame_times.txt"
+    got = {}
+    for key, gps in inputs.items():
+        r = run_geovo("evaluate", "--poses", vo, "--frame-times", times, "--frame-step", 3,
+                      "--gps", gps, "--out", tmp_path / f"ev_{key}")
+        assert r.returncode == 0, r.stderr
+        got[key] = json.loads((tmp_path / f"ev_{key}" / "metrics.json").read_text())
+    numbers = {k: v for k, v in got["folder"].items() if isinstance(v, int | float)}
+    assert "offset_s" in numbers and len(numbers) > 5
+    for key in ("db3", "mcap"):  # the same fixes, so the same numbers, exactly
+        assert {k: got[key][k] for k in numbers} == numbers, key
+
+
+def test_damaged_bags_are_one_line(bags, tmp_path):
+    _, paths = bags
+    for form in ("mcap", "sqlite3"):
+        data = _bare(paths[form], tmp_path / "src").read_bytes()
+        cut = tmp_path / f"cut.{'mcap' if form == 'mcap' else 'db3'}"
+        cut.write_bytes(data[: len(data) // 2])  # a recording killed half-way
+        (tmp_path / "p.txt").write_text("".join(f"{i} {i} 0 0 0 0 0 1\n" for i in range(9)))
+        commands = [("bag", "info", cut)]
+        if form == "mcap":  # every command opens bags the same way: each once is enough
+            commands += [("run", cut, "--out", tmp_path / "r"),
+                         ("evaluate", "--poses", tmp_path / "p.txt", "--gps", cut,
+                          "--out", tmp_path / "e")]
+        for args in commands:
+            assert_one_line_error(run_geovo(*args), str(cut),
+                                  "cannot read ROS bag (truncated or corrupt?)")
+    (tmp_path / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
+    assert_one_line_error(run_geovo("bag", "info", tmp_path / "junk.mcap"), "junk.mcap",
+                          "cannot read ROS bag")
+    # an SQLite file that is not a bag, under another extension, is not taken for one
+    import sqlite3
+
+    con = sqlite3.connect(tmp_path / "other.gpkg")
+    con.execute("CREATE TABLE features (id INTEGER)")
+    con.commit()
+    con.close()
+    assert_one_line_error(run_geovo("bag", "info", tmp_path / "other.gpkg"),
+                          "other.gpkg: not a ROS bag")
+
+
+def test_corruption_found_while_streaming_is_one_line(tmp_path):
+    from rosbags.highlevel import AnyReader
+
+    from geovo.errors import DataError
+    from geovo.io.bag import topic_infos, typestore
+
+    with BagWriter(tmp_path / "g", "mcap") as wr:
+        for i in range(5):
+            wr.add_navsatfix("/fix", T0_NS + i * 10**9, 45.0 + 1e-5 * i, 16.0, 100.0)
+    good = _bare(tmp_path / "g", tmp_path / "bare").read_bytes()
+    bad = tmp_path / "bad.mcap"
+    # the first single-byte flip that rosbags opens but fails on while streaming (found
+    # with rosbags itself, so the test does not depend on its writer's layout)
+    for pos in range(8, len(good) - 8):
+        b = bytearray(good)
+        b[pos] ^= 0xFF
+        bad.write_bytes(bytes(b))
+        try:
+            reader = AnyReader([bad], default_typestore=typestore())
+            reader.open()
+        except Exception:
+            continue
+        try:
+            for _ in reader.messages():
+                pass
+        except Exception:
+            break
+        finally:
+            reader.close()
+    else:
+        pytest.fail("no corruption that fails while streaming")
+    with pytest.raises(DataError, match=r"bad.mcap: cannot read ROS bag messages \(truncated "
+                       r"or corrupt\?\)"):
+        topic_infos(bad)
+    assert_one_line_error(run_geovo("bag", "info", bad), "bad.mcap", "cannot read ROS bag")
