@@ -113,7 +113,15 @@ def _ground_truth(ds: DatasetSpec):
         return read_poses(ds.ground_truth)
     from geovo.io.datasets import open_sequence
 
-    return open_sequence(Path(ds.path)).ground_truth
+    seq = open_sequence(Path(ds.path))
+    frames = seq.ground_truth_frames
+    if seq.ground_truth is not None and frames is not None and not np.array_equal(
+            frames, np.arange(len(seq.ground_truth))):
+        # _gt_metrics indexes the truth by frame: a drive's key-frame truth would misalign
+        raise DataError(f"{seq.ground_truth_source}: the truth of {frames.size} of "
+                        f"{len(seq)} frames only; an experiment needs one pose per frame "
+                        "(a simulated drive with keyframe_step 1)")
+    return seq.ground_truth
 
 
 def _gt_metrics(run_dir: Path, gt_all, est, frame_index: np.ndarray, source: str,
