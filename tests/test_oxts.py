@@ -148,3 +148,23 @@ def test_downscaled_images_refused(kitti_raw: Path):
                                         r"calib_cam_to_cam.txt expects S_rect_00 \(sync\) "
                                         r"1242x375 or S_00 \(extract\) 1392x512"):
         open_sequence(kitti_raw / DRIVE)
+
+
+def test_nan_attitude_is_one_line(kitti_raw, tmp_path):
+    """Issue 21, class 6: NaN in an OXTS sample's attitude gave numpy's LinAlgError from the
+    ground-truth poses; now one DataError names the sample and the field."""
+    import shutil
+
+    from geovo.errors import DataError
+    from geovo.io.gps.oxts import cam0_ground_truth, read_oxts_log
+
+    oxts = tmp_path / "oxts"
+    shutil.copytree(kitti_raw / "2011_09_26_drive_0001_sync" / "oxts", oxts)
+    sample = sorted((oxts / "data").glob("*.txt"))[7]
+    fields = sample.read_text().split()
+    fields[4] = "nan"  # pitch
+    sample.write_text(" ".join(fields) + "\n")
+    log = read_oxts_log(oxts)
+    with pytest.raises(DataError, match=r"sample 7: field 4 \(pitch\) is nan; expected a "
+                       "finite number"):
+        cam0_ground_truth(log, np.eye(4), log.t_ns[:3])

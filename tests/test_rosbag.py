@@ -380,3 +380,18 @@ def test_corruption_found_while_streaming_is_one_line(tmp_path):
                        r"or corrupt\?\)"):
         topic_infos(bad)
     assert_one_line_error(run_geovo("bag", "info", bad), "bad.mcap", "cannot read ROS bag")
+
+
+def test_broken_metadata_yaml_is_one_line(bags, tmp_path):
+    """Issue 21, class 6: a ROS 2 bag folder whose metadata.yaml is not valid YAML (or not a
+    rosbag2 one) gives one line naming the bag, for every command that opens it."""
+    import shutil
+
+    _, paths = bags
+    for name, text in (("syntax", "rosbag2_bagfile_information: [\n  version: 5\n"),
+                       ("shape", "just a string\n")):
+        folder = tmp_path / name
+        shutil.copytree(paths["sqlite3"], folder)
+        (folder / "metadata.yaml").write_text(text)
+        for args in (("bag", "info", folder), ("run", folder, "--out", tmp_path / "r")):
+            assert_one_line_error(run_geovo(*args), str(folder), "cannot read ROS bag")

@@ -197,6 +197,9 @@ def read_oxts(path: str | os.PathLike) -> GpsTrack:
 # ----------------------------------------------------------------------------- poses
 
 
+POSE_FIELDS = ("lat", "lon", "alt", "roll", "pitch", "yaw")
+
+
 def rigid(r: np.ndarray, t: np.ndarray) -> np.ndarray:
     """4x4 [R t; 0 1]."""
     out = np.eye(4)
@@ -253,6 +256,13 @@ def cam0_ground_truth(log: OxtsLog, t_cam0_imu: np.ndarray, frame_t_ns: np.ndarr
     Frames up to `tolerance_ns` (default half the median OXTS period) outside
     the log are clamped to its end; further out is a DataError.
     """
+    pose_fields = log.fields[:, :6]
+    bad = ~np.isfinite(pose_fields)
+    if bad.any():
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise DataError(f"{log.path / 'data'}: sample {i}: field {j} ({POSE_FIELDS[j]}) is "
+                        f"{float(pose_fields[i, j])!r}; expected a finite number for the "
+                        "ground-truth pose")
     t_ref = log.t_ns[0]
     t_src = (log.t_ns - t_ref).astype(np.float64) * 1e-9
     t_q = (np.asarray(frame_t_ns, dtype=np.int64) - t_ref).astype(np.float64) * 1e-9
