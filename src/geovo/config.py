@@ -170,3 +170,54 @@ class EvaluateConfig(_Strict):
         if r is not None and not r[0] < r[1]:
             raise ValueError(f"offset range must have A < B, got {r}")
         return self
+
+
+class FuseConfig(_Strict):
+    """`geovo fuse`: the VO + GPS factor graph of METHOD §9 (units in every name)."""
+
+    vo_noise: Literal["config", "estimate"] = Field(
+        "estimate",
+        description="VO between-factor noise: the four values below (config), or the per-metre "
+        "translation term estimated from the Δs residuals against the GPS after removing the "
+        "GPS model's share (estimate; falls back to the values below with a warning when the "
+        "GPS noise hides the VO's).",
+    )
+    vo_sigma_t_per_m: float = Field(
+        0.01, ge=0, description="a_t: translation sigma per axis per metre of the step [m/m].")
+    vo_sigma_t_m: float = Field(
+        0.002, gt=0, description="c_t: translation sigma per axis of any step [m].")
+    vo_sigma_r_per_deg: float = Field(
+        0.02, ge=0, description="a_r: rotation sigma per axis per degree turned [deg/deg].")
+    vo_sigma_r_deg: float = Field(
+        0.01, gt=0, description="c_r: rotation sigma per axis of any step [deg].")
+    gps_uere_m: float = Field(
+        0.5, gt=0, description="White GPS sigma per horizontal axis at HDOP 1 [m]; used "
+        "where a fix has no accuracy_m of its own (sigma = HDOP x UERE).")
+    gps_sigma_m: float | None = Field(
+        None, gt=0, description="Fixed white GPS sigma per horizontal axis [m] for every fix "
+        "(overrides accuracy_m and HDOP).")
+    gps_vertical_factor: float = Field(
+        1.5, gt=0, description="GPS vertical sigma / horizontal sigma (white noise and bias).")
+    bias_sigma_m: float = Field(
+        1.0, ge=0, description="Gauss-Markov GPS bias sigma per horizontal axis [m] (METHOD §8 "
+        "consumer value); 0: no bias states, the GPS error is white.")
+    bias_tau_s: float = Field(
+        30.0, gt=0, description="Correlation time of the GPS bias [s] (METHOD §8).")
+    huber_k: float | None = Field(
+        1.345, gt=0, description="Huber threshold of the GPS factors [whitened units]; None: "
+        "plain least squares.")
+    max_hdop: float = Field(10.0, gt=0, description="Fixes with a larger HDOP are left out.")
+    max_accuracy_m: float = Field(
+        50.0, gt=0, description="Fixes whose own accuracy is worse than this [m] are left out.")
+    vo_gap_s: float = Field(
+        1.0, gt=0, description="Consecutive poses further apart in time than this [s] (and "
+        "5 median intervals) are a VO failure: bridged by the GPS with a warning.")
+    gap_sigma_m_per_s: float = Field(
+        30.0, gt=0, description="Translation sigma per second of a VO gap [m/s] (weak tie).")
+    gap_sigma_deg: float = Field(30.0, gt=0, description="Rotation sigma across a VO gap [deg].")
+    prior_rotation_deg: float = Field(
+        10.0, gt=0, description="Weak prior on the first key-frame's rotation around the "
+        "alignment [deg]: fixes the roll a straight drive leaves unobservable.")
+    max_iterations: int = Field(30, ge=1, le=1000, description="Levenberg-Marquardt iterations.")
+    relative_tolerance: float = Field(
+        1e-7, gt=0, description="Stop when the cost falls by less than this fraction.")
