@@ -68,14 +68,14 @@ def check_inputs_exist(**paths: Path | None) -> None:
 
 def evaluate_to_folder(poses: Path, gps: Path, frame_times: Path | None, cfg: EvaluateConfig,
                        out_dir: Path, status: str, crs: str | None = None,
-                       gps_topic: str | None = None) -> dict:
+                       gps_topic: str | None = None, fuse_cfg=None) -> dict:
     """Read, evaluate and write one output folder behind a status line: the block that
     `evaluate` and `compare` share. Returns metrics.json's dict."""
     from geovo.report.evaluation_output import evaluate_files
 
     with Console(stderr=True).status(status):
         return evaluate_files(poses, gps, frame_times, cfg, out_dir, crs=crs,
-                              gps_topic=gps_topic)
+                              gps_topic=gps_topic, fuse_cfg=fuse_cfg)
 
 
 def build_config(
@@ -253,6 +253,9 @@ def main(
     gps_topic: Annotated[str | None, typer.Option(
         "--gps-topic", help="Bag topic with NavSatFix or nmea_msgs/Sentence (default: the only "
         "one).")] = None,
+    fuse: Annotated[bool, typer.Option(
+        "--fuse", help="Also fuse VO and GPS (factor graph, METHOD §9; the outputs of geovo "
+        "fuse in this folder, default fusion settings).")] = False,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5, §8).
 
@@ -270,10 +273,18 @@ def main(
     out_dir = out or default_out_dir()
     check_out_dir(out_dir)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
+    fuse_cfg = None
+    if fuse:
+        from geovo.config import FuseConfig
+
+        fuse_cfg = FuseConfig()
     metrics = evaluate_to_folder(poses, gps, frame_times, cfg, out_dir,
                                  "reading, synchronising, aligning, scoring, writing", crs=crs,
-                                 gps_topic=gps_topic)
+                                 gps_topic=gps_topic, fuse_cfg=fuse_cfg)
     console = Console()
     print_summary(metrics, console, f"geovo evaluate: {poses.name}")
+    if fuse:
+        console.print(f"fused: GPS residual RMS {metrics['fused_gps_residual_rms_m']:.3f} m, "
+                      f"chi2/dof {metrics['fused_nees']:.2f} (fused_poses.txt, fused_kitti.txt)")
     console.print(f"results in {out_dir}/ (report.html with map, metrics.json, intervals.csv, "
                   "frames_georef.csv, tracks.geojson/.kml, vo.gpx, figures/)")

@@ -89,9 +89,10 @@ def estimate_vo_noise(ds_vo_m: np.ndarray, ds_gps_m: np.ndarray, steps_per_inter
 
     Var(Δs_vo - Δs_gps) = n (a_t d + c_t)^2 + Var(Δs_gps), n key-frame steps of length d
     per interval; the GPS share along the track is 2 sigma_w^2 + 2 sigma_b^2 (1 - phi).
-    The residual variance is a robust one (1.4826 MAD)^2. When the VO's share is not
-    above twice the standard error of that variance, the GPS hides it: the config's a_t
-    is kept and the reason returned.
+    The residual variance is a robust mean square about zero, (1.4826 median |r|)^2: a VO
+    scale error (the residuals' mean) is VO error too (no scale state absorbs it). When
+    the VO's share is not above twice the standard error of that variance, the GPS hides
+    it: the config's a_t is kept and the reason returned.
     """
     base = VoNoise(cfg.vo_sigma_t_per_m, cfg.vo_sigma_t_m, cfg.vo_sigma_r_per_deg,
                    cfg.vo_sigma_r_deg)
@@ -100,7 +101,7 @@ def estimate_vo_noise(ds_vo_m: np.ndarray, ds_gps_m: np.ndarray, steps_per_inter
     r = r[ok]
     if r.size < 20:
         return base, f"only {r.size} GPS intervals to estimate the VO noise from (need 20)"
-    var = (1.4826 * float(np.median(np.abs(r - np.median(r))))) ** 2
+    var = (1.4826 * float(np.median(np.abs(r)))) ** 2
     phi = math.exp(-dt_s / bias.tau_s) if bias.sigma_m > 0 else 1.0
     var_gps = 2.0 * gps_sigma_m**2 + 2.0 * bias.sigma_m**2 * (1.0 - phi)
     var_vo = var - var_gps

@@ -163,14 +163,14 @@ def fuse(
     cfg: FuseConfig | None = None,
     lever_arm_m=(0.0, 0.0, 0.0),
     frame_times_s: np.ndarray | None = None,
-    frame_step: int = 1,
     poses_name: str = "trajectory",
 ) -> FusionResult:
     """Fuse timed key-frame VO poses with the GPS (METHOD §9).
 
     `init_rotation`, `init_translation_m`: VO frame -> local ENU at the first fix
     (an alignment; only the initial guess). `frame_times_s`: every camera frame
-    (key-frame i is frame i * frame_step); None: the key-frames only.
+    (those inside the key-frames' time span get a pose); None: the key-frames only,
+    numbered as poses.
     """
     cfg = cfg or FuseConfig()
     t0 = time.perf_counter()
@@ -254,8 +254,8 @@ def fuse(
     at_fix = interpolate_poses(inp.fix_t_cam_s, t_key, key_poses)
     fused_ant = at_fix[:, :3, 3] + at_fix[:, :3, :3] @ lever
 
-    if frame_times_s is None:
-        frame = np.arange(n_key) * frame_step
+    if frame_times_s is None:  # the poses are the frames (as in geovo.georef)
+        frame = np.arange(n_key)
         t_frames = t_key
     else:
         ft = np.asarray(frame_times_s, float)
@@ -336,4 +336,4 @@ def fuse_evaluation(res, frame_times_s: np.ndarray | None, cfg: FuseConfig | Non
     timing = timing_from_metrics(res.metrics, a.method, a.n_intervals, a.start_interval)
     al = res.alignment
     return fuse(traj, res.gps, timing, al.rotation, al.translation_m, cfg,
-                res.config.lever_arm_m, frame_times_s, res.config.frame_step, poses_name)
+                res.config.lever_arm_m, frame_times_s, poses_name)

@@ -13,6 +13,7 @@ import json
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from xml.sax.saxutils import escape as xml_escape
@@ -30,6 +31,11 @@ Projector = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 FRAME_COLUMNS = ("frame", "t_camera_s", "t_gps_utc", "lat_deg", "lon_deg", "h_m", "hdop",
                  "vo_lat_deg", "vo_lon_deg", "vo_h_m")
 CRS_COLUMNS = ("easting_m", "northing_m", "vo_easting_m", "vo_northing_m")
+# `geovo fuse` / `evaluate --fuse` (METHOD §9 conventions); NaN (empty) outside the fused span
+FUSED_COLUMNS = ("fused_lat_deg", "fused_lon_deg", "fused_h_m", "fused_sigma_e_m",
+                 "fused_sigma_n_m", "fused_sigma_u_m", "fused_heading_deg", "fused_pitch_deg",
+                 "fused_roll_deg")
+FUSED_CRS_COLUMNS = ("fused_easting_m", "fused_northing_m")
 
 
 def _str_col(x) -> list[str]:
@@ -37,8 +43,11 @@ def _str_col(x) -> list[str]:
     return [repr(v) if math.isfinite(v) else "" for v in np.asarray(x, np.float64).tolist()]
 
 
-def frames_csv(fr: FrameGeoref, t0_utc: datetime | None, project: Projector | None = None) -> str:
+def frames_csv(fr: FrameGeoref, t0_utc: datetime | None, project: Projector | None = None,
+               fused: dict[str, np.ndarray] | None = None) -> str:
     """frames_georef.csv: one row per georeferenced frame; CRS columns when `project` is given.
+
+    `fused`: the FUSED_COLUMNS, one value per row (NaN where a frame was not fused).
 
     Built column-wise (about 1 s per 10^5 frames), no quoting needed: no text field has commas.
     """
@@ -54,6 +63,13 @@ def frames_csv(fr: FrameGeoref, t0_utc: datetime | None, project: Projector | No
         ve, vn = project(fr.vo_lat_deg, fr.vo_lon_deg)
         cols += [_str_col(c) for c in (e, n, ve, vn)]
         header += CRS_COLUMNS
+    if fused is not None:
+        cols += [_str_col(fused[c]) for c in FUSED_COLUMNS]
+        header += FUSED_COLUMNS
+        if project is not None:
+            fe, fn = project(fused["fused_lat_deg"], fused["fused_lon_deg"])
+            cols += [_str_col(fe), _str_col(fn)]
+            header += FUSED_CRS_COLUMNS
     lines = [",".join(header), *(",".join(row) for row in zip(*cols, strict=True))]
     return "\n".join(lines) + "\n"
 
@@ -75,8 +91,14 @@ def _opt(x) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (aligned)") -> str:
-    """A FeatureCollection: GPS and aligned VO LineStrings, every fix a Point (time, hdop)."""
+# an extra track: (name, kind, lat, lon, h), e.g. the fused trajectory ("fused_track")
+ExtraTrack = tuple[str, str, np.ndarray, np.ndarray, np.ndarray]
+
+
+def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (aligned)",
+                   extra: list[ExtraTrack] | None = None) -> str:
+    """A FeatureCollection: GPS and aligned VO LineStrings (and `extra` ones), every fix a
+    Point (time, hdop)."""
     utc = utc_iso_ms(gps.t0_utc, gps.t_s)
     features = [
         {"type": "Feature", "properties": {"name": "GPS", "kind": "gps_track"},
@@ -87,6 +109,10 @@ def tracks_geojson(gps: GpsTrack, vo_lat, vo_lon, vo_h, vo_name: str = "VO (alig
                       "coordinates": _line(np.asarray(vo_lat), np.asarray(vo_lon),
                                            np.asarray(vo_h))}},
     ]
+    for name, kind, lat, lon, h in extra or []:
+        features.append({"type": "Feature", "properties": {"name": name, "kind": kind},
+                         "geometry": {"type": "LineString", "coordinates": _line(
+                             np.asarray(lat), np.asarray(lon), np.asarray(h))}})
     for i in range(len(gps)):
         if not (np.isfinite(gps.lat_deg[i]) and np.isfinite(gps.lon_deg[i])):
             continue
@@ -107,8 +133,9 @@ def _kml_coords(lat, lon, h) -> str:
 
 
 def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
-               vo_name: str = "VO (aligned)") -> str:
-    """KML 2.2 document with the GPS (black) and the VO (red) as styled, ground-clamped lines."""
+               vo_name: str = "VO (aligned)", extra: list[ExtraTrack] | None = None) -> str:
+    """KML 2.2 document with the GPS (black), the VO (red) and `extra` tracks (blue) as
+    styled, ground-clamped lines."""
     ET.register_namespace("", KML_NS)
 
     def sub(parent, tag, text=None, **attrib):
@@ -121,13 +148,16 @@ def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
     doc = sub(root, "Document")
     sub(doc, "name", title)
     # KML colours are aabbggrr.
-    for sid, color, width in (("gps", "ff000000", "4"), ("vo", "ff2827d6", "3")):
+    for sid, color, width in (("gps", "ff000000", "4"), ("vo", "ff2827d6", "3"),
+                              ("extra", "ffb4771f", "3")):
         ls = sub(sub(doc, "Style", id=sid), "LineStyle")
         sub(ls, "color", color)
         sub(ls, "width", width)
     for name, sid, lat, lon, h in (
         ("GPS", "gps", gps.lat_deg, gps.lon_deg, gps.height_m),
         (vo_name, "vo", np.asarray(vo_lat), np.asarray(vo_lon), np.asarray(vo_h)),
+        *((name, "extra", np.asarray(a), np.asarray(b), np.asarray(c))
+          for name, _kind, a, b, c in extra or []),
     ):
         pm = sub(doc, "Placemark")
         sub(pm, "name", name)
@@ -140,12 +170,7 @@ def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode")
 
 
-def vo_gpx(lat, lon, h, times_utc: np.ndarray | None, name: str = "VO (aligned)") -> str:
-    """GPX 1.1 track of the aligned VO; <time> (ISO strings) per point when known.
-
-    Formatted directly (10x faster than ElementTree at 10^5 points); the only free
-    text, the track name, is XML-escaped.
-    """
+def _gpx_trk(lat, lon, h, times_utc: np.ndarray | None, name: str) -> str:
     pts = []
     lat, lon, h = (np.asarray(v, np.float64).tolist() for v in (lat, lon, h))
     times = None if times_utc is None else [str(x) for x in times_utc]
@@ -155,25 +180,55 @@ def vo_gpx(lat, lon, h, times_utc: np.ndarray | None, name: str = "VO (aligned)"
         ele = f"<ele>{c:.3f}</ele>" if math.isfinite(c) else ""
         tim = f"<time>{times[i]}</time>" if times is not None and times[i] else ""
         pts.append(f'<trkpt lat="{a:.9f}" lon="{b:.9f}">{ele}{tim}</trkpt>')
+    return (f"<trk><name>{xml_escape(name)}</name><trkseg>\n"
+            + "\n".join(pts) + "\n</trkseg></trk>")
+
+
+def vo_gpx(lat, lon, h, times_utc: np.ndarray | None, name: str = "VO (aligned)",
+           extra: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]
+           | None = None) -> str:
+    """GPX 1.1 track of the aligned VO (and `extra` tracks: name, lat, lon, h, times);
+    <time> (ISO strings) per point when known.
+
+    Formatted directly (10x faster than ElementTree at 10^5 points); the only free
+    text, the track name, is XML-escaped.
+    """
+    trks = [_gpx_trk(lat, lon, h, times_utc, name)]
+    trks += [_gpx_trk(a, b, c, t, n) for n, a, b, c, t in extra or []]
     return ('<?xml version="1.0" encoding="UTF-8"?>\n'
             f'<gpx xmlns="{GPX_NS}" version="1.1" creator="geovo">'
-            f"<trk><name>{xml_escape(name)}</name><trkseg>\n"
-            + "\n".join(pts) + "\n</trkseg></trk></gpx>\n")
+            + "".join(trks) + "</gpx>\n")
+
+
+@dataclass(frozen=True)
+class FusedLayer:
+    """The fused trajectory for the georeferenced files."""
+
+    columns: dict[str, np.ndarray]  # FUSED_COLUMNS, one value per frames_georef.csv row
+    track_wgs84: tuple[np.ndarray, np.ndarray, np.ndarray]  # lat, lon, h of every fused frame
+    track_utc: np.ndarray | None  # ISO UTC per fused frame, or None
+    name: str = "fused (VO + GPS)"
 
 
 def write_georef_files(out_dir: str | Path, fr: FrameGeoref, gps: GpsTrack,
                        vo_wgs84: tuple[np.ndarray, np.ndarray, np.ndarray],
                        vo_times_utc: np.ndarray | None,
-                       project: Projector | None = None) -> list[Path]:
-    """Write frames_georef.csv, tracks.geojson, tracks.kml and vo.gpx; returns their paths."""
+                       project: Projector | None = None, fused=None) -> list[Path]:
+    """Write frames_georef.csv, tracks.geojson, tracks.kml and vo.gpx; returns their paths.
+
+    `fused` (a `FusedLayer`): the fused columns of the CSV and the fused track of the others.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     lat, lon, h = vo_wgs84
+    extra = [] if fused is None else [(fused.name, "fused_track", *fused.track_wgs84)]
+    gpx_extra = [] if fused is None else [(fused.name, *fused.track_wgs84, fused.track_utc)]
     files = {
-        "frames_georef.csv": frames_csv(fr, gps.t0_utc, project),
-        "tracks.geojson": tracks_geojson(gps, lat, lon, h),
-        "tracks.kml": tracks_kml(gps, lat, lon, h),
-        "vo.gpx": vo_gpx(lat, lon, h, vo_times_utc),
+        "frames_georef.csv": frames_csv(fr, gps.t0_utc, project,
+                                        None if fused is None else fused.columns),
+        "tracks.geojson": tracks_geojson(gps, lat, lon, h, extra=extra),
+        "tracks.kml": tracks_kml(gps, lat, lon, h, extra=extra),
+        "vo.gpx": vo_gpx(lat, lon, h, vo_times_utc, extra=gpx_extra),
     }
     for name, text in files.items():
         atomic_write_text(out / name, text)

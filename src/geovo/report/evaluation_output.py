@@ -99,6 +99,13 @@ def _dims_note(res: EvaluationResult) -> str:
             "horizontal plane (east/north); the VO height is not scored.</p>")
 
 
+FUSED_REPORT_KEYS = (
+    "fused_gps_residual_rms_m", "fused_nees", "fused_sigma_h_median_m", "fused_vo_noise",
+    "fused_gps_bias", "fused_n_fixes_used", "fused_n_fixes_left_out", "fused_vo_gaps",
+    "fused_iterations", "fused_solve_s",
+)
+
+
 def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str, str],
                 map_html: str = "") -> str:
     m = res.metrics
@@ -113,6 +120,9 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
         _dims_note(res),
         html.mapping_table(m, REPORT_KEYS),
     ]
+    if "fused_nees" in m:
+        body += ["<h2>Fusion (VO + GPS factor graph)</h2>",
+                 html.mapping_table(m, FUSED_REPORT_KEYS)]
     if map_html:
         body += ["<h2>Map: GPS coloured by HDOP, aligned VO, start, alignment window</h2>",
                  map_html]
@@ -124,6 +134,7 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
         "sync_curve": "Time synchronisation cost J(τ)",
         "sync_rate": "Clock rate: min over τ of J(τ, ρ) against the rate error ρ",
         "gps_hdop": "GPS track coloured by HDOP",
+        "fused_residuals": "Fused antenna minus GPS per fix, with 2σ bands (fusion)",
     }
     for name, png in pngs.items():
         body.append(f"<h2>{captions.get(name, name)}</h2>{html.img_tag(png, name)}")
@@ -133,14 +144,23 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
 
 
 def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str],
-                     title: str = "", georef=None) -> None:
+                     title: str = "", georef=None, fusion=None) -> None:
     """Write metrics.json, intervals.csv, aligned_vo.csv, sync_curve.csv, figures, report.
 
     With `georef` (report.georef_output.GeorefProducts) also the georeferenced files and
-    the report's map.
+    the report's map; with `fusion` (fuse.FusionResult) the fused outputs too
+    (report.fuse_output), its metrics in metrics.json and its layer on the map.
     """
     out_dir = Path(out_dir)
     (out_dir / "figures").mkdir(parents=True, exist_ok=True)
+    fused_png = None
+    layer = None
+    if fusion is not None:
+        from geovo.report.fuse_output import fused_layer, write_fusion_files
+
+        _, fused_png = write_fusion_files(out_dir, fusion)
+        res.metrics.update(fusion.metrics)
+        res.metrics["warnings"] = res.metrics["warnings"] + fusion.warnings
     atomic_write_text(out_dir / "metrics.json", json_text(res.metrics))
     atomic_write_text(out_dir / "intervals.csv", intervals_csv(res))
     atomic_write_text(out_dir / "aligned_vo.csv", aligned_vo_csv(res))
@@ -153,12 +173,16 @@ def write_evaluation(res: EvaluationResult, out_dir: Path, inputs: dict[str, str
         pngs[name] = html.figure_to_png(fig)
         plt.close(fig)
         atomic_write_bytes(out_dir / "figures" / f"{name}.png", pngs[name])
+    if fused_png is not None:
+        pngs["fused_residuals"] = fused_png
     map_html = ""
     if georef is not None:
         from geovo.report.georef_output import evaluation_map, write_georef
 
-        write_georef(out_dir, res, georef)
-        map_html = evaluation_map(res, georef)
+        if fusion is not None:
+            layer = fused_layer(georef.frames, fusion, res.gps)
+        write_georef(out_dir, res, georef, layer)
+        map_html = evaluation_map(res, georef, layer)
     atomic_write_text(out_dir / "report.html", report_html(res, pngs, inputs, map_html))
 
 
@@ -170,11 +194,13 @@ def evaluate_files(
     out_dir: str | Path,
     crs: str | None = None,
     gps_topic: str | None = None,
+    fuse_cfg=None,
 ) -> dict:
     """Read inputs, evaluate and write the full output folder; returns metrics.json's dict.
 
     The library-level equivalent of `geovo evaluate`, for experiment grids and the demo.
-    `crs` (e.g. "EPSG:3765") adds projected coordinates to frames_georef.csv.
+    `crs` (e.g. "EPSG:3765") adds projected coordinates to frames_georef.csv; `fuse_cfg`
+    (a FuseConfig) also fuses VO and GPS (`evaluate --fuse`).
     """
     from geovo.evaluation import evaluate, load_inputs
     from geovo.georef import projector
@@ -190,8 +216,15 @@ def evaluate_files(
         "gps": str(gps_path),
         "frame_times": str(frame_times_path or ""),
     }
+    fusion = None
+    if fuse_cfg is not None:
+        from geovo.fuse import fuse_evaluation
+        from geovo.io.timestamps import read_frame_times
+
+        frame_times = None if frame_times_path is None else read_frame_times(frame_times_path)
+        fusion = fuse_evaluation(res, frame_times, fuse_cfg, traj, str(poses_path))
     write_evaluation(res, Path(out_dir), inputs, title=Path(poses_path).name,
-                     georef=georef_for(res, frame_times_path, crs))
+                     georef=georef_for(res, frame_times_path, crs), fusion=fusion)
     return res.metrics
 
 

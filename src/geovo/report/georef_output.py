@@ -32,6 +32,7 @@ GPS_COLOR = "#000000"
 VO_COLOR = "#d62728"
 WINDOW_COLOR = "#1f77b4"
 START_COLOR = "#9467bd"
+FUSED_COLOR = "#1f77b4"  # as report.fuse_output
 
 
 @dataclass(frozen=True)
@@ -65,13 +66,16 @@ def georef_products(res: EvaluationResult, frame_times_s: np.ndarray | None,
     return GeorefProducts(timing, frames, vo_wgs84, vo_utc, crs, project)
 
 
-def write_georef(out_dir: str | Path, res: EvaluationResult, prod: GeorefProducts) -> list[Path]:
+def write_georef(out_dir: str | Path, res: EvaluationResult, prod: GeorefProducts,
+                 fused=None) -> list[Path]:
+    """The georeferenced files; `fused` (geoexport.FusedLayer) adds the fused columns/track."""
     return write_georef_files(out_dir, prod.frames, res.gps, prod.vo_wgs84, prod.vo_times_utc,
-                              prod.project)
+                              prod.project, fused)
 
 
-def evaluation_map(res: EvaluationResult, prod: GeorefProducts) -> str:
-    """The map section of the evaluate report (HTML with Leaflet inlined)."""
+def evaluation_map(res: EvaluationResult, prod: GeorefProducts, fused=None) -> str:
+    """The map section of the evaluate report (HTML with Leaflet inlined); `fused`
+    (geoexport.FusedLayer) adds the fused track."""
     g = res.gps
     layers = MapLayers()
     ll = np.column_stack([g.lat_deg, g.lon_deg])
@@ -94,18 +98,21 @@ def evaluation_map(res: EvaluationResult, prod: GeorefProducts) -> str:
         layers.legend.insert(0, (GPS_COLOR, "GPS (no HDOP in the log)"))
     lat, lon, _ = prod.vo_wgs84
     layers.add_line("VO (aligned)", np.column_stack([lat, lon]), VO_COLOR, weight=3)
+    if fused is not None:
+        f_lat, f_lon, _ = fused.track_wgs84
+        layers.add_line(fused.name, np.column_stack([f_lat, f_lon]), FUSED_COLOR, weight=3)
     layers.add_point("start (camera frame 0)", lat[0], lon[0], START_COLOR)
     return map_fragment(layers)
 
 
 def write_map_page(path: str | Path, res: EvaluationResult, prod: GeorefProducts,
-                   title: str) -> Path:
-    """The evaluation map as a page of its own (for `geovo georef`)."""
+                   title: str, fused=None) -> Path:
+    """The evaluation map as a page of its own (for `geovo georef` and `geovo fuse`)."""
     from geovo.io.atomic import atomic_write_text
     from geovo.report.html import page
 
     out = Path(path)
-    atomic_write_text(out, page(title, evaluation_map(res, prod)))
+    atomic_write_text(out, page(title, evaluation_map(res, prod, fused)))
     return out
 
 
