@@ -39,7 +39,8 @@ def _numbers(text: str, option: str) -> tuple[float, ...]:
 
 # What `simulate drive` writes at the top of its folder (sim.drive.generate_drive).
 DRIVE_FILES = ("left", "right", "frame_times.txt", "calib.yaml", "gps.gpx", "poses_true.txt",
-               "poses_true_tum.txt", "vo_sim.txt", "config.json", "truth.json")
+               "poses_true_tum.txt", "vo_sim.txt", "config.json", "truth.json", "truth_frames.csv",
+               "truth_gps_error.csv")
 
 
 def _load_config(path: Path | None) -> dict:

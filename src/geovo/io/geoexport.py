@@ -148,8 +148,10 @@ def tracks_kml(gps: GpsTrack, vo_lat, vo_lon, vo_h, title: str = "geovo tracks",
     doc = sub(root, "Document")
     sub(doc, "name", title)
     # KML colours are aabbggrr.
-    for sid, color, width in (("gps", "ff000000", "4"), ("vo", "ff2827d6", "3"),
-                              ("extra", "ffb4771f", "3")):
+    styles = [("gps", "ff000000", "4"), ("vo", "ff2827d6", "3")]
+    if extra:
+        styles.append(("extra", "ffb4771f", "3"))
+    for sid, color, width in styles:
         ls = sub(sub(doc, "Style", id=sid), "LineStyle")
         sub(ls, "color", color)
         sub(ls, "width", width)

@@ -66,6 +66,8 @@ class DriveData:
     offset_s: float  # tau: GPS time (s after the first fix) of camera frame 0
     gps_error_sigma_m: float
     dropped_fix_indices: tuple[int, ...]
+    gps_bias_m: np.ndarray | None = None  # (M, 3) Gauss-Markov part of each kept fix's error
+    gps_white_m: np.ndarray | None = None  # (M, 3) white part (the error is their sum)
 
     @property
     def key_indices(self) -> np.ndarray:
@@ -130,8 +132,12 @@ def _gauss_markov(n: int, dt_s: float, tau_s: float, sigma: float,
 
 def synthetic_gps(
     motion: Motion, duration_s: float, offset_s: float, cfg: GpsConfig, rng: np.random.Generator
-) -> tuple[GpsTrack, np.ndarray, float, tuple[int, ...]]:
-    """1 Hz fixes on the GPS clock: truth at t_gps - offset, wandering error, jitter, dropouts."""
+) -> tuple[GpsTrack, np.ndarray, float, tuple[int, ...], np.ndarray, np.ndarray]:
+    """1 Hz fixes on the GPS clock: truth at t_gps - offset, wandering error, jitter, dropouts.
+
+    Returns (track, noisy ENU fixes, sigma_h, dropped indices, bias part, white part), the
+    last two per kept fix (their sum is the error drawn).
+    """
     dt = 1.0 / cfg.rate_hz
     m = int(math.floor((offset_s + duration_s + cfg.tail_s) / dt)) + 1
     t_gps = np.arange(m) * dt
@@ -161,7 +167,7 @@ def synthetic_gps(
     lat, lon, h = from_local_m(p_meas[keep], origin, "enu")
     t0 = datetime.fromisoformat(cfg.start_utc.replace("Z", "+00:00"))
     track = GpsTrack(t_gps[keep], lat, lon, h, hdop[keep], sats[keep], t0, "geovo-sim")
-    return track, p_meas[keep], sigma_h, dropped
+    return track, p_meas[keep], sigma_h, dropped, err[keep], jit[keep]
 
 
 def simulate_drive(cfg: DriveConfig) -> DriveData:
@@ -180,14 +186,14 @@ def simulate_drive(cfg: DriveConfig) -> DriveData:
     # camera clock t runs (1 + rho) slow: frame i is taken at true time (1 + rho) t_i
     t_true = t * (1.0 + 1e-6 * cfg.gps.clock_drift_ppm)
     poses = motion.poses(t_true)
-    gps, gps_local, sigma_h, dropped = synthetic_gps(
+    gps, gps_local, sigma_h, dropped, bias, white = synthetic_gps(
         motion, float(t_true[-1]), offset_s, cfg.gps, _rng(seed, STREAM_GPS)
     )
     return DriveData(
         config=cfg, camera=make_camera(cfg.rig), motion=motion, street=street,
         frame_times_s=t, poses_world=poses, keyframe_step=cfg.keyframe_step, gps=gps,
         gps_local_m=gps_local, offset_s=offset_s, gps_error_sigma_m=sigma_h,
-        dropped_fix_indices=dropped,
+        dropped_fix_indices=dropped, gps_bias_m=bias, gps_white_m=white,
     )
 
 
@@ -249,8 +255,58 @@ def truth_document(data: DriveData, files: dict[str, str]) -> dict:
         },
         "drive": {"length_m": data.motion.length_m, "duration_s": data.motion.duration_s,
                   "start_straight_m": cfg.motion.start_straight_m},
+        "gps_error_drawn": _drawn_error_summary(data),
+        "frames_meaning": "truth_frames.csv: every frame's true left-camera pose, position in "
+        "the ENU world around origin (x east, y north, z up) and in WGS84, orientation as the "
+        "camera -> ENU quaternion; t_gps_s = offset_s + (1 + clock_drift_ppm 1e-6) t_camera_s. "
+        "truth_gps_error.csv: per fix the true antenna position and the error drawn, split "
+        "into its Gauss-Markov bias and white parts (fix = truth + bias + white)",
         "files": files,
     }
+
+
+def _drawn_error_summary(data: DriveData) -> dict:
+    """RMS of the GPS error actually drawn: the bias part is the floor of any fusion (METHOD §9)."""
+    if data.gps_bias_m is None or len(data.gps_bias_m) == 0:
+        return {}
+    b, w = data.gps_bias_m, data.gps_white_m
+
+    def rms(x):
+        return [float(v) for v in np.sqrt(np.mean(x**2, axis=0))]
+
+    return {"bias_rms_m": rms(b), "white_rms_m": rms(w),
+            "bias_rms_horizontal_m": float(np.sqrt(np.mean(np.sum(b[:, :2] ** 2, axis=1)))),
+            "error_rms_horizontal_m": float(np.sqrt(np.mean(np.sum((b + w)[:, :2] ** 2,
+                                                                    axis=1))))}
+
+
+def truth_frames_csv(data: DriveData) -> str:
+    """Every frame's true pose: ENU position, WGS84, camera -> ENU quaternion (x y z w)."""
+    from scipy.spatial.transform import Rotation
+
+    cfg = data.config
+    t = data.frame_times_s
+    g = data.offset_s + (1.0 + 1e-6 * cfg.gps.clock_drift_ppm) * t
+    p = data.poses_world[:, :3, 3]
+    origin = (cfg.gps.origin_lat_deg, cfg.gps.origin_lon_deg, cfg.gps.origin_height_m)
+    lat, lon, h = from_local_m(p, origin, "enu")
+    q = Rotation.from_matrix(data.poses_world[:, :3, :3]).as_quat()
+    cols = [t, g, p[:, 0], p[:, 1], p[:, 2], lat, lon, h, q[:, 0], q[:, 1], q[:, 2], q[:, 3]]
+    rows = [",".join([str(i)] + [repr(float(c[i])) for c in cols]) for i in range(t.size)]
+    header = ("frame,t_camera_s,t_gps_s,x_east_m,y_north_m,z_up_m,lat_deg,lon_deg,h_m,"
+              "qx,qy,qz,qw")
+    return "\n".join([header, *rows]) + "\n"
+
+
+def truth_gps_error_csv(data: DriveData) -> str:
+    """Per fix: GPS time, the true antenna position (ENU) and the error drawn (bias, white)."""
+    b, w = data.gps_bias_m, data.gps_white_m
+    true = data.gps_local_m - b - w
+    cols = [data.gps.t_s, *true.T, *(b + w).T, *b.T, *w.T]
+    rows = [",".join([str(i)] + [repr(float(c[i])) for c in cols]) for i in range(len(data.gps))]
+    header = ("fix,t_s,true_e_m,true_n_m,true_u_m,error_e_m,error_n_m,error_u_m,bias_e_m,"
+              "bias_n_m,bias_u_m,white_e_m,white_n_m,white_u_m")
+    return "\n".join([header, *rows]) + "\n"
 
 
 # fast zlib level, Huffman only: noisy images have few repeats for LZ77 to find, so this is
@@ -417,6 +473,11 @@ def write_drive_files(out_dir: str | Path, data: DriveData,
     write_tum_trajectory(files["poses_true_tum"], true_traj)
     files["vo_sim"] = out / "vo_sim.txt"
     write_kitti_poses(files["vo_sim"], Trajectory(vo_sim, key_t))
+    files["truth_frames"] = out / "truth_frames.csv"
+    atomic_write_text(files["truth_frames"], truth_frames_csv(data))
+    if data.gps_bias_m is not None:
+        files["truth_gps_error"] = out / "truth_gps_error.csv"
+        atomic_write_text(files["truth_gps_error"], truth_gps_error_csv(data))
     files["config"] = out / "config.json"
     atomic_write_text(files["config"], json_text(cfg.model_dump(mode="json")))
     files["truth"] = out / "truth.json"
