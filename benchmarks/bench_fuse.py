@@ -1,0 +1,186 @@
+"""Acceptance numbers of `geovo fuse` (issue 22) on simulated drives, plus speed and memory.
+
+    PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--speed]
+    PYTHONPATH=src python benchmarks/bench_fuse.py --one-run MINUTES   # speed/RSS of one solve
+
+The path is the simulator's (`sim.motion.make_motion`, kind turns, speed varying
++-40 %, the DriveConfig defaults); key-frames every 3rd frame at 25 Hz. The VO is
+built here from the true key-frame motion with the graph's own noise model
+(sigma_t = a_t |dp| + c_t, sigma_r = a_r |dtheta| + c_r, values below), not
+`simulate drive`'s feature-track VO: that path is quadratic in drive length (issue
+23) and takes minutes for 40 s on the shared machine. GPS: 1 Hz, 0.5 m white +
+0.5 m Gauss-Markov bias (tau 60 s) per axis (sim.gps_noise), vertical x1.5.
+Scores per seed against the truth: horizontal RMSE of the fused key-frames, of the
+GPS interpolated at them and of the SE(3)-aligned VO; the bias floor (RMS of the
+bias drawn); RPE over 10 m; heading RMSE above 2 m/s; coverage of the 95 %
+horizontal ellipses; a 60 s outage's error growth in % of its distance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from geovo.config import FuseConfig
+from geovo.fuse import fuse
+from geovo.fuse.attitude import angle_diff_deg, heading_pitch_roll_deg
+from geovo.fuse.graph import interpolate_poses
+from geovo.geo import from_local_m, to_local_m
+from geovo.georef import Timing
+from geovo.sim.config import DriveConfig
+from geovo.sim.gps_noise import gauss_markov
+from geovo.sim.motion import make_motion
+from geovo.types import GpsTrack, Trajectory
+
+VO = {"a_t": 0.01, "c_t": 0.003, "a_r": 0.03, "c_r": 0.02}  # a 1 %-class VO (see docstring)
+KEY_HZ = 25.0 / 3.0
+ORIGIN = (45.8, 15.97, 120.0)
+
+
+def make_drive(seed: int, minutes: float) -> dict:
+    rng = np.random.default_rng([seed, 22])
+    cfg = DriveConfig()
+    motion = make_motion(cfg.motion.model_copy(update={"duration_s": 60.0 * minutes}),
+                         cfg.rig, rng, after_s=2.0)
+    t = np.arange(0.0, 60.0 * minutes, 1.0 / KEY_HZ)
+    truth = motion.poses(t)
+    rel = np.linalg.inv(truth[:-1]) @ truth[1:]
+    dp = np.linalg.norm(rel[:, :3, 3], axis=1)
+    dth = np.degrees(Rotation.from_matrix(rel[:, :3, :3]).magnitude())
+    st = VO["a_t"] * dp + VO["c_t"]
+    sr = np.radians(VO["a_r"] * dth + VO["c_r"])
+    noise = np.tile(np.eye(4), (len(rel), 1, 1))
+    noise[:, :3, :3] = Rotation.from_rotvec(sr[:, None] * rng.standard_normal((len(rel), 3))
+                                            ).as_matrix()
+    noise[:, :3, 3] = st[:, None] * rng.standard_normal((len(rel), 3))
+    meas = rel @ noise
+    vo = np.empty_like(truth)
+    vo[0] = np.eye(4)
+    for k in range(len(meas)):
+        vo[k + 1] = vo[k] @ meas[k]
+    offset = 3.3
+    t_gps = np.arange(np.ceil(offset), offset + t[-1], 1.0)
+    at_fix = interpolate_poses(t_gps - offset, t, truth)
+    axis = np.array([1.0, 1.0, 1.5])
+    bias = np.column_stack([gauss_markov(t_gps, 60.0, 0.5, rng) for _ in range(3)]) * axis
+    white = 0.5 * rng.standard_normal((t_gps.size, 3)) * axis
+    z = at_fix[:, :3, 3] + bias + white
+    lat, lon, h = from_local_m(z, ORIGIN, "enu")
+    gps = GpsTrack(t_gps - t_gps[0], lat, lon, h, np.ones(t_gps.size))
+    tl, tn, th = from_local_m(truth[:, :3, 3], ORIGIN, "enu")
+    p_true = to_local_m(tl, tn, th, "enu", origin=(lat[0], lon[0], h[0]))
+    speed = np.gradient(np.asarray(motion.distance_m(t)), t)
+    return {"traj": Trajectory(vo, t), "gps": gps, "timing": Timing(offset - t_gps[0]),
+            "truth": truth, "p_true": p_true, "bias": bias, "z": z, "t_gps": t_gps,
+            "speed": speed, "gps_local": to_local_m(lat, lon, h, "enu", origin=(lat[0], lon[0],
+                                                                                 h[0]))}
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R, t minimising |R a + t - b|."""
+    ca, cb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    r = vt.T @ d @ u.T
+    return r, cb - r @ ca
+
+
+def _rpe(p_est: np.ndarray, p_true: np.ndarray, seg_m: float = 10.0) -> float:
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_true, axis=0), axis=1))])
+    j = np.searchsorted(s, s + seg_m)
+    ok = j < len(s)
+    i = np.flatnonzero(ok)
+    e = (p_est[j[ok]] - p_est[i]) - (p_true[j[ok]] - p_true[i])
+    return float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1))))
+
+
+def _fuse(d: dict, gps: GpsTrack | None = None):
+    r0 = d["truth"][0, :3, :3] @ Rotation.from_euler("z", 2.0, degrees=True).as_matrix()
+    cfg = FuseConfig(vo_noise="config", vo_sigma_t_per_m=VO["a_t"], vo_sigma_t_m=VO["c_t"],
+                     vo_sigma_r_per_deg=VO["a_r"], vo_sigma_r_deg=VO["c_r"], gps_sigma_m=0.5,
+                     bias_sigma_m=0.5, bias_tau_s=60.0)
+    return fuse(d["traj"], gps or d["gps"], d["timing"], r0, d["p_true"][0] + 2.0, cfg)
+
+
+def score(seed: int, minutes: float) -> dict:
+    d = make_drive(seed, minutes)
+    r = _fuse(d)
+    p, pt = r.key_poses[:, :3, 3], d["p_true"]
+    h_err = np.linalg.norm((p - pt)[:, :2], axis=1)
+    g_key = d["timing"].gps_time_s(r.key_t_cam_s)
+    gl = d["gps_local"]
+    t_rel = d["gps"].t_s
+    gps_at = np.column_stack([np.interp(g_key, t_rel, gl[:, i]) for i in range(3)])
+    vo_r, vo_t = _kabsch(d["traj"].positions_m, pt)
+    vo_al = d["traj"].positions_m @ vo_r.T + vo_t
+    hd, _, _ = heading_pitch_roll_deg(r.key_poses[:, :3, :3])
+    ht, _, _ = heading_pitch_roll_deg(d["truth"][:, :3, :3])
+    fast = d["speed"] > 2.0
+    e2 = p[:, :2] - pt[:, :2]
+    q = np.einsum("ni,nij,nj->n", e2, np.linalg.inv(r.key_cov_enu_m2[:, :2, :2]), e2)
+    # a 60 s outage in the middle
+    g = d["gps"]
+    mid = 0.5 * g.t_s[-1]
+    out = _fuse(d, g.subset((g.t_s < mid) | (g.t_s > mid + 60.0)))
+    inside = (g_key >= mid) & (g_key <= mid + 60.0)
+    oe = np.linalg.norm((out.key_poses[:, :3, 3] - pt)[:, :2], axis=1)
+    dist = float(np.sum(np.linalg.norm(np.diff(pt[inside], axis=0), axis=1)))
+    ii = np.flatnonzero(inside)
+    growth = float(oe[ii].max() - oe[ii[0]]) / dist * 100.0
+    return {
+        "fused_rmse": float(np.sqrt(np.mean(h_err**2))),
+        "gps_rmse": float(np.sqrt(np.mean(np.sum((gps_at - pt)[:, :2] ** 2, axis=1)))),
+        "floor": float(np.sqrt(np.mean(np.sum(d["bias"][:, :2] ** 2, axis=1)))),
+        "vo_ate": float(np.sqrt(np.mean(np.sum((vo_al - pt)[:, :2] ** 2, axis=1)))),
+        "rpe_fused": _rpe(p, pt), "rpe_vo": _rpe(vo_al, pt), "rpe_gps": _rpe(gps_at, pt),
+        "heading_rmse": float(np.sqrt(np.mean(angle_diff_deg(hd, ht)[fast] ** 2))),
+        "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
+        "outage_growth_pct": growth, "solve_s": r.solve_s,
+    }
+
+
+def one_run(minutes: float) -> None:
+    d = make_drive(0, minutes)
+    t0 = time.perf_counter()
+    r = _fuse(d)
+    dt = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"{minutes:g} min: {len(r.key_t_cam_s)} key-frames, {len(r.fix_index)} fixes, "
+          f"fuse {dt:.1f} s, {r.iterations} iterations, peak RSS {rss:.0f} MB")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--minutes", type=float, default=10.0)
+    ap.add_argument("--speed", action="store_true", help="time 10 min and 60 min solves")
+    ap.add_argument("--one-run", type=float, default=None)
+    a = ap.parse_args()
+    if a.one_run is not None:
+        one_run(a.one_run)
+        return
+    rows = [score(s, a.minutes) for s in range(a.seeds)]
+    keys = rows[0].keys()
+    print(f"{a.seeds} seeds, {a.minutes:g} min drives: mean (min..max)")
+    for k in keys:
+        v = np.array([r[k] for r in rows])
+        print(f"  {k:18s} {v.mean():8.3f} ({v.min():.3f}..{v.max():.3f})")
+    m = {k: np.mean([r[k] for r in rows]) for k in keys}
+    print(f"  fused/GPS {m['fused_rmse'] / m['gps_rmse']:.2f}, fused/floor "
+          f"{m['fused_rmse'] / m['floor']:.2f}, fused/VO-ATE {m['fused_rmse'] / m['vo_ate']:.3f}, "
+          f"RPE10 fused/VO {m['rpe_fused'] / m['rpe_vo']:.2f}, GPS/VO "
+          f"{m['rpe_gps'] / m['rpe_vo']:.1f}")
+    if a.speed:
+        for minutes in (10.0, 60.0):
+            subprocess.run([sys.executable, __file__, "--one-run", str(minutes)], check=True)
+
+
+if __name__ == "__main__":
+    main()
