@@ -92,13 +92,21 @@ def _kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r, cb - r @ ca
 
 
-def _rpe(p_est: np.ndarray, p_true: np.ndarray, seg_m: float = 10.0) -> float:
+def _rpe(p_est: np.ndarray, p_true: np.ndarray, r_est=None, r_true=None,
+         seg_m: float = 10.0) -> float:
+    """RMS error of the displacement over 10 m of path; with rotations in each start pose's
+    own frame (so a VO's heading drift since the start does not count), else in ENU
+    (the GPS has no orientation)."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_true, axis=0), axis=1))])
     j = np.searchsorted(s, s + seg_m)
     ok = j < len(s)
     i = np.flatnonzero(ok)
-    e = (p_est[j[ok]] - p_est[i]) - (p_true[j[ok]] - p_true[i])
-    return float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1))))
+    de, dt = p_est[j[ok]] - p_est[i], p_true[j[ok]] - p_true[i]
+    if r_est is not None:
+        de = np.einsum("nji,nj->ni", r_est[i], de)
+        dt = np.einsum("nji,nj->ni", r_true[i], dt)
+    e = de - dt
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
 def _fuse(d: dict, gps: GpsTrack | None = None):
@@ -139,7 +147,9 @@ def score(seed: int, minutes: float) -> dict:
         "gps_rmse": float(np.sqrt(np.mean(np.sum((gps_at - pt)[:, :2] ** 2, axis=1)))),
         "floor": float(np.sqrt(np.mean(np.sum(d["bias"][:, :2] ** 2, axis=1)))),
         "vo_ate": float(np.sqrt(np.mean(np.sum((vo_al - pt)[:, :2] ** 2, axis=1)))),
-        "rpe_fused": _rpe(p, pt), "rpe_vo": _rpe(vo_al, pt), "rpe_gps": _rpe(gps_at, pt),
+        "rpe_fused": _rpe(p, pt, r.key_poses[:, :3, :3], d["truth"][:, :3, :3]),
+        "rpe_vo": _rpe(d["traj"].positions_m, pt, d["traj"].rotations, d["truth"][:, :3, :3]),
+        "rpe_gps": _rpe(gps_at, pt),
         "heading_rmse": float(np.sqrt(np.mean(angle_diff_deg(hd, ht)[fast] ** 2))),
         "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
         "outage_growth_pct": growth, "solve_s": r.solve_s,
