@@ -52,6 +52,11 @@ GpsSigmaOpt = Annotated[float | None, typer.Option(
     "(default: each fix's accuracy, else HDOP x 0.5 m).")]
 
 
+
+# What `geovo fuse` writes (report.fuse_output.fuse_files).
+FUSE_FILES = ("fused_poses.txt", "fused_kitti.txt", "frames_georef.csv", "tracks.geojson",
+              "tracks.kml", "vo.gpx", "map.html", "figures", "metrics.json", "config.json")
+
 def main(
     poses: Annotated[Path | None, typer.Option(
         "--poses", help="VO poses (KITTI 3x4 rows or TUM); default: from --from.")] = None,
@@ -97,16 +102,23 @@ def main(
                  "lever_arm_m": lever_arm}
     cfg = EvaluateConfig.model_validate(
         {**saved, **{k: v for k, v in overrides.items() if v is not None}})
+    from geovo.io.atomic import replace_dir
+
     out_dir = out or default_out_dir("fuse-")
-    check_out_dir(out_dir)
+    in_paths = {"--poses": poses, "--gps": gps, "--frame-times": frame_times,
+                "--from": from_dir}
+    check_out_dir(out_dir, "geovo fuse", FUSE_FILES, in_paths)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
     if crs:
         from geovo.georef import projector
 
         projector(crs)
-    with Console(stderr=True).status("synchronising, fusing VO and GPS, writing"):
-        m, files = fuse_files(poses, gps, frame_times, cfg, fcfg, out_dir, crs=crs,
+    # One folder swapped in whole at the end, owned by `geovo fuse` (manifest.json).
+    with Console(stderr=True).status("synchronising, fusing VO and GPS, writing"), \
+            replace_dir(out_dir, "geovo fuse", in_paths) as tmp:
+        m, files = fuse_files(poses, gps, frame_times, cfg, fcfg, tmp, crs=crs,
                               offset_s=offset, metrics=metrics or None)
+    files = [out_dir / f.relative_to(tmp) for f in files]
     console = Console()
     console.print(
         f"{m['fused_n_frames']} frames fused from {m['fused_n_keyframes']} key-frames and "

@@ -8,6 +8,7 @@ frames_georef.csv and the fused track of tracks.geojson/.kml and vo.gpx (via
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -131,8 +132,8 @@ def fuse_files(poses_path: str | Path, gps_path: str | Path,
                                 f"geovo fuse: {Path(poses_path).name}", layer))
     written, _ = write_fusion_files(out, fusion)
     files += written
-    inputs = {"poses": str(poses_path), "gps": str(gps_path),
-              "frame_times": str(frame_times_path or "")}
+    inputs = {"poses": os.path.abspath(poses_path), "gps": os.path.abspath(gps_path),
+              "frame_times": os.path.abspath(frame_times_path) if frame_times_path else ""}
     doc = {
         "offset_s": timing.offset_s, "clock_rate": timing.clock_rate,
         "clock_t0_s": timing.clock_t0_s,
