@@ -39,10 +39,19 @@ def run_demo(out: Path = OUT, console: Console | None = None) -> dict:
     console = console or Console()
     t0 = time.perf_counter()
     drive_dir, vo_dir, eval_dir = out / "drive", out / "vo", out / "evaluation"
-    with _progress(console) as prog:
+    from geovo.commands.evaluate import EVALUATE_FILES
+    from geovo.commands.simulate import DRIVE_FILES
+    from geovo.io.atomic import check_out_dir, replace_dir
+
+    # Each stage's folder is owned and swapped in whole like the commands' (a rerun of the
+    # demo replaces its own folders, never anything else).
+    check_out_dir(drive_dir, DRIVE_FILES, "geovo simulate drive")
+    check_out_dir(eval_dir, EVALUATE_FILES, "geovo evaluate")
+    with _progress(console) as prog, replace_dir(drive_dir, "geovo simulate drive") as tmp:
         task = prog.add_task("1/3 simulate drive (render stereo)", total=None)
-        info = generate_drive(drive_dir, DriveConfig(keyframe_step=FRAME_STEP),
+        info = generate_drive(tmp, DriveConfig(keyframe_step=FRAME_STEP),
                               on_frame=lambda i, n: prog.update(task, completed=i, total=n))
+    files = {k: drive_dir / Path(v).relative_to(tmp) for k, v in info.files.items()}
     console.print(f"  {info.n_frames} frames in {drive_dir}/ (truth in truth.json)")
 
     with _progress(console) as prog:
@@ -54,10 +63,11 @@ def run_demo(out: Path = OUT, console: Console | None = None) -> dict:
     console.print(f"  {summary.get('frames')} key-frames, {summary.get('failures')} failed, "
                   f"median {summary.get('median_ms_per_frame', float('nan')):.1f} ms/frame")
 
-    with console.status("3/3 geovo evaluate (sync, align, score, report)"):
-        metrics = evaluate_files(vo_dir / "poses_kitti.txt", info.files["gps"],
-                                 info.files["frame_times"], EvaluateConfig(frame_step=FRAME_STEP),
-                                 eval_dir)
+    with console.status("3/3 geovo evaluate (sync, align, score, report)"), \
+            replace_dir(eval_dir, "geovo evaluate") as tmp:
+        metrics = evaluate_files(vo_dir / "poses_kitti.txt", files["gps"],
+                                 files["frame_times"], EvaluateConfig(frame_step=FRAME_STEP),
+                                 tmp)
     print_summary(metrics, console, "geovo evaluate on the synthetic drive")
     err_ms = (metrics["offset_s"] - info.offset_s) * 1000.0
     console.print(f"offset: recovered {metrics['offset_s']:.4f} s, true {info.offset_s:.4f} s "
