@@ -66,9 +66,10 @@ def test_run_evaluate_uses_poses_true(drive, tmp_path):
     truth = file_interface.read_kitti_poses_file(str(drive / "poses_true.txt")).poses_se3
     est = file_interface.read_kitti_poses_file(str(tmp_path / "r" / "poses_kitti.txt"))
     assert summary["frames"] == 9 and len(truth) == 9  # frame step 3 = the drive's key-frames
-    # the ground truth written beside the poses is poses_true.txt itself (frame 0 = identity)
+    # the ground truth written beside the poses is poses_true.txt (frame 0 = identity), here
+    # from truth_frames.csv: its rotations went through quaternions (1e-15 rounding)
     np.testing.assert_allclose(np.loadtxt(tmp_path / "r" / "ground_truth_kitti.txt"),
-                               np.loadtxt(drive / "poses_true.txt"), rtol=0, atol=1e-12)
+                               np.loadtxt(drive / "poses_true.txt"), rtol=0, atol=1e-9)
     ev = summary["evaluation"]
     _check_against_truth(ev, np.array(truth), np.array(est.poses_se3))
     assert ev["distance_m"] > 10  # 1 s at ~50 km/h: the numbers are about a real motion
@@ -85,8 +86,21 @@ def test_frame_step_twice_the_key_frame_step(drive, tmp_path):
     _check_against_truth(summary["evaluation"], truth[::2], est)  # frames 0, 6, ..., 24
 
 
+def test_every_frame_has_truth_from_truth_frames(drive, tmp_path):
+    """truth_frames.csv (every frame's true pose): the default --frame-step 1 is scored too."""
+    summary = run_to_dir(drive, tmp_path / "r1", VOConfig(frame_step=1), evaluate=True)
+    assert summary["frames"] == 26
+    rows = np.loadtxt(drive / "truth_frames.csv", delimiter=",", skiprows=1)
+    steps = np.linalg.norm(np.diff(rows[:, 3:6], axis=0), axis=1)  # ENU positions
+    assert summary["evaluation"]["distance_m"] == pytest.approx(steps.sum(), rel=1e-9)
+
+
 def test_frame_without_truth_is_one_line(drive, tmp_path):
-    r = run_geovo("run", drive, "--evaluate", "--out", tmp_path / "r1")
+    """An older drive (no truth_frames.csv) has the truth of its key-frames only."""
+    old = tmp_path / "old"
+    shutil.copytree(drive, old)
+    (old / "truth_frames.csv").unlink()
+    r = run_geovo("run", old, "--evaluate", "--out", tmp_path / "r1")
     assert_one_line_error(r, "no ground truth for frame 1", "poses_true.txt",
                           "one frame in 3 only", "use --frame-step 3 or a multiple of it")
     assert not (tmp_path / "r1").exists()  # refused before the VO ran
@@ -95,6 +109,7 @@ def test_frame_without_truth_is_one_line(drive, tmp_path):
 def test_truth_files_that_do_not_fit_are_refused(drive, tmp_path):
     d = tmp_path / "d"
     shutil.copytree(drive, d)
+    (d / "truth_frames.csv").unlink()  # an older drive: the key-frame truth files only
     tum = (d / "poses_true_tum.txt").read_text().splitlines()
     (d / "poses_true_tum.txt").write_text("\n".join(tum[:4] + ["0.5" + tum[4][tum[4].index(" "):]]
                                                     + tum[5:]) + "\n")

@@ -47,6 +47,9 @@ OTHER_CALIB_FILES = ("intrinsics.yml", "intrinsics.yaml", "intrinsics.xml", "ext
                      "camchain.yaml")
 GROUND_TRUTH_FILE = "poses_true.txt"
 GROUND_TRUTH_TIMES_FILE = "poses_true_tum.txt"
+# Every frame's true pose (camera -> ENU), written by newer `simulate drive`s: with it any
+# --frame-step has ground truth, not only multiples of the drive's key-frame step.
+TRUTH_FRAMES_FILE = "truth_frames.csv"
 # Frame times and TUM times are both written from the same doubles (repr, %.18e), so
 # they agree exactly; 1 us only absorbs hand-edited rounding, far below a frame period.
 _TIME_MATCH_S = 1e-6
@@ -120,6 +123,9 @@ def _ground_truth(root: Path, frame_t_s: np.ndarray,
     if not path.is_file():
         return None, None
     poses = read_kitti_poses(path).poses
+    every = _truth_of_every_frame(root / TRUTH_FRAMES_FILE, frame_t_s)
+    if every is not None:
+        return every, np.arange(frame_t_s.size, dtype=np.int64)
     tum_path = root / GROUND_TRUTH_TIMES_FILE
     if not tum_path.is_file():
         if poses.shape[0] != frame_t_s.shape[0]:
@@ -152,3 +158,28 @@ def _ground_truth(root: Path, frame_t_s: np.ndarray,
         raise DataError(f"{tum_path}: positions differ from {path.name} by up to {dev:.3g} m; "
                         "they must be the same poses")
     return Trajectory(poses, frame_t_s[k]), k.astype(np.int64)
+
+
+def _truth_of_every_frame(path: Path, frame_t_s: np.ndarray) -> Trajectory | None:
+    """truth_frames.csv as poses relative to frame 0 (as poses_true.txt), or None.
+
+    Used only when it has one row per frame with the frames' own times; anything else
+    (an older drive, a hand-edited file) falls back to poses_true.txt.
+    """
+    if not path.is_file():
+        return None
+    from scipy.spatial.transform import Rotation
+
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as err:
+        raise DataError(f"{path}: not a truth_frames.csv table of numbers ({err})") from None
+    if data.shape != (frame_t_s.size, 13) or not np.isfinite(data).all():
+        return None
+    if np.abs(data[:, 1] - frame_t_s).max() > _TIME_MATCH_S:
+        return None
+    world = np.tile(np.eye(4), (data.shape[0], 1, 1))
+    world[:, :3, :3] = Rotation.from_quat(data[:, 9:13]).as_matrix()
+    world[:, :3, 3] = data[:, 3:6]
+    rel = np.linalg.inv(world[0]) @ world
+    return Trajectory(rel, frame_t_s.copy())
