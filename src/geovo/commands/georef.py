@@ -19,6 +19,7 @@ from geovo.commands.evaluate import (
     FormatOpt,
     FramesOpt,
     Geo,
+    check_inputs_exist,
     default_out_dir,
 )
 
@@ -98,6 +99,7 @@ def main(
     in_paths = {"--poses": poses, "--gps": gps, "--frame-times": frame_times,
                 "--from": from_dir}
     check_out_dir(out_dir, GEOREF_FILES, "geovo georef", in_paths)
+    check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
     # One folder swapped in whole at the end (never georef.json of one VO beside the
     # tracks of another, nothing half-written on Ctrl-C).
     with Console(stderr=True).status("aligning at the given offset, georeferencing, "

@@ -166,7 +166,8 @@ def _describe(err: BaseException) -> str:
     return text or type(err).__name__
 
 
-def _source(reader) -> Path | str:
+def bag_source(reader) -> Path | str:
+    """The bag a reader opened (set by open_bag), for the start of an error line."""
     return getattr(reader, "geovo_source", "ROS bag")
 
 
@@ -180,7 +181,7 @@ def raw_messages(reader, conns: Sequence | None = None) -> Iterator[tuple[object
         except StopIteration:
             return
         except Exception as err:  # a corrupt chunk or page, see open_bag
-            raise DataError(f"{_source(reader)}: cannot read ROS bag messages (truncated or "
+            raise DataError(f"{bag_source(reader)}: cannot read ROS bag messages (truncated or "
                             f"corrupt?): {_describe(err)}") from None
         yield item
 
@@ -203,7 +204,8 @@ def connections(reader, topics: Sequence[str]) -> list:
         found = [c for c in reader.connections if c.topic == t]
         if not found:
             have = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
-            raise DataError(f"topic {t!r} not in the bag (topics: {have})")
+            raise DataError(f"{bag_source(reader)}: topic {t!r} not in the bag (topics: "
+                            f"{have})")
         out.extend(found)
     return out
 
@@ -215,7 +217,7 @@ def iter_messages(reader, conns: Sequence) -> Iterator[tuple[str, str, int, obje
         try:
             msg = reader.deserialize(raw, conn.msgtype)
         except Exception as err:  # rosbags raises several types for corrupt data
-            raise DataError(f"{_source(reader)}: topic {conn.topic}: cannot decode a "
+            raise DataError(f"{bag_source(reader)}: topic {conn.topic}: cannot decode a "
                             f"{msgtype} message at {t_ns} ns: {_describe(err)}") from None
         yield conn.topic, msgtype, int(t_ns), msg
 

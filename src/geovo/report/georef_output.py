@@ -126,6 +126,12 @@ def read_evaluate_folder(folder: str | Path) -> tuple[dict, dict, dict]:
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{folder}: not a folder (expected a `geovo evaluate` output folder)")
+    from geovo.io.atomic import MANIFEST, folder_owner
+
+    owner = folder_owner(folder)
+    if owner is not None and owner != "geovo evaluate":  # its config.json means something else
+        raise DataError(f"{folder}: holds the output of `{owner}` ({MANIFEST}); expected a "
+                        "`geovo evaluate` output folder")
     loaded = {}
     for name in ("config.json", "metrics.json"):
         p = folder / name

@@ -30,6 +30,7 @@ from geovo.io.bag import (
     CAMERA_INFO_TYPE,
     IMAGE_TYPES,
     bag_root,
+    bag_source,
     camera_info_topic,
     connections,
     iter_messages,
@@ -180,17 +181,20 @@ class RosbagSequence(StereoSequence):
                   if normalise_type(c.msgtype) in IMAGE_TYPES}
         if left is not None or right is not None:
             if left is None or right is None:
-                raise DataError("give both --left-topic and --right-topic (or neither)")
+                raise DataError(f"{bag_source(reader)}: give both --left-topic and --right-topic "
+                                "(or neither)")
             for t in (left, right):
                 if t not in images:
-                    raise DataError(f"topic {t!r} is not an image topic of the bag (image "
+                    raise DataError(f"{bag_source(reader)}: topic {t!r} is not an image topic of "
+                                    "the bag (image "
                                     f"topics: {', '.join(sorted(images)) or 'none'})")
             return left, right
         have = {c.topic for c in reader.connections}
         cands = sorted(t for t in images if camera_info_topic(t) in have)
         if len(cands) != 2:
             raise DataError(
-                f"found {len(cands)} image topics with a camera_info beside them "
+                f"{bag_source(reader)}: found {len(cands)} image topics with a camera_info "
+                "beside them "
                 f"({', '.join(cands) or 'none'}); geovo picks the pair only when there are "
                 "exactly two: give --left-topic and --right-topic")
         # The right camera's P carries the baseline: P[0,3] = -fx * b < 0.
@@ -205,8 +209,9 @@ class RosbagSequence(StereoSequence):
             named = [t for t in cands if "left" in t.lower()]
             if len(named) == 1:
                 return named[0], next(t for t in cands if t != named[0])
-            raise DataError(f"cannot tell left from right among {cands[0]} and {cands[1]} "
-                            "(equal camera_info P[0,3]); give --left-topic and --right-topic")
+            raise DataError(f"{bag_source(reader)}: cannot tell left from right among "
+                            f"{cands[0]} and {cands[1]} (equal camera_info P[0,3]); give "
+                            "--left-topic and --right-topic")
         return (cands[0], cands[1]) if a > b else (cands[1], cands[0])
 
     # ------------------------------------------------------------------ streaming frames

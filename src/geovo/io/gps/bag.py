@@ -25,19 +25,20 @@ from geovo.types import GpsTrack
 
 def gps_topic(reader, topic: str | None) -> tuple[str, str]:
     """(topic, type) of the GPS topic to read: the named one, or the only one in the bag."""
-    from geovo.io.bag import normalise_type
+    from geovo.io.bag import bag_source, normalise_type
 
     gps = {c.topic: normalise_type(c.msgtype) for c in reader.connections
            if normalise_type(c.msgtype) in GPS_TYPES}
     if topic is not None:
         if topic not in gps:
-            raise DataError(f"topic {topic!r} is not a NavSatFix or nmea_msgs/Sentence topic "
-                            f"of the bag (GPS topics: {', '.join(sorted(gps)) or 'none'})")
+            raise DataError(f"{bag_source(reader)}: topic {topic!r} is not a NavSatFix or "
+                            "nmea_msgs/Sentence topic of the bag (GPS topics: "
+                            f"{', '.join(sorted(gps)) or 'none'})")
         return topic, gps[topic]
     if len(gps) != 1:
-        raise DataError(f"found {len(gps)} GPS topics ({', '.join(sorted(gps)) or 'none'}); "
-                        "give --gps-topic" if gps else "no NavSatFix or nmea_msgs/Sentence "
-                        "topic in the bag")
+        raise DataError(f"{bag_source(reader)}: " + (
+            f"found {len(gps)} GPS topics ({', '.join(sorted(gps))}); give --gps-topic" if gps
+            else "no NavSatFix or nmea_msgs/Sentence topic in the bag"))
     return next(iter(gps.items()))
 
 
