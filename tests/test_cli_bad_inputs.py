@@ -334,6 +334,8 @@ CASES_21 = [
      1, ("--crs", "EPSG:999999")),
     ("georef-crs-geographic", "georef --from {w}/used/ev --crs EPSG:4326 --out {o}",
      1, ("--crs", "EPSG:4326", "not a projected CRS")),
+    ("georef-gps-never-moves", f"georef {EV_IN} --offset 0 --out {{o}}",
+     1, ("gps.gpx", "the GPS never moves horizontally")),
     ("georef-offset-nan", f"georef {EV_IN} --offset nan --out {{o}}",
      1, ("--offset nan", "expected a finite number")),
     # gps degrade
