@@ -167,7 +167,7 @@ def fer_section(root: Path) -> None:
 def rate_cramer_rao_ppm(d, window_s: float, sigma_m=(0.5, 0.5, 0.75)) -> float:
     """SE of rho [ppm] for white GPS noise: (J'J)^-1 of the linearised model with the offset,
     the rate and a rigid transform per window as unknowns (true motion, true times)."""
-    from geovo.sync_positions import window_ids
+    from geovo.sync.positions import window_ids
 
     s = d.gps.t_s - d.offset_s
     s = s[(s > 1.0) & (s < s.max() - 1.0)]

@@ -138,7 +138,7 @@ def test_scan_blocks_equal_the_direct_cost_everywhere():
 
 def test_unreasonable_scans_are_refused_with_the_reason(monkeypatch):
     vo_t, vo_p, g, gp, _ = _year_gap_case()
-    monkeypatch.setattr(sync, "_MAX_GRID_OFFSETS", 1000)
+    monkeypatch.setattr(sync.scan, "_MAX_GRID_OFFSETS", 1000)
     with pytest.raises(SyncError, match=r"grid offsets .* narrow --offset-range or give --offset"):
         estimate_offset(vo_t, vo_p, g, gp)
     monkeypatch.undo()

@@ -55,7 +55,7 @@ class SyncConfig(_Strict):
         20.0, gt=0, description="Grid step [ppm] of the rate profile before its refinement."
     )
     clock_positions: bool = Field(
-        True, description="affine: refine the Δs estimate on positions (sync_positions); "
+        True, description="affine: refine the Δs estimate on positions (sync.positions); "
         "False keeps the Δs profile's estimate (the coarse stage) alone.",
     )
     clock_window_s: float = Field(

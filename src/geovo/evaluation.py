@@ -24,13 +24,13 @@ import numpy as np
 from geovo import align as align_mod
 from geovo import metrics as metrics_mod
 from geovo import sync as sync_mod
-from geovo import sync_positions
 from geovo.config import EvaluateConfig
 from geovo.errors import AlignmentError, DataError, SyncError
 from geovo.geo import to_local_m, track_to_local_m
 from geovo.io.gps import GpsDataWarning, read_gps
 from geovo.io.poses import read_poses
 from geovo.io.timestamps import read_frame_times
+from geovo.sync import positions as sync_positions
 from geovo.types import GpsTrack, Trajectory
 
 # A GPS whose fixes all lie within this horizontal radius of their median never moved
@@ -395,7 +395,7 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
     else the Δs profile) excluding 0 with a drift over the drive of at least half a
     frame means the residuals trend in time.
     Affine model: the Δs profile is the coarse stage; the position stage
-    (geovo.sync_positions) refines (tau, rho) from it and replaces it unless
+    (geovo.sync.positions) refines (tau, rho) from it and replaces it unless
     `choose_clock` finds it ill-conditioned.
     """
     sc = cfg.sync
