@@ -44,6 +44,9 @@ class Alignment:
     rotation_ci_deg: float | None = None  # 95 % radius of the rotation error (auto)
     heading_ci_deg: float | None = None
     tilt_ci_deg: float | None = None
+    # auto only: "window" (the stretch from the window was well conditioned), "grown" (the
+    # stretch had to grow until it was) or "level-yaw" (it never was: levelled camera + yaw)
+    auto_path: str | None = None
 
     @property
     def heading_deg(self) -> float:
@@ -445,6 +448,32 @@ def _robust_sigma(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
+def _fit_stretch(vo, gps, t, rel, i0: int, e: int, r0: np.ndarray, cfg: AlignConfig,
+                 rng: np.random.Generator):
+    """Robust fit over fixes i0..e and its parametric bootstrap: R, T and the 95 % radii
+    [deg] of the rotation, its heading and its tilt (see the section comment)."""
+    stretch = slice(i0, e + 1)
+    p, g = vo[stretch], gps[stretch]
+    rot, trans = _fit_positions(p, g, _whitener(t[stretch], rel[stretch], cfg), r0,
+                                np.mean(g - p @ r0.T, axis=0))
+    res = g - (p @ rot.T + trans)
+    white = max(cfg.gps_white_sigma_m,
+                _robust_sigma(np.diff(res[:, :2], axis=0).ravel()) / np.sqrt(2.0))
+    bias = max(cfg.gps_sigma_m, float(np.sqrt(np.mean(res[:, :2] ** 2))))
+    n_rep = cfg.bootstrap_samples
+    # long stretches: the bootstrap runs on evenly spaced fixes (fewer fixes = a wider,
+    # i.e. conservative, interval) so memory stays ~n_rep x _BOOT_MAX_FIXES x 3
+    sub = np.unique(np.linspace(0, p.shape[0] - 1, min(p.shape[0], _BOOT_MAX_FIXES)).astype(int))
+    rel_s, t_s_sub = rel[stretch][sub], t[stretch][sub]
+    scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel_s[None, :, None]
+    err = (_gm_replicates(t_s_sub, n_rep, bias, cfg.gps_bias_tau_s, rng)
+           + white * rng.standard_normal((n_rep, sub.size, 3))) * scale
+    ang, dhead, dtilt = _linear_bootstrap(p[sub], rot, trans, g[sub],
+                                          _whitener(t_s_sub, rel_s, cfg), err)
+    ci, ci_h, ci_t = (float(np.quantile(x, _CI_LEVEL)) for x in (ang, dhead, dtilt))
+    return rot, trans, ci, ci_h, ci_t
+
+
 def align_auto(
     vo_p_m: np.ndarray,
     gps_p_m: np.ndarray,
@@ -490,48 +519,64 @@ def align_auto(
             "driving direction may be poorly determined"
         )
     i0, j0 = window
-    # stretch: fixes i0 .. e with e the first fix that reaches refine_distance_m of GPS travel
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(d_gps, axis=1))])
-    e = k - 1
-    if cfg.refine_distance_m is not None:
-        far = np.flatnonzero(cum - cum[i0] >= cfg.refine_distance_m)
-        if far.size:
-            e = int(far[0])
-    e = max(e, j0 + 1)
+
+    def stretch_end(distance_m: float | None) -> int:
+        """e: the first fix that reaches distance_m of GPS travel from i0 (None: the last)."""
+        e = k - 1
+        if distance_m is not None:
+            far = np.flatnonzero(cum - cum[i0] >= distance_m)
+            if far.size:
+                e = int(far[0])
+        return max(e, j0 + 1)
 
     # initial rotation: Kabsch on the window's valid increments (length-weighted)
     sel = np.arange(i0, j0 + 1)
     sel = sel[valid[sel]] if valid[sel].sum() >= 2 else sel
     r0 = _kabsch(d_vo[sel], d_gps[sel])
-    stretch = slice(i0, e + 1)
-    p, g = vo[stretch], gps[stretch]
-    rot, trans = _fit_positions(p, g, _whitener(t[stretch], rel[stretch], cfg), r0,
-                                np.mean(g - p @ r0.T, axis=0))
-
-    # parametric bootstrap of the rotation (see the section comment)
-    res = g - (p @ rot.T + trans)
-    white = max(cfg.gps_white_sigma_m,
-                _robust_sigma(np.diff(res[:, :2], axis=0).ravel()) / np.sqrt(2.0))
-    bias = max(cfg.gps_sigma_m, float(np.sqrt(np.mean(res[:, :2] ** 2))))
     rng = np.random.default_rng(seed)
-    n_rep = cfg.bootstrap_samples
-    # long stretches: the bootstrap runs on evenly spaced fixes (fewer fixes = a wider,
-    # i.e. conservative, interval) so memory stays ~n_rep x _BOOT_MAX_FIXES x 3
-    sub = np.unique(np.linspace(0, p.shape[0] - 1, min(p.shape[0], _BOOT_MAX_FIXES)).astype(int))
-    rel_s, t_s_sub = rel[stretch][sub], t[stretch][sub]
-    scale = np.array([1.0, 1.0, cfg.vertical_factor])[None, None, :] * rel_s[None, :, None]
-    err = (_gm_replicates(t_s_sub, n_rep, bias, cfg.gps_bias_tau_s, rng)
-           + white * rng.standard_normal((n_rep, sub.size, 3))) * scale
-    ang, dhead, dtilt = _linear_bootstrap(p[sub], rot, trans, g[sub],
-                                          _whitener(t_s_sub, rel_s, cfg), err)
-    ci, ci_h, ci_t = (float(np.quantile(x, _CI_LEVEL)) for x in (ang, dhead, dtilt))
-    if ci > cfg.max_rotation_ci_deg:
+    bound = cfg.max_rotation_ci_deg
+
+    # Conditioning is judged on every degree of freedom the fit has: the rotation radius
+    # and its tilt part must be below the bound, and the rotation's lever over the whole
+    # overlap (radius x RMS distance of all fixes from the stretch's centroid: what a
+    # rotation error does to the APE far from the stretch) below 2 gps_sigma_m (the radius
+    # is ~2 sigma, so ~1 GPS sigma of APE). Otherwise the stretch grows (its distance
+    # doubled, at last the whole overlap) until both hold.
+    e = stretch_end(cfg.refine_distance_m)
+    start, path = i0, "window"
+    while True:
+        fit = _fit_stretch(vo, gps, t, rel, start, e, r0, cfg, rng)
+        rot, trans, ci, ci_h, ci_t = fit
+        centre = gps[start:e + 1].mean(axis=0)
+        lever_m = np.radians(ci) * float(np.sqrt(np.mean(np.sum((gps - centre) ** 2, axis=1))))
+        if ((max(ci, ci_t) <= bound and lever_m <= 2.0 * cfg.gps_sigma_m)
+                or (start == 0 and e == k - 1)):
+            break
+        dist = float(cum[e] - cum[start])
+        e = stretch_end(2.0 * max(dist, cfg.window_distance_m))
+        if e == k - 1:
+            start = 0  # the last try is the whole overlap
+        path = "grown"
+    if max(ci, ci_t) > bound:
         warnings.append(
             f"align: the rotation stays poorly conditioned: its 95 % uncertainty is {ci:.1f} deg "
-            f"(> {cfg.max_rotation_ci_deg:g} deg; heading {ci_h:.1f}, tilt {ci_t:.1f}) over "
-            f"intervals {i0}..{e - 1}; absolute errors and figures are unreliable; try a longer "
-            "--align-distance or a drive with a turn"
+            f"(> {bound:g} deg; heading {ci_h:.1f}, tilt {ci_t:.1f}) even over the whole "
+            "overlap; auto fell back to a levelled camera and a yaw fit (as --align yaw); "
+            "absolute errors assume the camera's frame 0 was level"
         )
-    return Alignment(rot, trans, 1.0, "auto", degenerate, warnings, window=(i0, j0),
+        lev = align_yaw(vo, gps)
+        return Alignment(lev.rotation, lev.translation_m, 1.0, "auto", degenerate or lev.degenerate,
+                         warnings + lev.warnings, window=(i0, j0), stretch=(0, k - 2),
+                         rotation_ci_deg=ci, heading_ci_deg=ci_h, tilt_ci_deg=ci_t,
+                         auto_path="level-yaw")
+    if path == "grown":
+        warnings.append(
+            f"align: the stretch from the window was poorly conditioned for the whole track; "
+            f"it grew to intervals {start}..{e - 1}, where the rotation's 95 % uncertainty is "
+            f"{ci:.2f} deg (tilt {ci_t:.2f}, lever {lever_m:.2f} m over the track)"
+        )
+    i0 = start
+    return Alignment(rot, trans, 1.0, "auto", degenerate, warnings, window=window,
                      stretch=(i0, e - 1), rotation_ci_deg=ci, heading_ci_deg=ci_h,
-                     tilt_ci_deg=ci_t)
+                     tilt_ci_deg=ci_t, auto_path=path)

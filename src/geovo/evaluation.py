@@ -33,6 +33,9 @@ from geovo.io.timestamps import read_frame_times
 from geovo.sync import positions as sync_positions
 from geovo.types import GpsTrack, Trajectory
 
+# auto's APE above this multiple of the whole-overlap se3 (yaw in 2-D) fit's is warned
+# about first (README "--align auto"; issue 20's acceptance bound).
+_CHECK_RATIO = 1.25
 # A GPS whose fixes all lie within this horizontal radius of their median never moved
 # (a parked receiver wanders a few metres); there is no path to score VO against.
 MIN_GPS_EXTENT_M = 10.0
@@ -293,8 +296,33 @@ def evaluate(
     if short is not None:
         drift = None
 
+    # The check (README "--align auto"): a rigid fit over the whole overlap, se3 (yaw in 2-D);
+    # se3 is the least-squares minimum of the APE over all rigid transforms, so a rigid auto
+    # can only be worse than it, and more than _CHECK_RATIO worse means auto's window misled.
+    check_method = "yaw" if gps_dims == 2 else "se3"
+    check_first: list[str] = []
+    ape_check = None
+    if cfg.align.method == "auto":
+        try:
+            check = align_mod.align(check_method, vo_at_gps, gps_ov, cfg.align)
+        except AlignmentError:
+            check = None
+        if check is not None:
+            at_check = check.apply(vo_at_gps)
+            if gps_dims == 2:
+                at_check[:, 2] = 0.0
+            ape_check = float(np.sqrt(np.mean(
+                metrics_mod.absolute_position_errors_m(gps_ov, at_check) ** 2)))
+            ape_auto = float(np.sqrt(np.mean(errors ** 2)))
+            if ape_auto > _CHECK_RATIO * ape_check:
+                check_first.append(
+                    f"align: auto's APE {ape_auto:.3f} m is more than {_CHECK_RATIO:g}x that of "
+                    f"a plain {check_method} fit over the whole overlap ({ape_check:.3f} m): its "
+                    f"rotation is likely wrong; rerun with --align {check_method}"
+                )
     # conditioning warnings first: they decide whether the absolute numbers mean anything
-    warnings = list(alignment.warnings) + dim_warnings + list(sync.warnings) + clock_warnings
+    warnings = (check_first + list(alignment.warnings) + dim_warnings + list(sync.warnings)
+                + clock_warnings)
     if short is not None:
         warnings.append(short)
     summary = intervals.summary()
@@ -317,6 +345,10 @@ def evaluate(
         "align_heading_ci_deg": _opt_float(alignment.heading_ci_deg),
         "align_tilt_deg": float(alignment.tilt_deg),
         "align_tilt_ci_deg": _opt_float(alignment.tilt_ci_deg),
+        # auto only: which path it took ("window", "grown", "level-yaw") and its check fit
+        "align_auto_path": alignment.auto_path,
+        "align_check_method": check_method if cfg.align.method == "auto" else None,
+        "ape_check_rmse_m": ape_check,
         "offset_ci_s": [float(x) for x in clock.offset_ci_s],
         "clock_model": clock.model,
         "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
