@@ -441,6 +441,11 @@ def _linear_bootstrap(p, rot, trans, g, whiten, err):
     return ang, dhead, dtilt
 
 
+def _rms(e: np.ndarray) -> float:
+    """RMS length of (K, 3) residuals."""
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+
 def _robust_sigma(x: np.ndarray) -> float:
     """Normal-consistent MAD of x (0 for fewer than 2 values)."""
     if x.size < 2:
@@ -558,14 +563,24 @@ def align_auto(
         if e == k - 1:
             start = 0  # the last try is the whole overlap
         path = "grown"
-    if max(ci, ci_t) > bound:
+    lev = align_yaw(vo, gps) if max(ci, ci_t) > bound else None
+    # level + yaw only where the data agree with a level camera frame (its APE within 1.25x
+    # of the whole-overlap fit's); a VO in another frame keeps the fit and its warning
+    if lev is not None and _rms(lev.apply(vo) - gps) > 1.25 * _rms(vo @ rot.T + trans - gps):
+        warnings.append(
+            f"align: the rotation stays poorly conditioned: its 95 % uncertainty is {ci:.1f} deg "
+            f"(> {bound:g} deg; heading {ci_h:.1f}, tilt {ci_t:.1f}) even over the whole "
+            "overlap, and a levelled camera does not fit; absolute errors and figures are "
+            "unreliable; try a drive with a turn"
+        )
+        lev = None
+    if lev is not None:
         warnings.append(
             f"align: the rotation stays poorly conditioned: its 95 % uncertainty is {ci:.1f} deg "
             f"(> {bound:g} deg; heading {ci_h:.1f}, tilt {ci_t:.1f}) even over the whole "
             "overlap; auto fell back to a levelled camera and a yaw fit (as --align yaw); "
             "absolute errors assume the camera's frame 0 was level"
         )
-        lev = align_yaw(vo, gps)
         return Alignment(lev.rotation, lev.translation_m, 1.0, "auto", degenerate or lev.degenerate,
                          warnings + lev.warnings, window=(i0, j0), stretch=(0, k - 2),
                          rotation_ci_deg=ci, heading_ci_deg=ci_h, tilt_ci_deg=ci_t,
