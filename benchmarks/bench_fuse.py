@@ -19,6 +19,7 @@ horizontal ellipses; a 60 s outage's error growth in % of its distance.
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import subprocess
 import sys
@@ -166,13 +167,177 @@ def one_run(minutes: float) -> None:
           f"fuse {dt:.1f} s, {r.iterations} iterations, peak RSS {rss:.0f} MB")
 
 
+# ------------------------------------------------------------------ the real drive (--kitti)
+
+KITTI_DRIVE = ("kitti-raw", "2011_09_26", "2011_09_26_drive_0001_sync")
+# The VO error model of the KITTI case: FuseConfig's defaults (1 %/m + 2 mm per axis, 0.02
+# deg/deg + 0.01 deg per 10 Hz step), drawn once per seed; the fusion is told the same model
+# (--vo-noise config). 1 %/m is 2x geovo's measured KITTI 06 RPE (~0.5 %): a pessimistic VO.
+KITTI_VO = {"a_t": 0.01, "c_t": 0.002, "a_r": 0.02, "c_r": 0.01}
+
+
+def _cli(*argv: str) -> None:
+    """Run `geovo ARGV` in this process (the CLI edge, as a user types it); raise on exit != 0."""
+    from geovo import cli
+
+    old = sys.argv
+    sys.argv = ["geovo", *argv]
+    try:
+        cli.main()
+    except SystemExit as e:
+        if e.code:
+            raise RuntimeError(f"geovo {' '.join(argv)}: exit {e.code}") from None
+    finally:
+        sys.argv = old
+
+
+def kitti_case(drive, work, seed: int, noise_m: float = 0.5, bias_m: float = 1.0,
+               tau_s: float = 30.0) -> dict:
+    """One seed on the real drive: VO from the OXTS truth, `gps degrade`, `fuse`, scored.
+
+    Frames are the 108 OXTS samples (10 Hz; the drive's images are only 6). Truth: the
+    OXTS itself; the camera pose from it through the calibration (T_cam0_imu), the GPS
+    antenna is the OXTS (IMU) origin, so the lever arm is that origin in camera-0 axes.
+    """
+    import csv
+    import json
+    from pathlib import Path
+
+    from geovo.io.datasets.kitti_raw import cam0_from_imu
+    from geovo.io.gps import read_gps
+    from geovo.io.gps.oxts import cam0_ground_truth, inv_rigid, read_oxts_log
+    from geovo.io.poses import read_kitti_poses, write_kitti_poses
+    from geovo.io.timestamps import write_frame_times
+
+    drive, work = Path(drive), Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    log = read_oxts_log(drive)
+    t_cam0_imu = cam0_from_imu(drive)
+    t = (log.t_ns - log.t_ns[0]).astype(float) * 1e-9
+    gt = cam0_ground_truth(log, t_cam0_imu, log.t_ns)  # camera 0, relative to frame 0
+    rng = np.random.default_rng([seed, 2211])
+    rel = np.linalg.inv(gt[:-1]) @ gt[1:]
+    dp = np.linalg.norm(rel[:, :3, 3], axis=1)
+    dth = np.degrees(Rotation.from_matrix(rel[:, :3, :3]).magnitude())
+    st = KITTI_VO["a_t"] * dp + KITTI_VO["c_t"]
+    sr = np.radians(KITTI_VO["a_r"] * dth + KITTI_VO["c_r"])
+    noise = np.tile(np.eye(4), (len(rel), 1, 1))
+    noise[:, :3, :3] = Rotation.from_rotvec(sr[:, None] * rng.standard_normal((len(rel), 3))
+                                            ).as_matrix()
+    noise[:, :3, 3] = st[:, None] * rng.standard_normal((len(rel), 3))
+    vo = np.empty_like(gt)
+    vo[0] = np.eye(4)
+    for k, m in enumerate(rel @ noise):
+        vo[k + 1] = vo[k] @ m
+    write_kitti_poses(work / "vo.txt", Trajectory(vo))
+    write_frame_times(work / "times.txt", t)
+
+    gpx = work / "gps.gpx"
+    _cli("gps", "degrade", str(drive), "--out", str(gpx), "--noise-m", str(noise_m),
+         "--bias-m", str(bias_m), "--bias-tau-s", str(tau_s), "--seed", str(seed), "--force")
+    offset = json.loads((work / "gps.truth.json").read_text())["gps_time_of_input_start_s"]
+    lever = t_cam0_imu[:3, 3]  # the OXTS origin in camera-0 axes
+    out = work / "fused"
+    _cli("fuse", "--poses", str(work / "vo.txt"), "--frame-times", str(work / "times.txt"),
+         "--gps", str(gpx), "--offset", repr(float(offset)), "--lever-arm",
+         *(repr(float(x)) for x in lever), "--vo-noise", "config", "--gps-sigma", str(noise_m),
+         "--bias-sigma", str(bias_m), "--bias-tau", str(tau_s), "--out", str(out))
+
+    # truth in ENU at the first OXTS sample: the IMU (antenna) and camera 0
+    f = log.fields
+    origin = (f[0, 0], f[0, 1], f[0, 2])
+    p_imu = to_local_m(f[:, 0], f[:, 1], f[:, 2], "enu", origin=origin)
+    r_imu = Rotation.from_euler("ZYX", f[:, [5, 4, 3]]).as_matrix()  # OXTS: x fwd, y left, z up
+    imu_cam = inv_rigid(t_cam0_imu)  # camera 0 in IMU axes
+    p_cam = p_imu + r_imu @ imu_cam[:3, 3]
+    r_cam = r_imu @ imu_cam[:3, :3]
+    head_true, _, _ = heading_pitch_roll_deg(r_cam)
+
+    with open(out / "frames_georef.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))  # the frames inside the GPS span
+    fr = np.array([int(r["frame"]) for r in rows])
+    col = {k: np.array([float(r[k]) for r in rows]) for k in
+           ("fused_lat_deg", "fused_lon_deg", "fused_h_m", "fused_heading_deg")}
+    p_fused = to_local_m(col["fused_lat_deg"], col["fused_lon_deg"], col["fused_h_m"], "enu",
+                         origin=origin)
+    gps = read_gps(gpx)
+    # every fused frame (fused_kitti.txt: local ENU at the first fix), for RPE and all frames
+    kitti = read_kitti_poses(out / "fused_kitti.txt")
+    assert len(kitti) == len(t), (len(kitti), len(t))
+    lat, lon, h = from_local_m(kitti.positions_m, (gps.lat_deg[0], gps.lon_deg[0],
+                                                   gps.height_m[0]), "enu")
+    p_all = to_local_m(lat, lon, h, "enu", origin=origin)
+    g_local = to_local_m(gps.lat_deg, gps.lon_deg, gps.height_m, "enu", origin=origin)
+    g_frame = t[fr] + offset  # GPS time of each row's frame (degrade: an offset, no rate)
+    gps_at = np.column_stack([np.interp(g_frame, gps.t_s, g_local[:, i]) for i in range(2)])
+    truth = json.loads((work / "gps.truth.json").read_text())
+    m = json.loads((out / "metrics.json").read_text())
+
+    def rms_h(e):
+        return float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1))))
+
+    dh = angle_diff_deg(col["fused_heading_deg"], head_true[fr])
+    dh_all = angle_diff_deg(heading_pitch_roll_deg(kitti.rotations)[0], head_true)
+    return {
+        "seed": seed, "n_frames": len(t), "n_rows": len(fr), "n_fixes": truth["n_output"],
+        "distance_m": float(np.sum(np.linalg.norm(np.diff(p_cam, axis=0), axis=1))),
+        "fused_rmse": rms_h(p_fused - p_cam[fr]),
+        "gps_rmse": rms_h(gps_at - p_imu[fr, :2]),
+        "fused_rmse_all": rms_h(p_all - p_cam),
+        "rpe_fused": _rpe(kitti.positions_m, p_cam, kitti.rotations, r_cam),
+        "rpe_vo": _rpe(vo[:, :3, 3], p_cam, vo[:, :3, :3], r_cam),
+        "rpe_gps": _rpe(gps_at, p_imu[fr, :2]),
+        "heading_rmse": float(np.sqrt(np.mean(dh**2))),
+        "heading_rmse_all": float(np.sqrt(np.mean(dh_all**2))),
+        "heading_vo_true_start": float(np.sqrt(np.mean(angle_diff_deg(
+            heading_pitch_roll_deg(r_cam[0] @ vo[:, :3, :3])[0], head_true) ** 2))),
+        "cam_vs_yaw_deg": float(np.mean(angle_diff_deg(head_true, 90.0 - np.degrees(f[:, 5])))),
+        "nees": m["fused_nees"],
+    }
+
+
+def kitti(seeds: int, noise_m: float, bias_m: float, tau_s: float) -> None:
+    import tempfile
+    from pathlib import Path
+
+    root = Path(os.environ.get("GEOVO_DATA", Path(__file__).resolve().parents[2] / "shared"
+                               / "data"))
+    drive = root.joinpath(*KITTI_DRIVE)
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [kitti_case(drive, Path(tmp) / f"s{s}", s, noise_m, bias_m, tau_s)
+                for s in range(seeds)]
+    r0 = rows[0]
+    for r in rows:
+        print(f"  seed {r['seed']}: fused {r['fused_rmse']:.3f} m, GPS {r['gps_rmse']:.3f} m, "
+              f"RPE10 {r['rpe_fused']:.3f}/{r['rpe_vo']:.3f} m, heading {r['heading_rmse']:.2f} deg")
+    print(f"KITTI {KITTI_DRIVE[2]}: {r0['n_frames']} frames, {r0['distance_m']:.1f} m, "
+          f"{r0['n_rows']} of them in the GPS span, {r0['n_fixes']} fixes; GPS {noise_m:g} m white + {bias_m:g} m bias (tau "
+          f"{tau_s:g} s); VO {KITTI_VO}; {seeds} seeds: mean (min..max)")
+    for k in rows[0]:
+        if k in ("seed", "n_frames", "n_rows", "distance_m"):
+            continue
+        v = np.array([r[k] for r in rows], float)
+        print(f"  {k:18s} {v.mean():8.3f} ({v.min():.3f}..{v.max():.3f})")
+    ok = [(r["fused_rmse"] <= r["gps_rmse"], r["rpe_fused"] <= 1.2 * r["rpe_vo"],
+           r["heading_rmse"] <= 1.0) for r in rows]
+    print("  seeds meeting fused<=GPS / RPE10<=1.2xVO / heading<=1 deg: "
+          + " / ".join(str(sum(o[i] for o in ok)) for i in range(3)) + f" of {seeds}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--speed", action="store_true", help="time 10 min and 60 min solves")
     ap.add_argument("--one-run", type=float, default=None)
+    ap.add_argument("--kitti", action="store_true", help="the real drive (KITTI raw 0001)")
+    ap.add_argument("--gps-noise", type=float, default=0.5, help="--kitti: white sigma [m]")
+    ap.add_argument("--gps-bias", type=float, default=1.0, help="--kitti: bias sigma [m]")
+    ap.add_argument("--gps-tau", type=float, default=30.0, help="--kitti: bias tau [s]")
     a = ap.parse_args()
+    if a.kitti:
+        kitti(a.seeds, a.gps_noise, a.gps_bias, a.gps_tau)
+        return
     if a.one_run is not None:
         one_run(a.one_run)
         return
