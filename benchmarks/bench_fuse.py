@@ -309,9 +309,11 @@ def kitti(seeds: int, noise_m: float, bias_m: float, tau_s: float) -> None:
     r0 = rows[0]
     for r in rows:
         print(f"  seed {r['seed']}: fused {r['fused_rmse']:.3f} m, GPS {r['gps_rmse']:.3f} m, "
-              f"RPE10 {r['rpe_fused']:.3f}/{r['rpe_vo']:.3f} m, heading {r['heading_rmse']:.2f} deg")
+              f"RPE10 {r['rpe_fused']:.3f}/{r['rpe_vo']:.3f} m, heading "
+              f"{r['heading_rmse']:.2f} deg")
     print(f"KITTI {KITTI_DRIVE[2]}: {r0['n_frames']} frames, {r0['distance_m']:.1f} m, "
-          f"{r0['n_rows']} of them in the GPS span, {r0['n_fixes']} fixes; GPS {noise_m:g} m white + {bias_m:g} m bias (tau "
+          f"{r0['n_rows']} of them in the GPS span, {r0['n_fixes']} fixes; GPS {noise_m:g} m "
+          f"white + {bias_m:g} m bias (tau "
           f"{tau_s:g} s); VO {KITTI_VO}; {seeds} seeds: mean (min..max)")
     for k in rows[0]:
         if k in ("seed", "n_frames", "n_rows", "distance_m"):

@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from geovo.config import FuseConfig
 from geovo.fuse.noise import BiasModel, VoNoise
+from geovo.fuse.sparse import Problem
 
 
 @dataclass(frozen=True)
@@ -113,15 +114,10 @@ def _gps_bias_factor(noise, kx: int, kb: int, z: np.ndarray, q: np.ndarray):
     return gtsam.CustomFactor(noise, [kx, kb], error)
 
 
-def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
-                cfg: FuseConfig) -> Graph:
-    """The factor graph and its initial values (see the module docstring)."""
-    g = gtsam.NonlinearFactorGraph()
-    v = gtsam.Values()
+def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
+                   cfg: FuseConfig) -> tuple[Problem, np.ndarray]:
+    """The factors of the graph as arrays (see the module docstring), and the VO gaps."""
     n_key = inp.t_key_s.shape[0]
-    for k in range(n_key):
-        v.insert(X(k), _pose3(inp.init_poses[k]))
-
     rel = relative_motions(inp.vo_poses)
     dp, dth = step_sizes(rel)
     st, sr = vo_noise.sigmas(dp, dth)
@@ -129,13 +125,6 @@ def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
     dt_key = np.diff(inp.t_key_s)
     st[gaps] = cfg.gap_sigma_m_per_s * dt_key[gaps]
     sr[gaps] = np.radians(cfg.gap_sigma_deg)
-    for k in range(n_key - 1):
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([sr[k]] * 3 + [st[k]] * 3))
-        g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), _pose3(rel[k]), noise))
-    prior = gtsam.noiseModel.Diagonal.Sigmas(
-        np.array([np.radians(cfg.prior_rotation_deg)] * 3 + [1e3] * 3))
-    g.add(gtsam.PriorFactorPose3(X(0), _pose3(inp.init_poses[0]), prior))
-
     # each fix on its nearest key-frame, through the VO's own motion to the fix time
     t = inp.t_key_s
     vo_at_fix = interpolate_poses(inp.fix_t_cam_s, t, inp.vo_poses)
@@ -144,8 +133,34 @@ def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
                     j_right - 1, j_right)
     delta = np.linalg.inv(inp.vo_poses[near]) @ vo_at_fix
     q = delta[:, :3, :3] @ inp.lever_arm_m + delta[:, :3, 3]
+    phi, qs = bias.step(np.diff(inp.fix_t_gps_s))
+    pb = Problem(
+        rel=rel, between_sigma=np.column_stack([sr, sr, sr, st, st, st]),
+        prior_pose=inp.init_poses[0].copy(),
+        prior_sigma=np.array([np.radians(cfg.prior_rotation_deg)] * 3 + [1e3] * 3),
+        fix_key=near.astype(int), fix_q_m=q, fix_z_m=np.asarray(inp.fix_enu_m, float),
+        fix_sigma_m=np.asarray(inp.fix_sigma_m, float), huber_k=cfg.huber_k,
+        has_bias=bias.sigma_m > 0, bias_prior_sigma_m=bias.axis_sigma_m, bias_phi=phi,
+        bias_q_m=qs)
+    return pb, gaps
 
-    has_bias = bias.sigma_m > 0
+
+def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
+                cfg: FuseConfig) -> Graph:
+    """The factor graph and its initial values (see the module docstring)."""
+    pb, gaps = problem_arrays(inp, vo_noise, bias, cfg)
+    g = gtsam.NonlinearFactorGraph()
+    v = gtsam.Values()
+    n_key = inp.t_key_s.shape[0]
+    for k in range(n_key):
+        v.insert(X(k), _pose3(inp.init_poses[k]))
+    for k in range(n_key - 1):
+        noise = gtsam.noiseModel.Diagonal.Sigmas(pb.between_sigma[k])
+        g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), _pose3(pb.rel[k]), noise))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(pb.prior_sigma)
+    g.add(gtsam.PriorFactorPose3(X(0), _pose3(pb.prior_pose), prior))
+    near, q = pb.fix_key, pb.fix_q_m
+    has_bias = pb.has_bias
     huber = (gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k)
              if cfg.huber_k is not None else None)
     n_fix = inp.fix_t_cam_s.shape[0]
@@ -161,8 +176,8 @@ def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
         for j in range(n_fix):
             v.insert(B(j), zero)
         g.add(gtsam.PriorFactorPoint3(B(0), zero,
-                                      gtsam.noiseModel.Diagonal.Sigmas(bias.axis_sigma_m)))
-        phi, qs = bias.step(np.diff(inp.fix_t_gps_s))
+                                      gtsam.noiseModel.Diagonal.Sigmas(pb.bias_prior_sigma_m)))
+        phi, qs = pb.bias_phi, pb.bias_q_m
         unit = gtsam.noiseModel.Unit.Create(3)
         for j in range(n_fix - 1):
             a1 = np.diag(-phi[j] / qs[j])

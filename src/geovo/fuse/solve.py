@@ -17,17 +17,16 @@ lambda I (x10 until it does, /10 after a success).
 from __future__ import annotations
 
 import time
-import warnings as py_warnings
 from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, X
 
 from geovo.config import FuseConfig
 from geovo.errors import DataError
+from geovo.fuse import sparse
 from geovo.fuse.attitude import heading_pitch_roll_deg
-from geovo.fuse.graph import GraphInputs, build_graph, interpolate_poses, vo_gap_steps
+from geovo.fuse.graph import GraphInputs, interpolate_poses, problem_arrays, vo_gap_steps
 from geovo.fuse.noise import BiasModel, VoNoise, bad_fixes, estimate_vo_noise, fix_sigmas_m
 from geovo.geo import track_to_local_m
 from geovo.georef import Timing
@@ -123,15 +122,10 @@ def optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     return values, it, cost
 
 
-def _key_covariances(marg: gtsam.Marginals, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _key_covariances(cov6: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """ENU position and world-axis rotation covariances from the body-frame 6x6 marginals."""
-    n = rot.shape[0]
-    cp = np.empty((n, 3, 3))
-    cr = np.empty((n, 3, 3))
-    for k in range(n):
-        c = marg.marginalCovariance(X(k))
-        cr[k] = c[:3, :3]
-        cp[k] = c[3:, 3:]
+    cr = cov6[:, :3, :3]
+    cp = cov6[:, 3:, 3:]
     # Pose3 retract T Exp(xi): both perturbations are in the camera frame; rotate to ENU
     cp = rot @ cp @ np.transpose(rot, (0, 2, 1))
     cr = rot @ cr @ np.transpose(rot, (0, 2, 1))
@@ -231,23 +225,20 @@ def fuse(
 
     inp = GraphInputs(t_key, traj.poses, init, t_cam_fix[fix_index], gps.t_s[fix_index], z, sig,
                       lever)
-    gr = build_graph(inp, vo_noise, bias, cfg)
-    with py_warnings.catch_warnings():
-        py_warnings.simplefilter("ignore")
-        values, iterations, cost = optimize(gr.graph, gr.initial, cfg)
+    pb, vo_gaps = problem_arrays(inp, vo_noise, bias, cfg)
+    with np.errstate(all="ignore"):
+        key_poses, bias_m, iterations, cost = sparse.optimize(
+            pb, init, np.zeros((fix_index.size, 3)), cfg.max_iterations, cfg.relative_tolerance)
+        try:
+            cov6, cov_b = sparse.marginals(pb, key_poses, bias_m)
+        except (np.linalg.LinAlgError, RuntimeError) as err:
+            raise DataError(f"{poses_name}: the fused poses are not determined by the data "
+                            f"({err}); a VO gap on a straight road, or too few GPS fixes"
+                            ) from None
     n_key = len(traj)
-    key_poses = np.stack([values.atPose3(X(k)).matrix() for k in range(n_key)])
-    lin = gr.graph.linearize(values)
-    try:
-        marg = gtsam.Marginals(lin, values)
-    except RuntimeError as err:
-        raise DataError(f"{poses_name}: the fused poses are not determined by the data ({err}); "
-                        "a VO gap on a straight road, or too few GPS fixes") from None
-    cov_p, cov_r = _key_covariances(marg, key_poses[:, :3, :3])
-    if gr.has_bias:
-        bias_m = np.stack([values.atPoint3(B(j)) for j in range(fix_index.size)])
-        bias_sig = np.sqrt(np.stack([np.diag(marg.marginalCovariance(B(j)))
-                                     for j in range(fix_index.size)]))
+    cov_p, cov_r = _key_covariances(cov6, key_poses[:, :3, :3])
+    if pb.has_bias:
+        bias_sig = np.sqrt(np.diagonal(cov_b, axis1=1, axis2=2))
     else:
         bias_m = np.zeros((fix_index.size, 3))
         bias_sig = np.zeros((fix_index.size, 3))
@@ -277,7 +268,7 @@ def fuse(
         "fused_n_frames": int(frame.size),
         "fused_n_fixes_used": int(fix_index.size),
         "fused_n_fixes_left_out": int(len(gps) - fix_index.size),
-        "fused_vo_gaps": int(gr.vo_gaps.size),
+        "fused_vo_gaps": int(vo_gaps.size),
         "fused_iterations": iterations,
         "fused_solve_s": round(time.perf_counter() - t0, 3),
         "fused_sigma_h_median_m": float(np.median(np.sqrt(cov_p[:, 0, 0] + cov_p[:, 1, 1]))),
@@ -291,7 +282,7 @@ def fuse(
         frame_poses=frame_poses, frame_cov_enu_m2=frame_cov, fix_index=fix_index,
         fix_t_gps_s=gps.t_s[fix_index], fix_enu_m=z, fix_sigma_m=sig, fix_fused_m=fused_ant,
         bias_m=bias_m, bias_sigma_m=bias_sig,
-        vo_gaps=np.column_stack([t_key[gr.vo_gaps], t_key[gr.vo_gaps + 1]]),
+        vo_gaps=np.column_stack([t_key[vo_gaps], t_key[vo_gaps + 1]]),
         iterations=iterations, cost=float(cost), dof=dof,
         solve_s=time.perf_counter() - t0, metrics=metrics, warnings=warnings,
     )
