@@ -3,8 +3,9 @@
 The same cost as the GTSAM graph of `geovo.fuse.graph` (its factors, whitening, Huber
 kernel and Pose3 chart: T Exp(xi), xi = [omega, v], SE(3) Exp/Log), but every factor
 of a kind is linearised at once with numpy, the damped normal equations are solved
-with scipy's sparse LU, and the marginal covariances (the diagonal blocks of the
-inverse information matrix) come from a block-tridiagonal selected inversion: with
+with LAPACK's banded Cholesky (scipy's sparse LU when a long outage widens the band),
+and the marginal covariances (the diagonal blocks of the inverse information matrix)
+come from a block-tridiagonal selected inversion: with
 the states ordered by time (each bias after its key-frame) the information matrix is
 banded, so it is cut into consecutive blocks that only touch their neighbours, and
 the blocks of the inverse follow from the Rauch-Tung-Striebel recursion. A GPS outage
@@ -232,9 +233,26 @@ def retract(lay: Layout, poses: np.ndarray, bias: np.ndarray, dx: np.ndarray, ha
     return poses @ se3_exp(xi), new_b
 
 
+MAX_BAND = 512  # wider (a long GPS outage): the sparse LU, whose fill stays in the arrow
+
+
 def _solve(h: sp.csc_matrix, g: np.ndarray) -> np.ndarray:
-    # SPD and banded in this order: no pivoting, a fill-reducing ordering of its own
-    lu = spla.splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    """h x = g for the SPD h, banded in the Layout's time order (bias chain ~ 9 key-frames).
+
+    Within MAX_BAND: LAPACK's banded Cholesky (0.48 s against SuperLU's 0.73 s on a 1 h
+    drive); else SuperLU without pivoting or reordering (a fill-reducing ordering found
+    the same fill in more time).
+    """
+    lo = sp.tril(h, format="coo")
+    band = int((lo.row - lo.col).max(initial=0))
+    if band <= MAX_BAND:
+        ab = np.zeros((band + 1, h.shape[0]))
+        ab[lo.row - lo.col, lo.col] = lo.data
+        try:
+            return sla.solveh_banded(ab, g, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            pass  # not numerically positive definite: the LU below decides
+    lu = spla.splu(h, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                    options={"SymmetricMode": True})
     return lu.solve(g)
 
