@@ -2,6 +2,12 @@
 
     PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--speed]
     PYTHONPATH=src python benchmarks/bench_fuse.py --one-run MINUTES   # speed/RSS of one solve
+    PYTHONPATH=src python benchmarks/bench_fuse.py --kitti [--seeds N] [--gps-bias B --gps-tau T]
+
+--kitti: the real drive (KITTI raw 2011_09_26 drive 0001 in $GEOVO_DATA): a VO built
+from the OXTS ground-truth camera poses with KITTI_VO's noise, the OXTS degraded with
+`geovo gps degrade` to 1 Hz, `geovo fuse` through the CLI, scored against the OXTS
+(see `kitti_case`).
 
 The path is the simulator's (`sim.motion.make_motion`, kind turns, speed varying
 +-40 %, the DriveConfig defaults); key-frames every 3rd frame at 25 Hz. The VO is

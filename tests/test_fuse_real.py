@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import sys
 
-import pytest
-
 from conftest import REPO, require_data
 
 sys.path.insert(0, str(REPO / "benchmarks"))

@@ -7,9 +7,12 @@ own error under a Huber kernel, and a Gauss-Markov GPS bias chain. Marginal
 covariances per key-frame; frames between key-frames are interpolated.
 
 - `noise`: the VO, GPS and bias noise models (numpy only);
-- `graph`: the factors and initial values (GTSAM);
+- `graph`: the factors as arrays (`problem_arrays`) and as the GTSAM graph (the reference
+  the numpy solver is tested against);
+- `sparse`: the graph's least squares in numpy/scipy (vectorised linearisation, banded
+  solve, block-tridiagonal marginals);
 - `solve`: Levenberg-Marquardt, marginals, the per-frame result (`fuse`,
-  `fuse_evaluation`, `FusionResult`);
+  `fuse_evaluation`, `FusionResult`); `solve.optimize` is the same loop over GTSAM;
 - `attitude`: heading, pitch, roll in the output conventions.
 
 Takes in-memory arrays like `geovo.evaluation`; writing is `geovo.report.fuse_output`.

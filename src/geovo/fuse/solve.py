@@ -11,7 +11,10 @@ threads wait for the GIL): 14 s per solve of a 3,000-pose graph with 360 GPS
 factors against 0.6 s per Gauss-Newton step when the graph is linearised from
 Python (`graph.linearize`, measured). The loop is the textbook one: a
 Gauss-Newton step, and when it does not lower the cost, diagonal damping
-lambda I (x10 until it does, /10 after a success).
+lambda I (x10 until it does, /10 after a success). `fuse` runs it in numpy/scipy
+(`geovo.fuse.sparse`: a 1 h drive in ~15 s instead of 133-180 s with GTSAM's
+linearisation, elimination and Marginals); `optimize` below is the same loop over the
+GTSAM graph, kept as the reference the numpy solver is tested against.
 """
 
 from __future__ import annotations
