@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from fuse_samples import drive
 from geovo.config import FuseConfig
 from geovo.fuse import sparse
-from geovo.fuse.graph import GraphInputs, build_graph, interpolate_poses, problem_arrays
+from geovo.fuse.graph import GraphInputs, build_graph, problem_arrays
 from geovo.fuse.noise import BiasModel, VoNoise
 from geovo.fuse.solve import camera_time_s, optimize
 from geovo.geo import track_to_local_m
@@ -88,4 +88,3 @@ def test_se3_exp_log_match_gtsam():
         np.testing.assert_allclose(t[i], gtsam.Pose3.Expmap(xi[i]).matrix(), atol=1e-12)
         np.testing.assert_allclose(sparse.se3_log(t[i:i + 1])[0],
                                    gtsam.Pose3.Logmap(gtsam.Pose3(t[i])), atol=1e-12)
-    assert interpolate_poses is not None
