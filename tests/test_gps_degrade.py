@@ -263,9 +263,11 @@ def test_degrade_options_refuse_bad_numbers(opt, value, words):
 
 
 def test_degrade_cli_refuses_bad_numbers(tmp_path: Path):
-    # what typer parses from the command line reaches the same one-line refusals
+    # from the command line: NaN/inf stop at the CLI's check of every float option (cli.py),
+    # the other bounds at DegradeOptions.check; one line each
     gpx = _write_gpx(tmp_path / "in.gpx", _track(np.arange(0.0, 5.0)))
-    for args, words in ((("--rate-hz", "inf"), "--rate-hz must be a finite number, got inf"),
+    for args, words in ((("--rate-hz", "inf"), "--rate-hz inf: expected a finite number"),
+                        (("--rate-hz", "1e7"), "--rate-hz must be <= 1000, got 1e+07"),
                         (("--seed", "-1"), "--seed must be an integer >= 0, got -1")):
         assert_one_line_error(run_geovo("gps", "degrade", gpx, "--out", tmp_path / "o.gpx",
                                         *args), words)

@@ -262,7 +262,8 @@ def test_run_evaluation_nulls_ratios_over_a_near_static_path():
     # by millimetres
     gt = _creeping(20, 0.0002)
     est = _creeping(20, 0.0002, wobble_m=0.001)
-    seq = SimpleNamespace(ground_truth=gt, name="static")
+    seq = SimpleNamespace(ground_truth=gt, name="static",
+                          ground_truth_at=lambda frames: gt.poses[frames])
     res = SimpleNamespace(frame_index=np.arange(20), trajectory=est)
     with pytest.warns(UserWarning, match=r"path 0.00425 m is shorter than 1 m: RPE %, drift % "
                                          r"and deg/m are not meaningful") as rec:
@@ -278,7 +279,8 @@ def test_run_evaluation_nulls_ratios_over_a_near_static_path():
     assert rpe_percent(gt, est, 10).translation_percent.mean > 10
     # and a 19 m path keeps its numbers, without a warning
     gt, est = _creeping(20, 1.0), _creeping(20, 1.0, wobble_m=0.001)
-    ev = evaluate_against(SimpleNamespace(ground_truth=gt, name="moving"),
+    ev = evaluate_against(SimpleNamespace(ground_truth=gt, name="moving",
+                                          ground_truth_at=lambda frames: gt.poses[frames]),
                           SimpleNamespace(frame_index=np.arange(20), trajectory=est))
     assert ev["warnings"] == [] and ev["rpe_translation_percent"]["mean"] > 0
     # final error: the wobble at frame 19; path 19 x hypot(1, 0.5) m
