@@ -25,6 +25,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
 
+from geovo.io.gps.oxts import inv_rigid
+
 
 @dataclass(frozen=True)
 class Problem:
@@ -104,15 +106,6 @@ def _jr_inv(e: np.ndarray) -> np.ndarray:
     return np.eye(6) + 0.5 * a + (a @ a) / 12.0
 
 
-def _inv(t: np.ndarray) -> np.ndarray:
-    out = np.zeros_like(t)
-    rt = np.swapaxes(t[..., :3, :3], -1, -2)
-    out[..., :3, :3] = rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rt, t[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def _huber(r: np.ndarray, k: float | None) -> tuple[np.ndarray, np.ndarray]:
     """(loss, sqrt weight) per factor of whitened residuals (N, d) (GTSAM's Robust model)."""
     n = np.linalg.norm(r, axis=1)
@@ -149,9 +142,9 @@ def cost(pb: Problem, poses: np.ndarray, bias: np.ndarray) -> float:
 
 def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray):
     """(cost, parts): the whitened residuals of every factor kind."""
-    e_btw = se3_log(_inv(pb.rel) @ _inv(poses[:-1]) @ poses[1:])
+    e_btw = se3_log(inv_rigid(pb.rel) @ inv_rigid(poses[:-1]) @ poses[1:])
     r_btw = e_btw / pb.between_sigma
-    e_pr = se3_log((_inv(pb.prior_pose) @ poses[0])[None])
+    e_pr = se3_log((inv_rigid(pb.prior_pose) @ poses[0])[None])
     r_pr = e_pr / pb.prior_sigma
     tp = poses[pb.fix_key]
     ant = np.einsum("nij,nj->ni", tp[:, :3, :3], pb.fix_q_m) + tp[:, :3, 3]
@@ -186,7 +179,7 @@ def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray):
     k = len(poses)
     # between: e = Log(Z^-1 T1^-1 T2); d/dT2 = Jr^-1(e), d/dT1 = -Jr^-1(e) Ad(T2^-1 T1)
     jri = _jr_inv(e_btw) / pb.between_sigma[:, :, None]
-    t21 = _inv(poses[1:]) @ poses[:-1]
+    t21 = inv_rigid(poses[1:]) @ poses[:-1]
     ad = np.zeros((k - 1, 6, 6))
     ad[:, :3, :3] = t21[:, :3, :3]
     ad[:, 3:, 3:] = t21[:, :3, :3]
