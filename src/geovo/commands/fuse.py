@@ -83,20 +83,12 @@ def main(
     from geovo.config import EvaluateConfig
     from geovo.errors import ConfigError
     from geovo.report.fuse_output import fuse_files
-    from geovo.report.georef_output import read_evaluate_folder
+    from geovo.report.georef_output import resolve_inputs
 
     if offset is not None and from_dir is not None:
         raise ConfigError("fuse: give --offset or --from, not both (--from carries its offset)")
-    inputs: dict = {}
-    saved: dict = {}
-    metrics: dict = {}
-    if from_dir is not None:
-        inputs, saved, metrics = read_evaluate_folder(from_dir)
-    poses = poses or _path(inputs.get("poses"))
-    gps = gps or _path(inputs.get("gps"))
-    frame_times = frame_times or _path(inputs.get("frame_times"))
-    if poses is None or gps is None:
-        raise ConfigError("fuse needs --poses and --gps (or --from an evaluate folder)")
+    poses, gps, frame_times, saved, metrics = resolve_inputs(
+        "fuse", from_dir, poses, gps, frame_times)
     fcfg = fuse_config(vo_noise, bias_sigma, bias_tau, gps_sigma)
     overrides = {"frame_step": frame_step, "poses_format": poses_format and poses_format.value,
                  "lever_arm_m": lever_arm}
@@ -129,6 +121,3 @@ def main(
         console.print(f"[yellow]warning:[/yellow] {w}")
     console.print(f"results in {out_dir}/ ({', '.join(p.name for p in files)})")
 
-
-def _path(s: str | None) -> Path | None:
-    return Path(s) if s else None

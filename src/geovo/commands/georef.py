@@ -66,18 +66,10 @@ def main(
     from geovo.config import EvaluateConfig
     from geovo.errors import ConfigError
     from geovo.georef import timing_from_metrics
-    from geovo.report.georef_output import georef_files, read_evaluate_folder
+    from geovo.report.georef_output import georef_files, resolve_inputs
 
-    inputs: dict = {}
-    saved: dict = {}
-    metrics: dict = {}
-    if from_dir is not None:
-        inputs, saved, metrics = read_evaluate_folder(from_dir)
-    poses = poses or _path(inputs.get("poses"))
-    gps = gps or _path(inputs.get("gps"))
-    frame_times = frame_times or _path(inputs.get("frame_times"))
-    if poses is None or gps is None:
-        raise ConfigError("georef needs --poses and --gps (or --from an evaluate folder)")
+    poses, gps, frame_times, saved, metrics = resolve_inputs(
+        "georef", from_dir, poses, gps, frame_times)
     if offset is None and "offset_s" not in metrics:
         raise ConfigError("georef needs --offset S (GPS time of camera frame 0) or --from an "
                           "evaluate folder; it does not search the offset (use geovo evaluate)")
@@ -112,6 +104,3 @@ def main(
                   + (f", projected to {crs}" if crs else ""))
     console.print(f"results in {out_dir}/ ({', '.join(p.name for p in files)})")
 
-
-def _path(s: str | None) -> Path | None:
-    return Path(s) if s else None

@@ -118,6 +118,29 @@ def write_map_page(path: str | Path, res: EvaluationResult, prod: GeorefProducts
     return out
 
 
+def resolve_inputs(command: str, from_dir: Path | None, poses: Path | None,
+                   gps: Path | None, frame_times: Path | None):
+    """(poses, gps, frame_times, evaluate config dict, metrics): the options given, else
+    those of the `--from` evaluate folder; georef and fuse share it."""
+    from geovo.errors import ConfigError
+
+    inputs: dict = {}
+    saved: dict = {}
+    metrics: dict = {}
+    if from_dir is not None:
+        inputs, saved, metrics = read_evaluate_folder(from_dir)
+
+    def path(s: str | None) -> Path | None:
+        return Path(s) if s else None
+
+    poses = poses or path(inputs.get("poses"))
+    gps = gps or path(inputs.get("gps"))
+    frame_times = frame_times or path(inputs.get("frame_times"))
+    if poses is None or gps is None:
+        raise ConfigError(f"{command} needs --poses and --gps (or --from an evaluate folder)")
+    return poses, gps, frame_times, saved, metrics
+
+
 def read_evaluate_folder(folder: str | Path) -> tuple[dict, dict, dict]:
     """(inputs, evaluate config dict, metrics) of a `geovo evaluate` output folder."""
 
