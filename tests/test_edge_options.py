@@ -86,8 +86,9 @@ def test_float_option_refuses_non_finite(case, bad, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert ex.value.code in (1, 2), err
     assert err.count("\n") == 1 and "Traceback" not in err
-    # geovo's own check ("--x nan: expected a finite number") or click's range check,
-    # which names the option too
     assert opt.opts[0] in err or any(o in err for o in opt.opts), err
-    if ex.value.code == 1:
-        assert f"{bad}: expected a finite number" in err, err
+    # geovo's own check ("--x nan: expected a finite number", exit 1), or, where a
+    # min/max bound refuses the value first (exit 2), the same words instead of click's
+    # "should be greater than or equal to 0", which sends a user looking at the sign
+    assert "expected a finite number" in err and bad in err, err
+    assert "greater than" not in err and "less than" not in err, err

@@ -157,6 +157,32 @@ def _interrupted() -> None:
     sys.exit(130)
 
 
+def _nonfinite_message(param, argv: list[str]) -> str | None:
+    """'expected a finite number' when the refused value of a float option is NaN or inf.
+
+    A min/max bound refuses NaN before `finite_numbers` sees it, with click's words
+    "should be greater than or equal to 0", which sends a user looking at the sign.
+    """
+    import math
+
+    names = [o for o in getattr(param, "opts", ()) if o.startswith("--")]
+    for i, token in enumerate(argv):
+        for name in names:
+            if token == name and i + 1 < len(argv):
+                raw = argv[i + 1]
+            elif token.startswith(name + "="):
+                raw = token[len(name) + 1:]
+            else:
+                continue
+            try:
+                value = float(raw)
+            except ValueError:
+                continue
+            if not math.isfinite(value):
+                return f"Invalid value for '{name}': expected a finite number, found {raw}"
+    return None
+
+
 def main() -> None:
     """Console entry point."""
     import warnings
@@ -173,7 +199,9 @@ def main() -> None:
         else:
             ctx = getattr(err, "ctx", None)
             where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
-            print(f"geovo: usage error: {err.format_message()}{where}", file=sys.stderr)
+            message = _nonfinite_message(getattr(err, "param", None), sys.argv[1:])
+            print(f"geovo: usage error: {message or err.format_message()}{where}",
+                  file=sys.stderr)
         sys.exit(getattr(err, "exit_code", 2))
     except (GeovoError, ValidationError, OSError) as err:
         print(f"geovo: error: {_one_line(err)}", file=sys.stderr)
