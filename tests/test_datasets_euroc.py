@@ -144,3 +144,60 @@ def test_run_evaluate_on_the_static_head_gives_no_ratios(euroc_v101: Path, tmp_p
     warned = [ln for ln in r.stderr.splitlines() if "warning" in ln]
     assert warned == [f"geovo: warning: {want}"]
     assert "RPE %, drift % and deg/m null" in r.stderr and "ATE(SE3)" in r.stderr
+
+
+def _mirror_head(src: Path, dst: Path) -> Path:
+    """The real head's mav0 linked into dst, beside a ground-truth file the test writes."""
+    (dst / "mav0").mkdir(parents=True)
+    for cam in ("cam0", "cam1"):
+        (dst / "mav0" / cam).symlink_to(src / "mav0" / cam)
+    return dst
+
+
+def test_ground_truth_at_200_hz_is_looked_up_by_time(euroc_v101: Path, tmp_path: Path):
+    """Full EuRoC truth is 200 Hz motion capture: frame i's truth is at frame i's time.
+
+    Before: pose i of the file was frame i's truth, i.e. the truth of t0 + i / 200 s, not of
+    t0 + i / 20 s. The truth here moves the body along x at 1 m/s with no rotation, so the
+    left camera's truth at frame time t is the camera at body position (t - t_start, 0, 0):
+    an independent construction, exact under linear interpolation.
+    """
+    from scipy.spatial.transform import Rotation
+
+    seq20 = EurocSequence(euroc_v101)
+    t_frames = seq20.t0_s + seq20.timestamps_s
+    t_gt = np.arange(t_frames[0] - 0.5, t_frames[-1] + 0.5, 0.005)  # 200 Hz
+    rows = np.column_stack([t_gt, t_gt - t_gt[0], np.zeros((t_gt.size, 2)),
+                            np.tile([0.0, 0.0, 0.0, 1.0], (t_gt.size, 1))])
+    root = _mirror_head(euroc_v101, tmp_path / "seq")
+    np.savetxt(root / "groundtruth_tum.txt", rows, fmt="%.9f")
+    seq = EurocSequence(root)
+    idx = np.arange(len(seq))
+    got = seq.ground_truth_at(idx)
+    c0 = t_bs(euroc_v101 / "mav0/cam0/sensor.yaml")
+    r_rect = np.eye(4)
+    r_rect[:3, :3] = seq.calibration.R1.T
+    for i in idx:
+        t_wb = np.eye(4)
+        t_wb[0, 3] = t_frames[i] - t_gt[0]
+        want = t_wb @ c0 @ r_rect
+        # the file's times are 1.4e9 s with 9 decimals: float64 keeps them to 2.4e-7 s,
+        # i.e. 2.4e-7 m at 1 m/s
+        np.testing.assert_allclose(got[i], want, atol=1e-6)
+    assert Rotation.from_matrix(got[:, :3, :3]).magnitude().std() < 1e-12
+
+
+def test_frames_outside_the_200_hz_truth_are_named(euroc_v101: Path, tmp_path: Path):
+    seq20 = EurocSequence(euroc_v101)
+    t_frames = seq20.t0_s + seq20.timestamps_s
+    t_gt = np.arange(t_frames[10], t_frames[-1], 0.005)  # truth starts at frame 10
+    rows = np.column_stack([t_gt, np.zeros((t_gt.size, 3)),
+                            np.tile([0.0, 0.0, 0.0, 1.0], (t_gt.size, 1))])
+    root = _mirror_head(euroc_v101, tmp_path / "seq")
+    np.savetxt(root / "groundtruth_tum.txt", rows, fmt="%.9f")
+    seq = EurocSequence(root)
+    with pytest.raises(Exception, match=r"no ground truth for frame 0 \(t=0\.000 s on the "
+                       r"camera clock\): groundtruth_tum\.txt covers 0\.500\.\..*; 10 of 40 "
+                       r"frames used have no truth"):
+        seq.ground_truth_at(np.arange(len(seq)))
+    assert seq.ground_truth_at(np.array([10, 20])).shape == (2, 4, 4)  # inside: answered

@@ -48,6 +48,9 @@ class StereoSequence(abc.ABC):
     ground_truth: Trajectory | None
     gps: GpsTrack | None
     ground_truth_frames: np.ndarray | None = None  # frame of each ground-truth pose
+    # True when the truth has its own clock (EuRoC's 200 Hz motion capture): poses are
+    # looked up at the frames' times, not by index
+    ground_truth_by_time: bool = False
     ground_truth_source: str = "the ground truth"  # named in errors
 
     def __init__(
@@ -73,6 +76,8 @@ class StereoSequence(abc.ABC):
         if gt is None:
             raise ConfigError(f"{self.name}: no ground truth in the dataset")
         idx = np.asarray(frame_index, dtype=np.int64)
+        if self.ground_truth_by_time:
+            return self._ground_truth_by_time(gt, idx)
         frames = self.ground_truth_frames
         if frames is None:
             if idx.size and int(idx.max()) >= len(gt):
@@ -94,6 +99,32 @@ class StereoSequence(abc.ABC):
             raise ConfigError(f"{self.name}: no ground truth for frame {int(missing[0])}: "
                               f"{self.ground_truth_source} holds {have}")
         return gt.poses[pos]
+
+    def _ground_truth_by_time(self, gt: Trajectory, idx: np.ndarray) -> np.ndarray:
+        """Truth interpolated at the frames' times (slerp); a frame outside it is an error.
+
+        A frame farther than two truth intervals from the nearest truth sample (a gap in
+        the motion capture) has no truth either: interpolating across it would invent one.
+        """
+        from geovo.io.gps.oxts import interpolate_poses
+
+        t_gt = gt.timestamps_s
+        t = self.timestamps_s[idx]
+        if t_gt is None or t_gt.size < 2:
+            raise DataError(f"{self.name}: {self.ground_truth_source} needs at least 2 "
+                            "timestamped poses")
+        max_gap_s = 2.0 * float(np.median(np.diff(t_gt)))
+        pos = np.clip(np.searchsorted(t_gt, t), 1, t_gt.size - 1)
+        near_s = np.minimum(np.abs(t - t_gt[pos - 1]), np.abs(t_gt[pos] - t))
+        bad = (t < t_gt[0]) | (t > t_gt[-1]) | (near_s > max_gap_s)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ConfigError(
+                f"{self.name}: no ground truth for frame {int(idx[k])} (t={t[k]:.3f} s on the "
+                f"camera clock): {self.ground_truth_source} covers {t_gt[0]:.3f}..{t_gt[-1]:.3f} "
+                f"s (gaps above {max_gap_s:.3f} s count as none); {int(bad.sum())} of "
+                f"{idx.size} frames used have no truth")
+        return interpolate_poses(t_gt, gt.poses, t)
 
     def _check_index(self, i: int) -> int:
         n = len(self)

@@ -158,6 +158,8 @@ class EurocSequence(StereoSequence):
             t_cam0_rect[:3, :3] = self.calibration.R1.T
             poses = body.poses @ t_b_cam0 @ t_cam0_rect
             ground_truth = Trajectory(poses, body.timestamps_s - self.t0_s)
+            self.ground_truth_by_time = True  # 200 Hz motion capture, not one pose a frame
+            self.ground_truth_source = gt_path.name
         name = seq_dir.name if mav0.name == "mav0" else mav0.name
         super().__init__(f"euroc/{name}", self.calibration.camera, timestamps_s, ground_truth)
 
