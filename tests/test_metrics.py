@@ -286,3 +286,55 @@ def test_run_evaluation_nulls_ratios_over_a_near_static_path():
     # final error: the wobble at frame 19; path 19 x hypot(1, 0.5) m
     assert ev["final_drift_percent"] == pytest.approx(
         100 * 0.001 * abs(np.sin(19)) / (19 * np.hypot(1.0, 0.5)))
+
+
+def _straight_poses(n: int, rng) -> np.ndarray:
+    """A camera driving along its z axis (a straight road), small pitch/roll wobble."""
+    from scipy.spatial.transform import Rotation
+
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 2, 3] = np.linspace(0.0, 50.0, n)
+    poses[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.01, (n, 3))).as_matrix()
+    return poses
+
+
+@pytest.mark.parametrize("align", ["se3", "sim3"])
+def test_straight_trajectory_aligns_with_the_orientations(align):
+    """Positions on one line leave the roll about it to the orientations (was: 'collinear').
+
+    est is gt seen from another frame (a known rotation and translation, scale 2 for
+    sim3): the alignment must give it back, so the APE is 0 up to round-off.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from geovo.align import umeyama_poses
+
+    rng = np.random.default_rng(3)
+    gt = _straight_poses(40, rng)
+    g = np.eye(4)
+    g[:3, :3] = Rotation.from_euler("xyz", [25, -40, 70], degrees=True).as_matrix()
+    g[:3, 3] = [5.0, -2.0, 7.0]
+    scale = 2.0 if align == "sim3" else 1.0
+    est = np.linalg.inv(g) @ gt
+    est[:, :3, 3] *= scale
+    a = umeyama_poses(est, gt, with_scale=align == "sim3")
+    assert a.degenerate and "one line" in a.warnings[0]
+    np.testing.assert_allclose(a.rotation, g[:3, :3], atol=1e-9)
+    assert a.scale == pytest.approx(1.0 / scale, rel=1e-12)
+    stats = ape(Trajectory(gt), Trajectory(est), "full", align)
+    assert stats.rmse < 1e-9
+
+
+def test_pose_alignment_equals_umeyama_when_positions_span_a_plane():
+    """Off a line the positions decide, exactly as before (evo's Umeyama)."""
+    from geovo.align import umeyama, umeyama_poses
+
+    rng = np.random.default_rng(4)
+    gt = _straight_poses(30, rng)
+    gt[:, 0, 3] = np.sin(np.linspace(0, 3, 30)) * 5.0  # a curve
+    est = gt.copy()
+    est[:, :3, 3] += rng.normal(0, 0.1, (30, 3))
+    a, b = umeyama_poses(est, gt, False), umeyama(est[:, :3, 3], gt[:, :3, 3], False)
+    assert not a.degenerate
+    np.testing.assert_array_equal(a.rotation, b.rotation)
+    np.testing.assert_array_equal(a.translation_m, b.translation_m)

@@ -224,6 +224,45 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> Alignment:
     return Alignment(rot, t, c, "sim3" if with_scale else "se3")
 
 
+def umeyama_poses(src_poses: np.ndarray, dst_poses: np.ndarray, with_scale: bool) -> Alignment:
+    """SE(3)/Sim(3) of whole poses: Umeyama on positions, or, where those lie on one line,
+    the line's direction from the positions and the roll about it from the orientations.
+
+    A straight drive leaves the rotation about its line unobservable from positions
+    alone (`umeyama` refuses it); poses still carry it. The roll is the circular mean of
+    the twist about the line of R_dst_i (R_line R_src_i)^T (swing-twist decomposition).
+    """
+    x, y = src_poses[:, :3, 3], dst_poses[:, :3, 3]
+    try:
+        return umeyama(x, y, with_scale)
+    except AlignmentError:
+        if x.shape[0] < 2:
+            raise
+    xc, yc = x - x.mean(axis=0), y - y.mean(axis=0)
+    if np.linalg.norm(xc) < _MIN_STEP_M or np.linalg.norm(yc) < _MIN_STEP_M:
+        # no line at all (standing still): the rotation is the mean relative orientation
+        rel = dst_poses[:, :3, :3] @ np.transpose(src_poses[:, :3, :3], (0, 2, 1))
+        rot = Rotation.from_matrix(rel).mean().as_matrix()
+    else:
+        u_src, u_dst = np.linalg.svd(xc)[2][0], np.linalg.svd(yc)[2][0]
+        if (x[-1] - x[0]) @ u_src < 0:
+            u_src = -u_src
+        if (y[-1] - y[0]) @ u_dst < 0:
+            u_dst = -u_dst
+        r_line = _kabsch(u_src[None, :], u_dst[None, :])  # a rotation taking u_src to u_dst
+        rel = dst_poses[:, :3, :3] @ np.transpose(r_line @ src_poses[:, :3, :3], (0, 2, 1))
+        q = Rotation.from_matrix(rel).as_quat()  # (x, y, z, w)
+        twist = 2.0 * np.arctan2(q[:, :3] @ u_dst, q[:, 3])
+        roll = float(np.arctan2(np.mean(np.sin(twist)), np.mean(np.cos(twist))))
+        rot = Rotation.from_rotvec(roll * u_dst).as_matrix() @ r_line
+    rx = xc @ rot.T
+    c = float(np.sum(rx * yc) / np.sum(xc * xc)) if with_scale and np.sum(xc * xc) > 0 else 1.0
+    t = y.mean(axis=0) - c * rot @ x.mean(axis=0)
+    return Alignment(rot, t, c, "sim3" if with_scale else "se3", degenerate=True, warnings=[
+        "align: the positions lie on one line; the rotation about it comes from the poses' "
+        "orientations"])
+
+
 def align_yaw(vo_p_m: np.ndarray, gps_p_m: np.ndarray) -> Alignment:
     """Level the camera frame (forward->north, right->east, down->-up), then fit yaw + T."""
     vo, gps = _pair(vo_p_m, gps_p_m)

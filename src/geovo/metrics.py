@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from geovo.align import umeyama
+from geovo.align import umeyama_poses
 from geovo.errors import DataError
 from geovo.sync import step_lengths_m, turn_angles_deg
 from geovo.types import Trajectory
@@ -229,7 +229,7 @@ def aligned_poses(
     if align == "origin":
         return gt.poses[0] @ _inv_se3(est.poses[0]) @ poses
     if align in ("se3", "sim3"):
-        a = umeyama(est.positions_m, gt.positions_m, with_scale=align == "sim3")
+        a = umeyama_poses(est.poses, gt.poses, with_scale=align == "sim3")
         poses[:, :3, 3] *= a.scale
         t = np.eye(4)
         t[:3, :3] = a.rotation
