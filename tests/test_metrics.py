@@ -321,7 +321,9 @@ def test_straight_trajectory_aligns_with_the_orientations(align):
     assert a.degenerate and "one line" in a.warnings[0]
     np.testing.assert_allclose(a.rotation, g[:3, :3], atol=1e-9)
     assert a.scale == pytest.approx(1.0 / scale, rel=1e-12)
-    stats = ape(Trajectory(gt), Trajectory(est), "full", align)
+    with pytest.warns(UserWarning, match="the positions lie on one line; the rotation about "
+                      "it comes from the poses' orientations"):
+        stats = ape(Trajectory(gt), Trajectory(est), "full", align)
     assert stats.rmse < 1e-9
 
 

@@ -9,6 +9,7 @@ evo (evo.core.metrics), and the KITTI odometry devkit segment errors.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Literal
 
@@ -230,6 +231,8 @@ def aligned_poses(
         return gt.poses[0] @ _inv_se3(est.poses[0]) @ poses
     if align in ("se3", "sim3"):
         a = umeyama_poses(est.poses, gt.poses, with_scale=align == "sim3")
+        for w in a.warnings:  # a straight trajectory: the user should know what decided
+            warnings.warn(w, UserWarning, stacklevel=3)
         poses[:, :3, 3] *= a.scale
         t = np.eye(4)
         t[:3, :3] = a.rotation
