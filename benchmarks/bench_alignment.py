@@ -38,6 +38,7 @@ import numpy as np
 from geovo.align import rotation_errors_deg
 from geovo.config import AlignConfig, EvaluateConfig, SyncConfig
 from geovo.evaluation import evaluate, load_inputs
+from geovo.metrics import ape_key
 from geovo.sim.config import DriveConfig, GpsConfig, MotionConfig, RenderConfig
 from geovo.sim.drive import simulate_drive
 from geovo.types import Trajectory
@@ -156,11 +157,11 @@ def fer_section(root: Path) -> None:
         cut_traj = Trajectory(np.linalg.inv(poses[0])[None] @ poses,
                               (ft - ft[0])[: 3 * len(poses) - 2: 3])
         cut = evaluate(cut_traj, gps, cfg).metrics
-        print(f"   {method:8s} full: APE {full['ape_rmse_m']:6.2f} m drift "
+        print(f"   {method:8s} full: APE {full[ape_key(method)]:6.2f} m drift "
               f"{full['final_drift_percent']:5.2f} %  MSE_trans {full['mse_trans_m2']:.4f} "
               f"MAE_trans {full['mae_trans_m']:.4f} MSE_rot {full['mse_rot_deg2']:.3f} "
               f"MAE_rot {full['mae_rot_deg']:.3f} offset {full['offset_s']:.3f} s | cut: APE "
-              f"{cut['ape_rmse_m']:6.2f} m drift {cut['final_drift_percent']:5.2f} % "
+              f"{cut[ape_key(method)]:6.2f} m drift {cut['final_drift_percent']:5.2f} % "
               f"window {cut['align_window']} rot CI {cut['align_rotation_ci_deg']}")
 
 

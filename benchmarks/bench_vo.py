@@ -111,7 +111,7 @@ def bench(seq, cfg: VOConfig, repeats: int) -> dict:
         "rpe_pct": ev["rpe_translation_percent"]["mean"],
         "rpe_pct_rmse": ev["rpe_translation_percent"]["rmse"],
         "rpe_deg_m": ev["rpe_rotation_deg_per_m"]["mean"],
-        "ate_m": ev["ate_se3_m"]["rmse"],
+        "ate_m": ev["ape_se3_rmse_m"],
         "drift_pct": ev["final_drift_percent"],
     }
 
@@ -218,7 +218,7 @@ def bench_one(seq, cfg: VOConfig):
         "rss_growth_mb": float(np.median(rss[-q:]) - np.median(rss[q:2 * q])) if q else 0.0,
         "rpe_pct": ev["rpe_translation_percent"]["mean"],
         "rpe_deg_m": ev["rpe_rotation_deg_per_m"]["mean"],
-        "ate_m": ev["ate_se3_m"]["rmse"],
+        "ate_m": ev["ape_se3_rmse_m"],
         "drift_pct": ev["final_drift_percent"],
         "per_length": _per_length(seq, cpu_res),
     }

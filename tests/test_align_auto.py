@@ -130,7 +130,7 @@ def test_lever_arm_is_applied_before_comparison():
     without = evaluate(traj, d.gps, EvaluateConfig(frame_step=3))
     given = evaluate(traj, d.gps, EvaluateConfig(frame_step=3, lever_arm_m=LEVER_M))
     # noise-free: what is left is linear interpolation between 8.3 Hz key-frames in the turn
-    assert given.metrics["ape_rmse_m"] < 0.05
-    assert without.metrics["ape_rmse_m"] > 5 * given.metrics["ape_rmse_m"]
+    assert given.metrics["ape_auto_rmse_m"] < 0.05
+    assert without.metrics["ape_auto_rmse_m"] > 5 * given.metrics["ape_auto_rmse_m"]
     assert _err_deg(given, d) < 0.05
     assert _err_deg(given, d) < _err_deg(without, d)

@@ -95,7 +95,11 @@ def test_pseudo_vo_equal_to_the_gps_scores_zero_in_2d(drive, method, keep_up):
     # flat VO: only the GPX rounding to 1e-12 deg (0.1 um) remains, which first-n's 40 m
     # lever would amplify ~200x over 7 km
     bound_m = 0.01 if keep_up else 1e-4
-    assert m["ape_rmse_m"] < bound_m and m["ape_max_m"] < bound_m, m["ape_max_m"]
+    # the absolute errors are named by the alignment that was used (first-n: first_n)
+    assert m["ape_alignment"] == method
+    name = {"se3": "se3", "auto": "auto", "first-n": "first_n", "yaw": "yaw"}[method]
+    rmse, worst = m[f"ape_{name}_rmse_m"], m[f"ape_{name}_max_m"]
+    assert rmse < bound_m and worst < bound_m, worst
     assert m["final_drift_percent"] < bound_m / 7000.0 * 100.0  # the same bound over 7 km
     # the interval scores (Table I's MSE/MAE) and every figure's arrays: horizontal only
     assert m["mse_trans_m2"] < bound_m**2

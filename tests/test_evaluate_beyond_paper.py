@@ -102,6 +102,6 @@ def test_fer_bumble_straight_start_default_alignment(fer_bumble):
     poses = traj.poses[470:]
     cut = Trajectory(np.linalg.inv(poses[0])[None] @ poses, (ft - ft[0])[: 3 * len(poses) - 2: 3])
     res = evaluate(cut, gps, cfg)
-    assert res.metrics["ape_rmse_m"] <= 20.0
+    assert res.metrics["ape_auto_rmse_m"] <= 20.0
     assert res.metrics["final_drift_percent"] <= 5.0
     assert res.metrics["align_window"][0] == 0

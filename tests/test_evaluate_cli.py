@@ -325,7 +325,10 @@ def test_tum_epoch_stamps_give_the_gps_time_of_frame_0(fer_bumble, tmp_path):
     assert r.returncode == 0, r.stderr
     geo = json.loads((tmp_path / "g" / "georef.json").read_text())
     assert geo["offset_s"] == m["offset_s"] and geo["camera_t0_s"] == epoch_s
-    assert geo["ape_rmse_m"] == pytest.approx(m["ape_rmse_m"], rel=1e-6)
+    # the same absolute errors under the same names (issue 20: names say their alignment)
+    assert geo["ape_alignment"] == m["ape_alignment"] == "auto"
+    for key in ("ape_auto_rmse_m", "ape_auto_max_m", "ape_se3_rmse_m"):  # se3: auto's check
+        assert geo[key] == pytest.approx(m[key], rel=1e-6), key
 
 
 def test_tum_poses_carry_their_own_times(fer_bumble, tmp_path):

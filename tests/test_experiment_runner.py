@@ -54,12 +54,12 @@ def test_dask_local_cluster_equals_serial_run(tmp_path):
     # Same deterministic computation in another process: bit-identical numbers expected.
     assert a == b and len(a) == 8
     # The toy run with no scale error and no noise retraces its reference exactly.
-    assert a["a__scale_error=0.0__noise_m=0.0"]["ape_rmse_m"] == pytest.approx(0, abs=1e-9)
+    assert a["a__scale_error=0.0__noise_m=0.0"]["ape_origin_rmse_m"] == pytest.approx(0, abs=1e-9)
     # Scale error s, no noise: the estimate is the reference scaled by (1+s) about the start,
     # so the error of pose i is s*|p_i| with |p_i| = 2R sin(a_i/2) on the circle (chord).
     ang = np.linspace(0, 2 * np.pi, 40)
     rms_chord = np.sqrt(np.mean((2 * 30.0 * np.sin(ang / 2)) ** 2))
-    got = a["a__scale_error=0.05__noise_m=0.0"]["ape_rmse_m"]
+    got = a["a__scale_error=0.05__noise_m=0.0"]["ape_origin_rmse_m"]
     assert got == pytest.approx(0.05 * rms_chord, rel=1e-9)
 
 
@@ -151,4 +151,5 @@ def test_real_vo_grid_on_dask_equals_serial(tmp_path, kitti06):
     for name in a:
         scores_a = {k: v for k, v in a[name].items() if "_ms" not in k}  # timings differ
         scores_b = {k: v for k, v in b[name].items() if "_ms" not in k}
-        assert scores_a == scores_b and "gt.ape_rmse_m" in scores_a
+        assert scores_a == scores_b
+        assert "gt.ape_se3_rmse_m" in scores_a and "gt.ape_origin_rmse_m" in scores_a

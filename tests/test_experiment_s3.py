@@ -117,7 +117,7 @@ def test_real_vo_grid_on_s3_equals_local(tmp_path, bucket, kitti06):
     out = run_experiment(spec, url, workers=0)
     assert len(out.ok) == 2 and not out.failed
     a, b = metrics(Store(tmp_path / "local")), metrics(Store(url))
-    assert a == b and all("gt.ape_rmse_m" in m for m in b.values())
+    assert a == b and all("gt.ape_se3_rmse_m" in m for m in b.values())
     assert Store(url).exists("k06__disparity_floor_px=0.01/vo/poses_kitti.txt")
 
 

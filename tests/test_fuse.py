@@ -196,7 +196,9 @@ def test_evaluate_fuse_writes_fused_outputs(inputs, tmp_path, monkeypatch, capsy
                         "--offset", repr(float(inputs["offset"])), "--fuse", "--out", str(out))
     assert code == 0, err
     m = json.loads((out / "metrics.json").read_text())
-    assert "fused_nees" in m and "ape_rmse_m" in m
+    # the initial alignment's APE under its name (default auto), no unnamed one
+    assert "fused_nees" in m and m["ape_alignment"] == "auto" and "ape_auto_rmse_m" in m
+    assert "ape_rmse_m" not in m
     assert (out / "fused_poses.txt").is_file() and (out / "figures/fused_residuals.png").is_file()
     assert "Fusion (VO + GPS factor graph)" in (out / "report.html").read_text()
     header = (out / "frames_georef.csv").read_text().splitlines()[0].split(",")

@@ -181,7 +181,7 @@ def test_epoch_camera_clock_gives_the_same_offset_and_metrics():
         assert epoch.metrics["camera_t0_s"] == vo_t[0] + shift
         # epoch times carry ~2.4e-7 s rounding (float64 spacing at 1.7e9): at ~12 m/s that is
         # ~3 um per position, so the metrics agree to ~1e-6 relative, not to the last bit
-        for key in ("mse_trans_m2", "mae_rot_deg", "ape_rmse_m", "final_drift_percent",
+        for key in ("mse_trans_m2", "mae_rot_deg", "ape_auto_rmse_m", "final_drift_percent",
                     "scale_error_median", "sync_cost"):
             assert epoch.metrics[key] == pytest.approx(rel.metrics[key], rel=1e-5), key
 
@@ -212,7 +212,7 @@ def test_fer_frame_times_in_epoch_seconds_give_the_same_answer(fer_bumble, tmp_p
                                 cfg)[:2], cfg).metrics
     # the file's own 1 us rounding bounds the difference; the issue asks < 0.1 ms
     assert abs(epo["offset_s"] - rel["offset_s"]) < 1e-4  # GPS time of frame 0 (issue 20)
-    for key in ("mse_trans_m2", "mae_rot_deg", "ape_rmse_m", "scale_error_median"):
+    for key in ("mse_trans_m2", "mae_rot_deg", "ape_auto_rmse_m", "scale_error_median"):
         assert epo[key] == pytest.approx(rel[key], rel=1e-4), key
 
 
@@ -313,7 +313,7 @@ def test_no_heights_evaluates_in_the_horizontal_plane(tmp_path):
     # se3 on noise-free VO: the errors are the GPS noise, 0.3 m per axis -> 0.42 m RMS in
     # the plane (plus its share in the fit); 3-D residuals would add the 4 m hills
     se3 = evaluate(traj, track, EvaluateConfig(align=AlignConfig(method="se3"))).metrics
-    assert se3["ape_rmse_m"] < 2 * 0.3 * np.sqrt(2)
+    assert se3["ape_se3_rmse_m"] < 2 * 0.3 * np.sqrt(2)
 
 
 def test_partial_heights_fall_back_to_2d_and_warn_once(tmp_path):
@@ -327,7 +327,7 @@ def test_partial_heights_fall_back_to_2d_and_warn_once(tmp_path):
     assert len(hw) == 1 and "15 of 150 fixes have no height (first: fix 3)" in hw[0]
     assert some.metrics["gps_dims"] == 2
     # a mix is 2-D as a whole: exactly the answer without any height
-    for key in ("offset_s", "mse_trans_m2", "mae_rot_deg", "ape_rmse_m"):
+    for key in ("offset_s", "mse_trans_m2", "mae_rot_deg", "ape_auto_rmse_m"):
         assert some.metrics[key] == none.metrics[key], key
 
 

@@ -308,7 +308,8 @@ def test_recorded_extract_runs_and_oxts_gives_the_offset(recorded_drive, tmp_pat
     assert summary["frames"] == n - 2 and summary["failures"] == 0
     ev = summary["evaluation"]
     print(f"VO on the rendered drive: {summary['frames']} frames, {ev['distance_m']:.1f} m, "
-          f"RPE {ev['rpe_translation_percent']['mean']:.2f} %, ATE {ev['ate_se3_m']['rmse']:.3f} m")
+          f"RPE {ev['rpe_translation_percent']['mean']:.2f} %, "
+          f"APE (se3) {ev['ape_se3_rmse_m']:.3f} m")
     assert ev["distance_m"] > 80  # the real drive's ~95 m after the camera starts
     r = run_geovo("evaluate", "--poses", tmp_path / "run" / "poses_tum.txt",
                   "--gps", drive / "oxts", "--out", tmp_path / "ev")

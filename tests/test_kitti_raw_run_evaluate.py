@@ -126,6 +126,6 @@ def test_run_evaluate_uses_oxts_ground_truth(kitti06, kitti_raw, tmp_path):
     tol_pct = 100 * 2 * np.abs(gt[:, :, 3] - want[:, :, 3]).max() / step_m[step_m > 0].min()
     assert a["rpe_translation_percent"]["mean"] == pytest.approx(
         b["rpe_translation_percent"]["mean"], abs=tol_pct)
-    assert a["ate_se3_m"]["rmse"] == pytest.approx(b["ate_se3_m"]["rmse"], abs=1e-3)
+    assert a["ape_se3_rmse_m"] == pytest.approx(b["ape_se3_rmse_m"], abs=1e-3)
     summary = json.loads((tmp_path / "raw" / "summary.json").read_text())
     assert summary["evaluation"]["distance_m"] > 5

@@ -90,8 +90,8 @@ def test_report_table_summary_and_map(exp_dir):
     assert len(header) == 6  # columns = configurations
     status = [c[0] for c in rows["status"]]
     assert status.count("ok") == 3 and status.count("error") == 3
-    # ape_rmse_m: scale error 0 retraces the reference, so its column must be the best one.
-    ape = rows["ape_rmse_m"]
+    # ape_origin_rmse_m: scale error 0 retraces the reference, so its column must be the best.
+    ape = rows["ape_origin_rmse_m"]
     best = [i for i, (_, cls) in enumerate(ape) if cls == "best"]
     assert len(best) == 1 and "scale_error=0.0" in header[best[0]]
     assert "fail=no" in header[best[0]]
@@ -104,7 +104,7 @@ def test_report_table_summary_and_map(exp_dir):
     by_run = {r["run"]: r for r in summary}
     ok = by_run["loop__scale_error=0.1__fail=no"]
     result = json.loads((exp_dir / ok["run"] / "result.json").read_text())
-    assert float(ok["ape_rmse_m"]) == result["metrics"]["ape_rmse_m"]
+    assert float(ok["ape_origin_rmse_m"]) == result["metrics"]["ape_origin_rmse_m"]
     assert by_run["loop__scale_error=0.1__fail=raise"]["status"] == "error"
     assert "toy task asked to fail" in by_run["loop__scale_error=0.1__fail=raise"]["message"]
     # The map page draws the tracks with Leaflet and also carries the offline SVG.
@@ -204,9 +204,13 @@ NOT_SCORES = ("vo.key_frames", "vo.ba_window", "gps.align_heading_deg", "gps.clo
               "gps.clock_rate", "gps.clock_drift_ppm", "gps.offset_s", "gps.camera_t0_s",
               "gps.align_rotation_deg", "gps.align_tilt_ci_deg", "gps.n_intervals",
               "gps.gps_distance_m", "vo.frames", "vo.first_frame_ms", "gps.sync_step_s")
-SCORES = ("gps.ape_rmse_m", "gps.ape_max_m", "gps.mse_trans_m2", "gps.mae_rot_deg",
+# APE under the names that say their alignment (gps.ape_auto_*, its se3 check, gt.ape_se3_*,
+# gt.ape_origin_*), and gt.ape_rmse_m of records written before the names
+SCORES = ("gps.ape_auto_rmse_m", "gps.ape_auto_max_m", "gps.ape_se3_rmse_m",
+          "gps.ape_first_n_mean_m", "gps.mse_trans_m2", "gps.mae_rot_deg",
           "gps.mse_rot_deg2_highspeed", "gps.final_drift_percent", "gps.sync_cost",
-          "gps.scale_error_iqr", "gt.ape_rmse_m", "gt.rpe_trans_rmse_m", "gt.rpe_rot_rmse_deg",
+          "gps.scale_error_iqr", "gt.ape_se3_rmse_m", "gt.ape_se3_max_m", "gt.ape_origin_rmse_m",
+          "gt.ape_origin_mean_m", "gt.ape_rmse_m", "gt.rpe_trans_rmse_m", "gt.rpe_rot_rmse_deg",
           "gt.kitti_t_err_percent", "gt.kitti_r_err_deg_per_m", "gt.final_drift_percent",
           "vo.median_ms_per_frame", "vo.failures")
 
@@ -244,3 +248,20 @@ def test_only_scores_get_a_direction(tmp_path):
     assert rows["gps.scale_error_median"][1] == ["", "", "best"]
     assert rows["gps.scale_error_median"][0] == "gps.scale_error_median →1.0"
     assert rows["vo.median_inliers"] == ("vo.median_inliers ↑", ["", "", "best"])
+
+
+def test_every_named_ape_is_a_score():
+    """Each name an absolute error can be written under (any --align, the ground truth's
+    se3/origin, flattened under gps./gt. or a task's own) is ranked lower-is-better."""
+    from typing import get_args
+
+    from geovo.config import AlignConfig
+    from geovo.metrics import APE_STATS, GT_APE_ALIGNMENTS, ape_key
+    from geovo.report.experiment_report import is_score
+
+    methods = get_args(AlignConfig.model_fields["method"].annotation)
+    assert "first-n" in methods and "auto" in methods  # the Literal is what was read
+    names = [prefix + ape_key(a, s) for prefix in ("gps.", "gt.", "")
+             for a in (*methods, *GT_APE_ALIGNMENTS) for s in APE_STATS]
+    assert "gps.ape_first_n_max_m" in names and "gt.ape_origin_rmse_m" in names
+    assert [n for n in names if not is_score(n)] == []

@@ -40,10 +40,13 @@ def drive(tmp_path_factory):
     return root / "drive"
 
 
-def _evo_ate_rmse(gt: np.ndarray, est: np.ndarray) -> float:
+def _evo_ate_rmse(gt: np.ndarray, est: np.ndarray, origin: bool = False) -> float:
     ref, e = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(est))
     e = copy.deepcopy(e)
-    e.align(ref, correct_scale=False)
+    if origin:  # evo's --align_origin: the first poses made equal
+        e.align_origin(ref)
+    else:
+        e.align(ref, correct_scale=False)
     ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
     ape.process_data((ref, e))
     return float(ape.get_statistic(evo_metrics.StatisticsType.rmse))
@@ -52,7 +55,9 @@ def _evo_ate_rmse(gt: np.ndarray, est: np.ndarray) -> float:
 def _check_against_truth(ev: dict, gt: np.ndarray, est: np.ndarray) -> None:
     gt = np.linalg.inv(gt[0]) @ gt  # in the first key-frame's camera, like the VO
     # evo and geovo implement the same Umeyama fit: equal to rounding
-    assert ev["ate_se3_m"]["rmse"] == pytest.approx(_evo_ate_rmse(gt, est), rel=1e-9)
+    assert ev["ape_se3_rmse_m"] == pytest.approx(_evo_ate_rmse(gt, est), rel=1e-9)
+    assert ev["ape_origin_rmse_m"] == pytest.approx(_evo_ate_rmse(gt, est, origin=True),
+                                                    rel=1e-9)
     steps = np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)
     assert ev["distance_m"] == pytest.approx(steps.sum(), rel=1e-12)
     final = np.linalg.norm(est[-1, :3, 3] - gt[-1, :3, 3]) / steps.sum() * 100
@@ -73,7 +78,7 @@ def test_run_evaluate_uses_poses_true(drive, tmp_path):
     ev = summary["evaluation"]
     _check_against_truth(ev, np.array(truth), np.array(est.poses_se3))
     assert ev["distance_m"] > 10  # 1 s at ~50 km/h: the numbers are about a real motion
-    print(f"ATE {ev['ate_se3_m']['rmse']:.4f} m over {ev['distance_m']:.2f} m")
+    print(f"APE (se3) {ev['ape_se3_rmse_m']:.4f} m over {ev['distance_m']:.2f} m")
 
 
 def test_frame_step_twice_the_key_frame_step(drive, tmp_path):

@@ -135,7 +135,9 @@ def test_geovo_run_writes_outputs(kitti06, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames"] == 6 and summary["failures"] == 0
     assert summary["median_ms_per_frame"] > 0
-    assert "ate_se3_m" in summary["evaluation"]
+    ev = summary["evaluation"]  # the absolute errors name their alignment (issue 20)
+    assert {"ape_se3_rmse_m", "ape_se3_max_m", "ape_origin_rmse_m"} <= ev.keys()
+    assert "ate_se3_m" not in ev
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["estimator"]["disparity_floor_px"] == 1.0
     assert VOConfig.model_validate(cfg).estimator.disparity_floor_px == 1.0

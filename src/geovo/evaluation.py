@@ -302,6 +302,7 @@ def evaluate(
     check_method = "yaw" if gps_dims == 2 else "se3"
     check_first: list[str] = []
     ape_check = None
+    ape_check_fields: dict[str, float] = {}
     if cfg.align.method == "auto":
         try:
             check = align_mod.align(check_method, vo_at_gps, gps_ov, cfg.align)
@@ -311,8 +312,9 @@ def evaluate(
             at_check = check.apply(vo_at_gps)
             if gps_dims == 2:
                 at_check[:, 2] = 0.0
-            ape_check = float(np.sqrt(np.mean(
-                metrics_mod.absolute_position_errors_m(gps_ov, at_check) ** 2)))
+            ape_check_fields = metrics_mod.ape_fields(
+                metrics_mod.absolute_position_errors_m(gps_ov, at_check), check_method)
+            ape_check = ape_check_fields[metrics_mod.ape_key(check_method)]
             ape_auto = float(np.sqrt(np.mean(errors ** 2)))
             if ape_auto > _CHECK_RATIO * ape_check:
                 check_first.append(
@@ -348,7 +350,6 @@ def evaluate(
         # auto only: which path it took ("window", "grown", "level-yaw") and its check fit
         "align_auto_path": alignment.auto_path,
         "align_check_method": check_method if cfg.align.method == "auto" else None,
-        "ape_check_rmse_m": ape_check,
         "offset_ci_s": [float(x) for x in clock.offset_ci_s],
         "clock_model": clock.model,
         "clock_drift_ppm": float(clock.drift_ppm) if clock.model == "affine" else None,
@@ -371,9 +372,11 @@ def evaluate(
         "n_gps_fixes_overlap": k,
         "n_poses": len(traj),
         "gps_gaps": [[float(a), float(b)] for a, b in sync.gaps],
-        "ape_rmse_m": float(np.sqrt(np.mean(errors**2))),
-        "ape_mean_m": float(np.mean(errors)),
-        "ape_max_m": float(np.max(errors)),
+        # absolute errors name their alignment (README "Names of the absolute errors"):
+        # ape_<align_method>_rmse_m etc., and auto's check fit under its own name
+        "ape_alignment": alignment.method,
+        **metrics_mod.ape_fields(errors, alignment.method),
+        **ape_check_fields,
         "final_drift_percent": None if drift is None else float(drift),
         "gps_distance_m": float(np.nansum(intervals.ds_gps_m)),
         "vo_distance_m": float(np.nansum(intervals.ds_vo_m)),

@@ -9,6 +9,7 @@ evo (evo.core.metrics), and the KITTI odometry devkit segment errors.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Literal
 
@@ -250,6 +251,49 @@ def ape(
     if relation == "translation":
         return MetricStats.of(np.linalg.norm(p[:, :3, 3] - gt.poses[:, :3, 3], axis=1))
     return MetricStats.of(_errors_from_e(_inv_se3(p) @ gt.poses, relation))
+
+
+# ------------------------------------------------------------- names of absolute errors
+# An absolute error means nothing without its alignment: on KITTI 06 (frames 0-50) the same
+# poses give 0.025 m after an SE(3) fit over all frames and 0.300 m with the first pose
+# pinned ("origin"). So every record names it in the key (README "Names of the absolute
+# errors"): ape_<alignment>_<stat>_m, e.g. ape_se3_rmse_m, ape_auto_max_m, ape_first_n_mean_m.
+APE_STATS = ("rmse", "mean", "max")
+# against ground-truth poses (`geovo run --evaluate`, the experiment's gt.*): evo's ATE
+# (Umeyama SE(3) over all key-frames) and the first key-frame pinned (drift included)
+GT_APE_ALIGNMENTS = ("se3", "origin")
+_APE_KEY = re.compile(r"^ape_([a-z0-9_]+)_(rmse|mean|max)_m$")
+
+
+def ape_key(alignment: str, stat: str = "rmse") -> str:
+    """'ape_<alignment>_<stat>_m' ('first-n' is spelt first_n: keys stay identifiers)."""
+    return f"ape_{alignment.replace('-', '_')}_{stat}_m"
+
+
+def ape_fields(errors_m: np.ndarray, alignment: str) -> dict[str, float]:
+    """RMSE, mean and max of absolute errors under the names of their alignment."""
+    s = MetricStats.of(errors_m)
+    return {ape_key(alignment, stat): getattr(s, stat) for stat in APE_STATS}
+
+
+def ground_truth_ape_fields(gt: Trajectory, est: Trajectory) -> dict[str, float]:
+    """APE of est against gt under every GT_APE_ALIGNMENTS, named: one function for `geovo run
+    --evaluate` and the experiment's gt.* records, so one run gives one number."""
+    out: dict[str, float] = {}
+    for alignment in GT_APE_ALIGNMENTS:
+        out.update(ape_fields(ape(gt, est, "translation", alignment).errors, alignment))
+    return out
+
+
+def ape_keys(record: dict) -> list[str]:
+    """The named APE keys of a record, those of its `ape_alignment` first (then the others,
+    e.g. auto's se3 check), in record order otherwise."""
+    named = [k for k in record if _APE_KEY.match(k)]
+    first = record.get("ape_alignment")
+    if not isinstance(first, str):
+        return named
+    own = [ape_key(first, s) for s in APE_STATS if ape_key(first, s) in record]
+    return own + [k for k in named if k not in own]
 
 
 def _pairs(n: int, delta_frames: int, all_pairs: bool) -> tuple[np.ndarray, np.ndarray]:

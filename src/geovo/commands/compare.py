@@ -48,9 +48,23 @@ COMPARE_KEYS = (
     "mae_rot_deg_highspeed",
     "scale_error_median",
     "align_rotation_deg",
-    "ape_rmse_m",
+    "ape_alignment",
+    "ape_*_rmse_m",  # the named APE rows of every input (ape_auto_rmse_m, ape_se3_rmse_m, ...)
     "final_drift_percent",
 )
+
+
+def compare_keys(metrics: list[dict]) -> list[str]:
+    """COMPARE_KEYS with the APE pattern replaced by the named keys any input has."""
+    from geovo.report.evaluation_output import expand_keys
+
+    keys: list[str] = []
+    for k in COMPARE_KEYS:
+        for m in metrics:
+            keys += [x for x in expand_keys([k], m) if x not in keys]
+        if k not in keys and not k.startswith("ape_*"):
+            keys.append(k)
+    return keys
 
 
 def _fmt(v) -> str:
@@ -61,14 +75,14 @@ def compare_table_csv(names: list[str], metrics: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["metric", *names])
-    for k in COMPARE_KEYS:
+    for k in compare_keys(metrics):
         w.writerow([k, *(_fmt(m.get(k)) for m in metrics)])
     return buf.getvalue()
 
 
 def compare_table_md(names: list[str], metrics: list[dict]) -> str:
     lines = ["| metric | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
-    for k in COMPARE_KEYS:
+    for k in compare_keys(metrics):
         lines.append(f"| {k} | " + " | ".join(_fmt(m.get(k)) for m in metrics) + " |")
     return "\n".join(lines) + "\n"
 
@@ -149,7 +163,7 @@ def main(
     table.add_column("metric")
     for n in names:
         table.add_column(n, justify="right")
-    for k in COMPARE_KEYS:
+    for k in compare_keys(all_metrics):
         table.add_row(k, *(_fmt(m.get(k)) for m in all_metrics))
     console = Console()
     console.print(table)

@@ -225,10 +225,10 @@ def print_summary(metrics: dict, console: Console, title: str) -> None:
     t = Table(title=title, show_header=True, header_style="bold")
     t.add_column("metric")
     t.add_column("value", justify="right")
-    from geovo.report.evaluation_output import SUMMARY_KEYS
+    from geovo.report.evaluation_output import SUMMARY_KEYS, expand_keys
     from geovo.report.html import fmt_number
 
-    for k in SUMMARY_KEYS:
+    for k in expand_keys(SUMMARY_KEYS, metrics):
         v = metrics.get(k)
         t.add_row(k, fmt_number(v) if isinstance(v, float) else str(v))
     console.print(t)

@@ -181,13 +181,14 @@ def main(
         f"{summary['median_ms_per_frame']:.1f} ms/frame"
     )
     ev = summary.get("evaluation")
+    if ev:  # absolute errors say their alignment (summary.json: ape_se3_*, ape_origin_*)
+        ape = (f"APE (se3) {ev['ape_se3_rmse_m']:.3f} m, "
+               f"APE (origin) {ev['ape_origin_rmse_m']:.3f} m")
     if ev and ev.get("rpe_translation_percent") is None:  # too short a path (warned)
-        line += (f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), "
-                 f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m")
+        line += f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), {ape}"
     elif ev:
         line += (
             f"; RPE {ev['rpe_translation_percent']['mean']:.2f} % "
-            f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, "
-            f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m"
+            f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, {ape}"
         )
     print(f"{line} -> {out_dir}", file=sys.stderr)

@@ -92,7 +92,9 @@ def toy_run(run: Run, run_dir: Path) -> dict[str, Any]:
     write_track(run_dir / "track_estimate_wgs84.csv", {"lat_deg": est_ll[:, 0],
                                                        "lon_deg": est_ll[:, 1]})
     metrics = {
-        "ape_rmse_m": float(np.sqrt(np.mean(err**2))),
+        # no fit: both start at the same pose and heading, so the raw error is the APE with
+        # the first pose pinned (the vo task's "origin")
+        "ape_origin_rmse_m": float(np.sqrt(np.mean(err**2))),
         "final_drift_pct": float(100 * err[-1] / dist[-1]),
         "path_length_m": float(dist[-1]),
         "scale_ratio": float(1 + p.scale_error),

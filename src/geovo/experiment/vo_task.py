@@ -5,7 +5,8 @@ Run parameters are VOConfig fields. Nested fields may be given by their dotted
 path (`estimator.disparity_floor_px`) or, when the leaf name is unique in
 VOConfig, by the leaf alone (`disparity_floor_px`). Metrics are prefixed
 `gps.` (METHOD §3-5, via geovo.report.evaluation_output.evaluate_files) and
-`gt.` (APE/RPE/KITTI segments via geovo.metrics).
+`gt.` (APE/RPE/KITTI segments via geovo.metrics; the APE under the names and by the
+function of `geovo run --evaluate`: gt.ape_se3_rmse_m, gt.ape_origin_rmse_m, ...).
 """
 
 from __future__ import annotations
@@ -119,12 +120,13 @@ def _gt_metrics(run_dir: Path, gt_all, est, frame_index: np.ndarray, source: str
     g = gt_all.poses[idx]
     gt = Trajectory(np.linalg.inv(g[0]) @ g)  # in the first key-frame's camera, like the VO
     warnings: list[str] = []
-    a = m.ape(gt, est, align="origin")
     rpe_t = m.rpe(gt, est, 1, "translation")
     rpe_r = m.rpe(gt, est, 1, "rotation_angle_deg")
     dist_m = float(np.sum(np.linalg.norm(np.diff(gt.positions_m, axis=0), axis=1)))
-    out = {"gt.ape_rmse_m": a.rmse, "gt.ape_max_m": a.max, "gt.rpe_trans_rmse_m": rpe_t.rmse,
-           "gt.rpe_rot_rmse_deg": rpe_r.rmse, "gt.distance_m": dist_m, "gt.n_poses": len(gt)}
+    # the APE of `geovo run --evaluate` (same function, same key-frames), named by alignment
+    out = _flat_numbers("gt.", m.ground_truth_ape_fields(gt, est))
+    out.update({"gt.rpe_trans_rmse_m": rpe_t.rmse, "gt.rpe_rot_rmse_deg": rpe_r.rmse,
+                "gt.distance_m": dist_m, "gt.n_poses": len(gt)})
     short = m.short_path_warning(dist_m, ratios="drift % and KITTI segment % and deg/m")
     if short is not None:  # per-metre ratios over millimetres: left out, with the reason
         warnings.append(f"gt: {short}")

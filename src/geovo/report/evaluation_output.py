@@ -7,6 +7,7 @@ that looks complete but is not.
 from __future__ import annotations
 
 import csv
+import fnmatch
 import io
 import json
 import os
@@ -17,6 +18,7 @@ import numpy as np
 
 from geovo.evaluation import EvaluationResult
 from geovo.io.atomic import atomic_write_bytes, atomic_write_text, json_text
+from geovo.metrics import ape_keys
 from geovo.report import figures, html
 
 SUMMARY_KEYS = (
@@ -32,7 +34,8 @@ SUMMARY_KEYS = (
     "scale_error_median",
     "align_rotation_deg",
     "align_rotation_ci_deg",
-    "ape_rmse_m",
+    "ape_alignment",
+    "ape_*_rmse_m",  # the named APE keys present (expand_keys): ape_auto_rmse_m, ape_se3_...
     "final_drift_percent",
 )
 
@@ -47,10 +50,20 @@ REPORT_KEYS = (
     "align_method", "align_rotation_deg", "align_rotation_ci_deg", "align_heading_deg",
     "align_heading_ci_deg", "align_tilt_deg", "align_tilt_ci_deg", "align_window",
     "align_stretch", "align_scale", "align_degenerate", "lever_arm_m",
-    "ape_rmse_m", "ape_mean_m", "ape_max_m", "final_drift_percent",
+    "ape_alignment", "ape_*", "final_drift_percent",
     "gps_distance_m", "vo_distance_m", "geo", "gps_dims", "n_gps_fixes", "n_gps_fixes_overlap",
     "n_poses", "gps_format", "gps_source",
 )
+
+
+def expand_keys(keys, m: dict) -> list[str]:
+    """keys with each "ape_*..." pattern replaced by the named APE keys of m that match it
+    (its own alignment's first, then e.g. auto's se3 check): names that say the alignment."""
+    out: list[str] = []
+    for k in keys:
+        out += ([a for a in ape_keys(m) if fnmatch.fnmatchcase(a, k)] if k.startswith("ape_*")
+                else [k])
+    return out
 
 
 def _csv(header: list[str], rows) -> str:
@@ -119,7 +132,7 @@ def report_html(res: EvaluationResult, pngs: dict[str, bytes], inputs: dict[str,
         html.table(inputs.items(), ("input", "file")),
         "<h2>Summary</h2>",
         _dims_note(res),
-        html.mapping_table(m, REPORT_KEYS),
+        html.mapping_table(m, expand_keys(REPORT_KEYS, m)),
     ]
     if "fused_nees" in m:
         body += ["<h2>Fusion (VO + GPS factor graph)</h2>",

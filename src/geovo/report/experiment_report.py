@@ -187,7 +187,7 @@ def metric_names(records: list[RunRecord]) -> list[str]:
 
 
 # Which metrics are scores (lower is better), by the last part of their name
-# ("gps.ape_rmse_m" -> "ape_rmse_m"). A rule, not a list of exceptions: a metric that
+# ("gt.ape_se3_rmse_m" -> "ape_se3_rmse_m"). A rule, not a list of exceptions: a metric that
 # matches none of these (vo.key_frames, gps.align_heading_deg, gps.clock_t0_s, ...) is not
 # ranked at all, so a new setting can never get a "best" cell by accident.
 SCORE_PATTERNS: tuple[str, ...] = (

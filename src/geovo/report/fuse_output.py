@@ -19,6 +19,7 @@ from geovo.georef import FrameGeoref, to_wgs84, utc_iso_ms
 from geovo.io.atomic import atomic_write_bytes
 from geovo.io.geoexport import FUSED_COLUMNS, FusedLayer
 from geovo.io.poses import write_kitti_poses, write_tum_trajectory
+from geovo.metrics import ape_keys
 from geovo.report import html
 from geovo.types import GpsTrack, Trajectory
 
@@ -139,7 +140,9 @@ def fuse_files(poses_path: str | Path, gps_path: str | Path,
         "clock_t0_s": timing.clock_t0_s,
         "align_window": list(timing.align_window) if timing.align_window else None,
         "init_align_method": al.method, "init_align_rotation_deg": float(al.rotation_deg),
-        "ape_rmse_m": res.metrics["ape_rmse_m"], "crs": crs,
+        # the initial alignment's APE, named by it (README "Names of the absolute errors")
+        "ape_alignment": res.metrics["ape_alignment"],
+        **{k: res.metrics[k] for k in ape_keys(res.metrics)}, "crs": crs,
         **fusion.metrics,
         "warnings": read_warnings + res.metrics["warnings"] + fusion.warnings,
     }

@@ -28,6 +28,7 @@ from geovo.georef import (
     utc_iso_ms,
 )
 from geovo.io.geoexport import Projector, write_georef_files
+from geovo.metrics import ape_keys
 from geovo.report.leaflet_map import MapLayers, hdop_colors, map_fragment
 
 GPS_COLOR = "#000000"
@@ -256,7 +257,9 @@ def georef_files(poses_path: str | Path, gps_path: str | Path,
         "crs": crs, "n_frames_georeferenced": len(prod.frames),
         "align_method": res.alignment.method,
         "align_rotation_deg": float(res.alignment.rotation_deg),
-        "ape_rmse_m": res.metrics["ape_rmse_m"],
+        # named by its alignment, as in metrics.json (README "Names of the absolute errors")
+        "ape_alignment": res.metrics["ape_alignment"],
+        **{k: res.metrics[k] for k in ape_keys(res.metrics)},
         "evaluate": cfg.model_dump(mode="json"),
         "warnings": read_warnings + res.metrics["warnings"],
     }

@@ -342,7 +342,8 @@ def frames_csv(result: VOResult) -> str:
 
 
 def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
-    """RPE (10-key-frame windows), ATE after SE(3), drift and KITTI segments vs ground truth."""
+    """RPE (10-key-frame windows), APE after SE(3) and from the first key-frame, drift and
+    KITTI segments vs ground truth."""
     from geovo import metrics
 
     if sequence.ground_truth is None:
@@ -356,7 +357,9 @@ def evaluate_against(sequence: StereoSequence, result: VOResult) -> dict:
     step = np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1)
     dist_m = float(step.sum())
     out["rpe_delta_frames"] = delta
-    out["ate_se3_m"] = metrics.ape(gt, est, "translation", "se3").to_dict()
+    # named by alignment, the same function as the experiment's gt.* (vo_task): ATE after
+    # an SE(3) fit (ape_se3_*) and with the first key-frame pinned (ape_origin_*)
+    out.update(metrics.ground_truth_ape_fields(gt, est))
     out["distance_m"] = dist_m
     short = metrics.short_path_warning(dist_m)
     if short is not None:
