@@ -110,6 +110,17 @@ def test_evaluate_cli_writes_all_outputs(fer_bumble, tmp_path):
     assert "offset_s" in r.stdout
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 6
+    # issue 20: the absolute errors say their alignment (default auto, and its se3 check)
+    assert m["ape_alignment"] == "auto" and m["align_check_method"] == "se3"
+    assert "ape_rmse_m" not in m and "ape_check_rmse_m" not in m
+    for a in ("auto", "se3"):
+        assert m[f"ape_{a}_mean_m"] <= m[f"ape_{a}_rmse_m"] <= m[f"ape_{a}_max_m"]
+    # se3 over the whole overlap is the least-squares minimum over rigid transforms; auto's
+    # fit is one (scale 1), so it cannot be below
+    assert m["align_scale"] == 1.0 and m["ape_se3_rmse_m"] <= m["ape_auto_rmse_m"]
+    for key in ("ape_alignment", "ape_auto_rmse_m", "ape_auto_max_m", "ape_se3_rmse_m"):
+        assert f"<td>{key}</td>" in html, key  # the report's summary table
+    assert "ape_auto_rmse_m" in r.stdout and "ape_se3_rmse_m" in r.stdout
 
 
 def test_given_offset_skips_search(fer_bumble, tmp_path):
@@ -129,8 +140,17 @@ def test_compare_table(fer_bumble, tmp_path):
                   "--gps", fer_bumble / "gps_track.gpx", "--frame-step", 3,
                   "--out", tmp_path / "c")
     assert r.returncode == 0, r.stderr
-    header = (tmp_path / "c" / "compare.csv").read_text().splitlines()[0].split(",")
+    lines = (tmp_path / "c" / "compare.csv").read_text().splitlines()
+    header = lines[0].split(",")
     assert header == ["metric"] + [f.stem for f in files]
+    # the APE rows name their alignment: auto's own and its se3 check, no unnamed one
+    rows = {line.split(",")[0]: line.split(",")[1:] for line in lines[1:]}
+    assert rows["ape_alignment"] == ["auto"] * len(files) and "ape_rmse_m" not in rows
+    for i, f in enumerate(files):
+        m = json.loads((tmp_path / "c" / f.stem / "metrics.json").read_text())
+        for key in ("ape_auto_rmse_m", "ape_se3_rmse_m"):
+            # the table prints 6 significant digits
+            assert float(rows[key][i]) == pytest.approx(m[key], rel=1e-5), key
 
 
 # ---------------------------------------------------------------- bad input
