@@ -14,7 +14,10 @@ from geovo.errors import DataError
 from geovo.metrics import (
     absolute_position_errors_m,
     ape,
+    ape_fields,
+    ape_keys,
     final_drift_percent,
+    ground_truth_ape_fields,
     interval_metrics,
     kitti_segment_errors,
     rpe,
@@ -143,6 +146,35 @@ def test_ape_equals_evo(relation, align):
     est = _perturb(gt, 1, scale=1.3)
     ours = ape(Trajectory(gt), Trajectory(est), relation=relation, align=align)
     _assert_same(ours, _evo_ape(gt, est, _REL[relation], align))
+
+
+def test_ground_truth_ape_fields_are_evo_se3_and_origin_under_their_names():
+    gt = _random_poses(120, 0)
+    est = _perturb(gt, 1, scale=1.3)
+    got = ground_truth_ape_fields(Trajectory(gt), Trajectory(est))
+    assert set(got) == {f"ape_{a}_{s}_m" for a in ("se3", "origin")
+                        for s in ("rmse", "mean", "max")}
+    for align in ("se3", "origin"):
+        st = _evo_ape(gt, est, _REL["translation"], align).get_all_statistics()
+        for s in ("rmse", "mean", "max"):
+            assert got[f"ape_{align}_{s}_m"] == pytest.approx(st[s], rel=1e-9), (align, s)
+    # a perturbed trajectory: the alignments differ, which is why the names carry them
+    assert got["ape_se3_rmse_m"] < got["ape_origin_rmse_m"]
+
+
+def test_ape_fields_names_and_order():
+    errors = np.array([3.0, 4.0])
+    # first-n is spelt first_n; rmse of (3, 4) = sqrt(12.5), mean 3.5, max 4
+    assert ape_fields(errors, "first-n") == {"ape_first_n_rmse_m": pytest.approx(12.5 ** 0.5),
+                                             "ape_first_n_mean_m": 3.5,
+                                             "ape_first_n_max_m": 4.0}
+    with pytest.raises(DataError, match="no pose pairs"):
+        ape_fields(np.array([]), "se3")
+    record = {"ape_se3_rmse_m": 1.0, "offset_s": 2.0, "ape_alignment": "auto",
+              "ape_auto_max_m": 3.0, "ape_auto_rmse_m": 2.0, "ape_rmse_m": 9.0}
+    # the record's own alignment first (rmse, mean, max order), then the others; the
+    # unnamed ape_rmse_m of an older version is not one of them
+    assert ape_keys(record) == ["ape_auto_rmse_m", "ape_auto_max_m", "ape_se3_rmse_m"]
 
 
 @pytest.mark.parametrize("relation", list(_REL))
