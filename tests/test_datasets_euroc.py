@@ -185,6 +185,13 @@ def test_ground_truth_at_200_hz_is_looked_up_by_time(euroc_v101: Path, tmp_path:
         # i.e. 2.4e-7 m at 1 m/s
         np.testing.assert_allclose(got[i], want, atol=1e-6)
     assert Rotation.from_matrix(got[:, :3, :3]).magnitude().std() < 1e-12
+    # the experiment's all-frame truth is the same lookup (it indexes by frame number)
+    from geovo.experiment.spec import DatasetSpec
+    from geovo.experiment.vo_task import _ground_truth
+
+    per_frame = _ground_truth(DatasetSpec(name="euroc200", path=str(root)))
+    assert len(per_frame) == len(seq)
+    np.testing.assert_array_equal(per_frame.poses, got)
 
 
 def test_frames_outside_the_200_hz_truth_are_named(euroc_v101: Path, tmp_path: Path):

@@ -99,6 +99,11 @@ def _ground_truth(ds: DatasetSpec):
     from geovo.io.datasets import open_sequence
 
     seq = open_sequence(Path(ds.path))
+    if seq.ground_truth is not None and seq.ground_truth_by_time:
+        # its own clock (EuRoC's 200 Hz): one pose per frame, at the frame's time
+        from geovo.types import Trajectory
+
+        return Trajectory(seq.ground_truth_at(np.arange(len(seq))), seq.timestamps_s)
     frames = seq.ground_truth_frames
     if seq.ground_truth is not None and frames is not None and not np.array_equal(
             frames, np.arange(len(seq.ground_truth))):
