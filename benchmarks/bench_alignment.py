@@ -30,6 +30,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -262,6 +263,370 @@ def real_vo_section(root: Path, sim_dir: Path | None) -> None:
                 print(f"      {why[0][why[0].index('position refinement'):][:150]}")
 
 
+# ----------------------------------------------------------------- long drives (issue 20)
+#
+# A pseudo-VO on a 30-minute road drive, not the simulator's: `simulate_drive` alone (street
+# and motion, no VO) takes ~30 s for 30 min and its VO model (`simulated_vo`) several minutes
+# more, too slow for 20 seeds x 3 alignments; this generator is vectorised (~0.1 s a drive).
+# Truth: piecewise straights and turns on a hilly road (grade a Gauss-Markov process), stop-and-
+# go speed, the camera along the path tangent with a mounting pitch; one of three starts (a
+# chicane before 600 m of straight, 800 m straight, a turn). GPS: the truth at 10 Hz through
+# `geovo gps degrade` (sim.gps_degrade: Gauss-Markov bias 1 m per axis, tau 30 s, white 0.3 m,
+# vertical x1.5, 1 Hz on whole receiver seconds), i.e. the simulator's consumer error model.
+
+LONG_RATE_HZ = 10.0  # VO rate
+LONG_PRE_S = 12.0  # the GPS runs this long before camera frame 0
+DRIFTS = {  # scale error sigma, heading random walk [deg / sqrt(m)], heading bias [deg / km]
+    "low": (0.0005, 0.0, 0.002),  # alignment-dominated: APE ~ the GPS bias
+    "realistic": (0.005, 0.003, 0.05),  # ~1 % of distance (libviso2-class stereo VO)
+}
+
+
+def _ar1(n: int, phi: float, rng: np.random.Generator) -> np.ndarray:
+    """Stationary unit-variance AR(1) samples (Gauss-Markov on a regular grid)."""
+    from scipy.signal import lfilter
+
+    w = rng.standard_normal(n)
+    w[0] /= math.sqrt(1.0 - phi * phi)  # start from the stationary distribution
+    return lfilter([math.sqrt(1.0 - phi * phi)], [1.0, -phi], w)
+
+
+def _long_path(seed: int, length_m: float, rng: np.random.Generator):
+    """(s grid [m], xyz (S, 3), heading [rad from east], grade) of a road on a 0.5 m grid."""
+    ds = 0.5
+    s = np.arange(0.0, length_m + 1000.0, ds)
+    start = seed % 3
+    pieces = []  # (length m, curvature 1/m)
+    if start == 0:  # chicane: +25 deg and back over 10 m each, then 600 m straight
+        pieces += [(20.0, 0.0), (10.0, math.radians(25) / 10), (10.0, -math.radians(25) / 10),
+                   (600.0, 0.0)]
+    elif start == 1:
+        pieces += [(800.0, 0.0)]
+    else:
+        r = rng.uniform(15, 40)
+        pieces += [(math.radians(90) * r, 1.0 / r)]
+    total = sum(p[0] for p in pieces)
+    while total < s[-1]:
+        straight = rng.uniform(60, 600)
+        r = rng.uniform(12, 60)
+        ang = math.radians(rng.uniform(20, 110)) * rng.choice([-1.0, 1.0])
+        pieces += [(straight, 0.0), (abs(ang) * r, math.copysign(1.0 / r, ang))]
+        total += straight + abs(ang) * r
+    lengths = np.array([p[0] for p in pieces])
+    kappa = np.array([p[1] for p in pieces])
+    edges = np.concatenate([[0.0], np.cumsum(lengths)])
+    head_edges = np.concatenate([[0.0], np.cumsum(lengths * kappa)]) + rng.uniform(0, 2 * math.pi)
+    seg = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(pieces) - 1)
+    head = head_edges[seg] + kappa[seg] * (s - edges[seg])
+    grade = 0.03 * _ar1(s.size, math.exp(-ds / 200.0), rng)  # 3 % sigma, 200 m correlation
+    step = (np.column_stack([np.cos(head), np.sin(head), grade])
+            * (ds / np.sqrt(1 + grade ** 2))[:, None])
+    xyz = np.vstack([np.zeros(3), np.cumsum(step[:-1], axis=0)])
+    return s, xyz, head, grade
+
+
+def long_drive(seed: int, minutes: float, drift: str):
+    """(VO trajectory, degraded GPS, true offset [s], truth at the poses in evaluate's frame)."""
+    from datetime import UTC, datetime
+
+    from geovo.geo import from_local_m, to_local_m
+    from geovo.sim.gps_degrade import DegradeOptions, degrade
+    from geovo.types import GpsTrack
+
+    rng = np.random.default_rng([seed, 20])
+    dt = 1.0 / LONG_RATE_HZ
+    t = np.arange(-LONG_PRE_S, minutes * 60.0 + 5.0 + dt / 2, dt)  # truth time, frame 0 at 0
+    v = np.maximum(0.0, 11.0 + 6.0 * _ar1(t.size, math.exp(-dt / 40.0), rng))  # stop-and-go
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+    s, xyz, head, grade = _long_path(seed, float(dist[-1]), rng)
+    p = np.column_stack([np.interp(dist, s, xyz[:, k]) for k in range(3)])
+    th = np.interp(dist, s, head)
+    gam = np.arctan(np.interp(dist, s, grade))
+    fwd = np.column_stack([np.cos(th) * np.cos(gam), np.sin(th) * np.cos(gam), np.sin(gam)])
+    right = np.column_stack([np.sin(th), -np.cos(th), np.zeros_like(th)])
+    down = np.cross(fwd, right)
+    r_cw = np.stack([right, down, fwd], axis=2)  # columns: camera x, y, z in ENU
+    mount = math.radians(rng.uniform(-2.0, 2.0))  # mounting pitch about the camera x axis
+    rx = np.array([[1, 0, 0], [0, math.cos(mount), -math.sin(mount)],
+                   [0, math.sin(mount), math.cos(mount)]])
+    r_cw = r_cw @ rx
+    cam = t >= -1e-9
+    cam &= t <= minutes * 60.0 + 1e-9
+    # pseudo-VO: true increments, scaled, turned by a heading error that wanders with distance
+    scale_sigma, walk, bias = DRIFTS[drift]
+    d_inc = np.diff(p[cam], axis=0)
+    d_len = np.linalg.norm(d_inc, axis=1)
+    d_s = np.concatenate([[0.0], np.cumsum(d_len)])
+    walk_steps = np.sqrt(d_len) * rng.standard_normal(d_len.size)
+    psi = (np.radians(bias) / 1000.0 * d_s
+           + np.radians(walk) * np.concatenate([[0.0], np.cumsum(walk_steps)]))
+    c, sn = np.cos(psi[1:]), np.sin(psi[1:])
+    inc = (1.0 + scale_sigma * rng.standard_normal()) * np.column_stack(
+        [c * d_inc[:, 0] - sn * d_inc[:, 1], sn * d_inc[:, 0] + c * d_inc[:, 1], d_inc[:, 2]])
+    p_vo_world = np.vstack([np.zeros(3), np.cumsum(inc, axis=0)])
+    cz, sz = np.cos(psi), np.sin(psi)
+    rz = np.zeros((psi.size, 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = cz, -sz, sz, cz, 1.0
+    r_vo_world = rz @ r_cw[cam]
+    r0 = r_cw[cam][0]
+    poses = np.tile(np.eye(4), (psi.size, 1, 1))
+    poses[:, :3, :3] = r0.T[None] @ r_vo_world
+    poses[:, :3, 3] = p_vo_world @ r0  # rows: R0^T p
+    traj = Trajectory(poses, t[cam] - t[cam][0])
+    origin = (45.8 + 0.1 * rng.random(), 15.97 + 0.1 * rng.random(), 150.0)
+    lat, lon, h = from_local_m(p, origin, "enu")
+    truth_track = GpsTrack(t - t[0], lat, lon, h, t0_utc=datetime(2026, 6, 1, 10, tzinfo=UTC),
+                           source=f"truth seed {seed}")
+    gps, info = degrade(truth_track, DegradeOptions(offset_s=float(rng.uniform(0, 1)),
+                                                    seed=seed))
+    offset = info.gps_time_of_input_start_s + LONG_PRE_S  # input starts LONG_PRE_S before frame 0
+    origin_gps = (gps.lat_deg[0], gps.lon_deg[0], gps.height_m[0])
+    return traj, gps, offset, to_local_m(lat[cam], lon[cam], h[cam], "enu", origin_gps)
+
+
+def ape_rmse_m(metrics: dict) -> float:
+    """evaluate's APE against the GPS (one place to follow a rename of the metrics key)."""
+    return float(metrics["ape_rmse_m"])
+
+
+def ape_truth_m(res, truth_m: np.ndarray) -> float:
+    """RMS |aligned VO - truth| over every pose; truth_m (N, 3) in evaluate's local frame
+    (ENU at the GPS's first fix)."""
+    e = res.vo_aligned_m - truth_m
+    if res.gps_dims == 2:
+        e = e[:, :2]
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+
+
+def _counts(names) -> str:
+    u, c = np.unique([str(x) for x in names], return_counts=True)
+    return ", ".join(f"{a} {b}" for a, b in zip(u, c, strict=True))
+
+
+def long_section(n_seeds: int, minutes: float, drifts=("low", "realistic")) -> None:
+    print(f"6. long drives: {minutes:g} min, consumer GPS (bias 1 m, tau 30 s, white 0.3 m, "
+          f"vertical x1.5, 1 Hz), {n_seeds} seeds, pseudo-VO at {LONG_RATE_HZ:g} Hz")
+    methods = ("auto", "se3", "yaw")
+    for drift in drifts:
+        ape = {m: [] for m in methods}
+        ape_gps = {m: [] for m in methods}
+        off_in, off_err, ci_w, paths, km, warned = 0, [], [], [], [], 0
+        for seed in range(n_seeds):
+            traj, gps, offset, truth = long_drive(seed, minutes, drift)
+            for m in methods:
+                res = evaluate(traj, gps, EvaluateConfig(align=AlignConfig(method=m)))
+                ape[m].append(ape_truth_m(res, truth))
+                ape_gps[m].append(ape_rmse_m(res.metrics))
+                if m == "auto":
+                    lo, hi = res.metrics["offset_ci_s"]
+                    off_in += lo <= offset <= hi
+                    off_err.append(1e3 * (res.metrics["offset_s"] - offset))
+                    ci_w.append(1e3 * (hi - lo))
+                    paths.append(res.alignment.auto_path)
+                    km.append(res.metrics["gps_distance_m"] / 1e3)
+                    warned += any("plain se3 fit" in w for w in res.warnings)
+        ratio = np.asarray(ape["auto"]) / np.asarray(ape["se3"])
+        ratio_g = np.asarray(ape_gps["auto"]) / np.asarray(ape_gps["se3"])
+        print(f"   VO drift '{drift}' (scale sd, heading walk deg/sqrt(m), bias deg/km = "
+              f"{DRIFTS[drift]}), drives {np.min(km):.1f}..{np.max(km):.1f} km")
+        print(f"   {'align':5s} {'APE vs truth [m]: median':>26s} {'worst':>9s}   "
+              f"{'APE vs GPS: median':>18s} {'worst':>9s}")
+        for m in methods:
+            print(f"   {m:5s} {np.median(ape[m]):26.3f} {np.max(ape[m]):9.3f}   "
+                  f"{np.median(ape_gps[m]):18.3f} {np.max(ape_gps[m]):9.3f}")
+        print(f"   auto/se3 vs truth: median {np.median(ratio):.3f} worst {np.max(ratio):.3f} "
+              f"(<= 1.25 on {np.sum(ratio <= 1.25)}/{n_seeds}); vs GPS: median "
+              f"{np.median(ratio_g):.3f} worst {np.max(ratio_g):.3f}; check warning in "
+              f"{warned}/{n_seeds}; auto paths {_counts(paths)}")
+        ae = np.abs(off_err)
+        print(f"   offset (auto run): in its 95 % interval {off_in}/{n_seeds}; |error| median "
+              f"{np.median(ae):.1f} ms worst {np.max(ae):.1f} ms; interval width median "
+              f"{np.median(ci_w):.0f} ms")
+
+
+# ----------------------------------------------------------------- real logs (issue 20)
+#
+# Real receiver tracks as the GPS, with a pseudo-VO whose truth is known: the truth is the
+# log's fixes smoothed in time (a smoothing spline, cut-off period REAL_CUTOFF_S, so the GPS
+# keeps its real fix-to-fix error), sampled at 10 Hz from GPS time tau on; the pseudo-VO is that
+# truth seen from a random camera frame (any heading, +-3 deg pitch, +-2 deg roll) with the
+# 'realistic' drift. 2-D: the same log without heights (as GPX without <ele> or RMC-only NMEA
+# reads), against a VO that equals the GPS (the fixes' own horizontal positions, timed at the
+# fixes): its APE must be below 1 cm.
+
+REAL_CUTOFF_S = 4.0
+REAL_MIN_FIXES = 60  # usable: this many fixes over this many seconds, moving, plausible speeds
+REAL_MIN_SPAN_S = 60.0
+REAL_RTK_M = 0.1  # a receiver accuracy below this (OXTS RTK): its fixes are the truth
+REAL_MIN_PATH_M = 100.0
+REAL_MAX_SPEED_MPS = 70.0
+
+
+def _random_camera(rng: np.random.Generator) -> np.ndarray:
+    """A camera -> ENU rotation: random heading, small pitch and roll (columns x, y, z)."""
+    from scipy.spatial.transform import Rotation
+
+    from geovo.align import CAMERA_TO_LEVEL
+
+    level = CAMERA_TO_LEVEL  # camera looking north, level
+    turn = Rotation.from_euler("zyx", [rng.uniform(0, 360), rng.uniform(-2, 2),
+                                       rng.uniform(-3, 3)], degrees=True).as_matrix()
+    return turn @ level
+
+
+def real_tracks(root: Path):
+    """(name, GpsTrack, why-not-usable or None) of the gpsd logs, fer-bumble's GPX, KITTI OXTS."""
+    import warnings as py_warnings
+
+    from geovo.geo import track_to_local_m
+    from geovo.io.gps import read_gps
+
+    paths = sorted((root / "gps-logs" / "gpsd").glob("*.log"))
+    paths += [root / "fer-bumble" / "gps_track.gpx"]
+    paths += sorted((root / "kitti-raw").glob("*/*/oxts"))
+    for path in paths:
+        name = path.name if path.suffix else "/".join(path.parts[-3:])
+        try:
+            with py_warnings.catch_warnings():
+                py_warnings.simplefilter("ignore")
+                gps = read_gps(path)
+        except Exception as err:  # noqa: BLE001 - a log geovo refuses is not usable here
+            yield name, None, f"refused: {str(err)[:60]}"
+            continue
+        if len(gps) < REAL_MIN_FIXES:
+            yield name, gps, f"{len(gps)} fixes"
+            continue
+        if gps.t_s[-1] - gps.t_s[0] < REAL_MIN_SPAN_S:
+            yield name, gps, f"short ({gps.t_s[-1] - gps.t_s[0]:.0f} s)"
+            continue
+        p = track_to_local_m(gps)
+        step = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+        speed = step / np.diff(gps.t_s)
+        if np.sum(step) < REAL_MIN_PATH_M:
+            yield name, gps, f"path {np.sum(step):.0f} m"
+        elif np.quantile(speed, 0.95) > REAL_MAX_SPEED_MPS:
+            yield name, gps, f"jumps ({np.quantile(speed, 0.95):.0f} m/s)"
+        else:
+            yield name, gps, None
+
+
+def real_case(gps, seed: int, drift: str = "realistic"):
+    """(VO trajectory, true offset [s], truth at the poses in evaluate's local frame)."""
+    from scipy.interpolate import make_smoothing_spline
+
+    from geovo.geo import track_to_local_m
+
+    rng = np.random.default_rng([seed, 21])
+    p = track_to_local_m(gps)  # evaluate's frame: ENU at the first fix
+    if not np.isfinite(p[:, 2]).all():
+        p[:, 2] = 0.0
+    dt_fix = float(np.median(np.diff(gps.t_s)))
+    # A cubic smoothing spline, lam = dt / omega_c^4: gain 1 / (1 + (omega / omega_c)^4), half
+    # power at the period REAL_CUTOFF_S, positive at every frequency, and a steady motion stays
+    # steady up to the ends. (A Gaussian with padded ends brakes there; a Savitzky-Golay
+    # filter inverts the fix-to-fix alternation of a real log's speed (gain -13/35 at
+    # Nyquist for 5 points), which made the true offset a local maximum of J on a boat log.)
+    lam = dt_fix / (2 * math.pi / REAL_CUTOFF_S) ** 4
+    acc = gps.accuracy_m[np.isfinite(gps.accuracy_m)]
+    if acc.size and np.median(acc) < REAL_RTK_M:
+        lam = 1e-9 * dt_fix  # RTK-class fixes: (nearly) interpolated, the fixes are the truth
+    spline = make_smoothing_spline(gps.t_s, p, lam=lam, axis=0)
+    tau = float(gps.t_s[0] + rng.uniform(2.0, 6.0))
+    t_cam = np.arange(0.0, gps.t_s[-1] - 2.0 - tau, 1.0 / LONG_RATE_HZ)
+    truth = spline(tau + t_cam)
+    r0 = _random_camera(rng)
+    scale_sigma, walk, bias = DRIFTS[drift]
+    d_inc = np.diff(truth, axis=0)
+    d_len = np.linalg.norm(d_inc, axis=1)
+    psi = (np.radians(bias) / 1000.0 * np.cumsum(d_len) + np.radians(walk)
+           * np.cumsum(np.sqrt(d_len) * rng.standard_normal(d_len.size)))
+    c, s = np.cos(psi), np.sin(psi)
+    inc = (1.0 + scale_sigma * rng.standard_normal()) * np.column_stack(
+        [c * d_inc[:, 0] - s * d_inc[:, 1], s * d_inc[:, 0] + c * d_inc[:, 1], d_inc[:, 2]])
+    p_vo = np.vstack([np.zeros(3), np.cumsum(inc, axis=0)]) @ r0  # rows: R0^T p
+    poses = np.tile(np.eye(4), (t_cam.size, 1, 1))  # orientation unused (no lever arm)
+    poses[:, :3, 3] = p_vo
+    return Trajectory(poses, t_cam), tau, truth
+
+
+def vo_equal_to_gps_2d(gps, seed: int):
+    """(2-D GPS: heights removed, VO = its fixes' own horizontal positions in a camera frame,
+    timed at the fixes from frame 0 at GPS time tau; tau)."""
+    from dataclasses import replace
+
+    from geovo.align import CAMERA_TO_LEVEL
+    from geovo.geo import to_local_m
+
+    rng = np.random.default_rng([seed, 22])
+    gps2 = replace(gps, height_m=np.full(len(gps), np.nan), source=f"{gps.source} (2-D)")
+    p = to_local_m(gps2.lat_deg, gps2.lon_deg, np.zeros(len(gps2)))
+    p[:, 2] = 0.0  # the horizontal plane of the tangent frame
+    first = 2
+    tau = float(gps2.t_s[first])
+    # a level VO frame (the 2-D GPS has no heights to tilt it against): heading only
+    head = math.radians(rng.uniform(0, 360))
+    rz = np.array([[math.cos(head), -math.sin(head), 0], [math.sin(head), math.cos(head), 0],
+                   [0, 0, 1.0]])
+    q = (p[first:] - p[first]) @ (rz @ CAMERA_TO_LEVEL)
+    poses = np.tile(np.eye(4), (q.shape[0], 1, 1))
+    poses[:, :3, 3] = q
+    return gps2, Trajectory(poses, gps2.t_s[first:] - tau), tau
+
+
+def real_logs_section(root: Path, n_seeds: int) -> None:
+    print(f"7. real GPS logs as the GPS, pseudo-VO with known truth ({n_seeds} seeds per log: "
+          "camera frame, offset, drift)")
+    skipped = []
+    rows = []
+    for name, gps, why in real_tracks(root):
+        if why is not None:
+            skipped.append((name, why))
+            continue
+        for seed in range(n_seeds):
+            traj, tau, truth = real_case(gps, seed)
+            res = {}
+            for m in ("auto", "se3", "yaw"):
+                res[m] = evaluate(traj, gps, EvaluateConfig(align=AlignConfig(method=m)))
+            a = res["auto"]
+            lo, hi = a.metrics["offset_ci_s"]
+            gps2, vo2, tau2 = vo_equal_to_gps_2d(gps, seed)
+            e2 = {m: evaluate(vo2, gps2, EvaluateConfig(align=AlignConfig(method=m)))
+                  for m in ("auto", "se3")}
+            rows.append(dict(
+                log=name, seed=seed, fixes=len(gps), km=a.metrics["gps_distance_m"] / 1e3,
+                auto=ape_truth_m(a, truth), se3=ape_truth_m(res["se3"], truth),
+                yaw=ape_truth_m(res["yaw"], truth), auto_g=ape_rmse_m(a.metrics),
+                se3_g=ape_rmse_m(res["se3"].metrics), path=a.alignment.auto_path,
+                off_err_ms=1e3 * (a.metrics["offset_s"] - tau), ci_ms=1e3 * (hi - lo),
+                off_in=lo <= tau <= hi,
+                ape2d_auto_cm=100 * ape_rmse_m(e2["auto"].metrics),
+                ape2d_se3_cm=100 * ape_rmse_m(e2["se3"].metrics),
+                off2d_ms=1e3 * (e2["auto"].metrics["offset_s"] - tau2)))
+    print(f"   usable: {len({r['log'] for r in rows})} logs; not usable: {len(skipped)} "
+          f"(fewer than {REAL_MIN_FIXES} fixes, under {REAL_MIN_SPAN_S:g} s, a path under "
+          f"{REAL_MIN_PATH_M:g} m, or jumps)")
+    print(f"   {'log':24s} seed fixes    km | APE vs truth [m] auto   se3   yaw  auto/se3 | "
+          f"vs GPS auto/se3 | path      | offset err  CI width in | 2-D VO=GPS APE [cm] auto "
+          f"se3 offset err")
+    for r in rows:
+        print(f"   {r['log'][:24]:24s} {r['seed']:4d} {r['fixes']:5d} {r['km']:5.2f} | "
+              f"{r['auto']:20.3f} {r['se3']:5.3f} {r['yaw']:5.2f} {r['auto'] / r['se3']:9.3f} | "
+              f"{r['auto_g'] / r['se3_g']:15.3f} | {str(r['path']):9s} | "
+              f"{r['off_err_ms']:+8.1f} ms {r['ci_ms']:6.0f} ms "
+              f"{'yes' if r['off_in'] else 'NO ':3s} | "
+              f"{r['ape2d_auto_cm']:24.4f} {r['ape2d_se3_cm']:7.4f} {r['off2d_ms']:+8.3f} ms")
+    ratio = np.array([r["auto"] / r["se3"] for r in rows])
+    print(f"   acceptance: auto/se3 <= 1.25 on {np.sum(ratio <= 1.25)}/{ratio.size} (worst "
+          f"{ratio.max():.3f}); offset in its 95 % interval on "
+          f"{sum(r['off_in'] for r in rows)}/{len(rows)}; 2-D APE < 1 cm on "
+          f"{sum(max(r['ape2d_auto_cm'], r['ape2d_se3_cm']) < 1.0 for r in rows)}/{len(rows)}")
+    reasons = {}
+    for _, why in skipped:
+        key = why.split(" ")[-1] if why.endswith("fixes") else why.split(" ")[0]
+        reasons[key] = reasons.get(key, 0) + 1
+    print(f"   not usable, by reason: {reasons}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -271,8 +636,15 @@ def main() -> None:
     ap.add_argument("--clock-seeds", type=int, default=20)
     ap.add_argument("--sim-dir", type=Path, default=None,
                     help="a `geovo simulate drive` folder for section 5 (uses its vo_sim.txt)")
-    ap.add_argument("--only", choices=("rotation", "coverage", "fer", "clock", "realvo"))
+    ap.add_argument("--minutes", type=float, default=30.0,
+                    help="length of the long drives of section 6 (issue 20: >= 30)")
+    ap.add_argument("--real-logs", action="store_true",
+                    help="only section 7: real GPS logs (gpsd, fer-bumble GPX, KITTI OXTS) with "
+                    "a pseudo-VO of known truth; --seeds cases per log (default here 5)")
+    ap.add_argument("--only", choices=("rotation", "coverage", "fer", "clock", "realvo", "long",
+                                       "real"))
     args = ap.parse_args()
+    args.seeds_given = any(a.startswith("--seeds") for a in sys.argv[1:])
     root = Path(os.environ.get("GEOVO_DATA", "../shared/data")) / "fer-bumble"
     sections = {
         "rotation": lambda: rotation_section(args.seeds, args.more_seeds),
@@ -280,7 +652,11 @@ def main() -> None:
         "fer": lambda: fer_section(root),
         "clock": lambda: clock_section(args.clock_seeds),
         "realvo": lambda: real_vo_section(root, args.sim_dir),
+        "long": lambda: long_section(args.seeds, args.minutes),
+        "real": lambda: real_logs_section(root.parent, args.seeds if args.seeds_given else 5),
     }
+    if args.real_logs:
+        args.only = "real"
     for name, run in sections.items():
         if args.only and name != args.only:
             continue
