@@ -73,3 +73,50 @@ def test_a_straight_drive_falls_back_to_level_and_yaw():
     assert any("fell back to a levelled camera and a yaw fit" in w for w in auto.warnings)
     yaw = align.align_yaw(vo, gps)
     np.testing.assert_allclose(auto.rotation, yaw.rotation, atol=1e-12)  # the same fit
+
+
+def _laps(seed: int, yaw_drift_deg: float, n: int = 1800):
+    """30 min at 10 m/s, 1 Hz, round a 400 m square block (4.5 laps): a compact drive, so a
+    stretch of one lap is already conditioned (rotation CI x the track's radius < 2 sigma).
+    GPS as in _long_drive but a 1 m bias; the pseudo-VO is the truth (yaw_drift_deg of heading
+    drift over the drive) in the frame-0 camera frame looking east. Returns t, vo, gps, truth."""
+    rng = np.random.default_rng(seed)
+    s = 10.0 * np.arange(n - 1)
+    head = np.radians(90.0) * np.floor(s / 400.0)  # a left corner every 400 m
+    step = np.column_stack([10 * np.cos(head), 10 * np.sin(head),
+                            0.3 * np.sin(np.arange(n - 1) / 60.0)])
+    truth = np.vstack([np.zeros(3), np.cumsum(step, axis=0)])
+    t = np.arange(n, dtype=float)
+    gps = truth + gps_error_enu(t, 1.0, 30.0, 0.3, 1.5, rng)
+    yaw = np.radians(yaw_drift_deg) * t / t[-1]
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    level = np.column_stack([c * truth[:, 0] - s_ * truth[:, 1],
+                             s_ * truth[:, 0] + c * truth[:, 1], truth[:, 2]])
+    east = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    return t, level @ (east @ align.CAMERA_TO_LEVEL), gps, truth
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_grown_stretch_takes_the_whole_overlap_when_the_vo_agrees_with_the_gps(seed):
+    # Before the fix the stretch stopped at the first conditioned length (~1 lap, fixes
+    # 0..331 of 1800) and auto's APE against the truth was 2.1x (seed 0) and 2.9x (seed 1)
+    # se3's: the GPS bias averaged over 5 minutes instead of 30.
+    t, vo, gps, truth = _laps(seed, yaw_drift_deg=0.0)
+    auto = align.align_auto(vo, gps, t_s=t, cfg=align.AlignConfig(bootstrap_samples=200))
+    se3 = align.umeyama(vo, gps, with_scale=False)
+    assert auto.auto_path == "grown"
+    assert auto.stretch == (0, len(t) - 2)  # intervals: the whole overlap
+    # the issue's acceptance bound, here against the truth (known in this construction)
+    assert _ape(auto, vo, truth) <= 1.25 * _ape(se3, vo, truth)
+    # the case can fail: a fit over the first lap alone (what auto used) is much worse
+    lap = align.umeyama(vo[:333], gps[:333], with_scale=False)
+    assert _ape(lap, vo, truth) > 1.5 * _ape(se3, vo, truth)
+
+
+def test_a_drifting_vo_keeps_the_shorter_stretch():
+    # 2 deg of heading drift over 18 km: ~tens of metres, far above the GPS error, so the
+    # whole overlap does not agree with the GPS and auto keeps the first conditioned stretch
+    t, vo, gps, _ = _laps(0, yaw_drift_deg=2.0)
+    auto = align.align_auto(vo, gps, t_s=t, cfg=align.AlignConfig(bootstrap_samples=200))
+    assert auto.auto_path == "grown"
+    assert auto.stretch[0] == 0 and auto.stretch[1] < len(t) // 2

@@ -296,6 +296,7 @@ def align(
 # rotation angles about the estimate (a radius: the truth is inside when the
 # rotation between truth and estimate is smaller).
 
+_CONSISTENT_RATIO = 1.25  # whole-overlap residual RMS within this x the GPS model: no drift seen
 _HUBER_SCALE = 2.0  # residuals in sigma units beyond this get linear (Huber) weight
 _CI_LEVEL = 0.95
 _BOOT_MAX_FIXES = 2000
@@ -446,6 +447,13 @@ def _rms(e: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
 
 
+def _expected_rms_m(cfg: AlignConfig) -> float:
+    """RMS 3-D length of a median-quality fix's error under the configured GPS model:
+    sqrt((2 + vf^2) (sigma_b^2 + sigma_w^2)) (bias and white per axis, vertical x vf)."""
+    return float(np.sqrt((2.0 + cfg.vertical_factor ** 2)
+                         * (cfg.gps_sigma_m ** 2 + cfg.gps_white_sigma_m ** 2)))
+
+
 def _robust_sigma(x: np.ndarray) -> float:
     """Normal-consistent MAD of x (0 for fewer than 2 values)."""
     if x.size < 2:
@@ -563,6 +571,20 @@ def align_auto(
         if e == k - 1:
             start = 0  # the last try is the whole overlap
         path = "grown"
+    # A stretch that had to grow stops at the first length that is conditioned, often part of
+    # a long drive; the rest of it is then extrapolated, and the GPS bias over the part is
+    # averaged less than over the whole (a 30-minute drive with a near-perfect VO: APE against
+    # the truth 1.9x se3's). When the VO agrees with the GPS over the whole overlap to within
+    # the GPS's own error (no drift to avoid), the whole overlap is the better stretch.
+    if path == "grown" and not (start == 0 and e == k - 1):
+        whole = _fit_stretch(vo, gps, t, rel, 0, k - 1, r0, cfg, rng)
+        if _rms((vo @ whole[0].T + whole[1] - gps) / rel[:, None]) <= (
+                _CONSISTENT_RATIO * _expected_rms_m(cfg)):
+            rot, trans, ci, ci_h, ci_t = whole
+            start, e = 0, k - 1
+            centre = gps.mean(axis=0)
+            lever_m = np.radians(ci) * float(np.sqrt(np.mean(np.sum((gps - centre) ** 2,
+                                                                    axis=1))))
     lev = align_yaw(vo, gps) if max(ci, ci_t) > bound else None
     # level + yaw only where the data agree with a level camera frame (its APE within 1.25x
     # of the whole-overlap fit's); a VO in another frame keeps the fit and its warning
