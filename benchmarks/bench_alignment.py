@@ -18,10 +18,20 @@ Prints, on the simulator with the true key-frame VO poses (no rendering, no VO r
    jitter). Also the Cramér-Rao bound of the rate for the white case (linearised model,
    per-window rigid transforms): no unbiased estimator does better on average;
 5. real VO (not true poses): fer-bumble's four VO tracks with `--clock affine`, and with
-   --sim-dir a `geovo simulate drive` folder (its vo_sim.txt, the simulated VO with drift).
+   --sim-dir a `geovo simulate drive` folder (its vo_sim.txt, the simulated VO with drift);
+6. issue 20: long drives (--minutes, default 30) with consumer GPS (`geovo gps degrade`'s
+   error model), --seeds of them per pseudo-VO drift level (--drift): APE against the truth
+   of --align auto, se3 and yaw (median, worst), the ratio auto/se3 (acceptance <= 1.25),
+   and whether the offset is inside its 95 % interval (acceptance: on every seed);
+7. issue 20, --real-logs: the real GPS logs of $GEOVO_DATA (gpsd's receivers, fer-bumble's
+   GPX, KITTI's OXTS) that are long enough and move, each with a pseudo-VO of known truth:
+   the same ratio and offset check, and the 2-D case (heights removed, VO = the GPS: APE
+   must be < 1 cm).
 
 Takes a few minutes. Not a test: it prints numbers. Run:
     .venv/bin/python benchmarks/bench_alignment.py [--seeds 20] [--coverage-seeds 50]
+    .venv/bin/python benchmarks/bench_alignment.py --only long [--seeds 20] [--minutes 30]
+    .venv/bin/python benchmarks/bench_alignment.py --real-logs [--seeds 5]
 """
 
 from __future__ import annotations
@@ -454,6 +464,10 @@ def long_section(n_seeds: int, minutes: float, drifts=("low", "realistic")) -> N
 # reads), against a VO that equals the GPS (the fixes' own horizontal positions, timed at the
 # fixes): its APE must be below 1 cm.
 
+# The smoothing also removes real motion faster than the cut-off, which the GPS keeps: on
+# fer-bumble the offset error and its interval both grow with the cut-off (2 s: -5 ms of
+# +-6; 4 s: -26 of +-24; 8 s: -91 of +-99, zero drift), so the "truth" here is good to about
+# one interval half-width; with the fixes as the truth (cut-off 0.5 s) -0.3 ms of +-0.3.
 REAL_CUTOFF_S = 4.0
 REAL_MIN_FIXES = 60  # usable: this many fixes over this many seconds, moving, plausible speeds
 REAL_MIN_SPAN_S = 60.0
@@ -511,7 +525,8 @@ def real_tracks(root: Path):
 
 
 def real_case(gps, seed: int, drift: str = "realistic"):
-    """(VO trajectory, true offset [s], truth at the poses in evaluate's local frame)."""
+    """(VO trajectory, true offset [s], truth at the poses in evaluate's local frame, the VO's
+    scale error)."""
     from scipy.interpolate import make_smoothing_spline
 
     from geovo.geo import track_to_local_m
@@ -541,12 +556,13 @@ def real_case(gps, seed: int, drift: str = "realistic"):
     psi = (np.radians(bias) / 1000.0 * np.cumsum(d_len) + np.radians(walk)
            * np.cumsum(np.sqrt(d_len) * rng.standard_normal(d_len.size)))
     c, s = np.cos(psi), np.sin(psi)
-    inc = (1.0 + scale_sigma * rng.standard_normal()) * np.column_stack(
+    scale = 1.0 + scale_sigma * rng.standard_normal()
+    inc = scale * np.column_stack(
         [c * d_inc[:, 0] - s * d_inc[:, 1], s * d_inc[:, 0] + c * d_inc[:, 1], d_inc[:, 2]])
     p_vo = np.vstack([np.zeros(3), np.cumsum(inc, axis=0)]) @ r0  # rows: R0^T p
     poses = np.tile(np.eye(4), (t_cam.size, 1, 1))  # orientation unused (no lever arm)
     poses[:, :3, 3] = p_vo
-    return Trajectory(poses, t_cam), tau, truth
+    return Trajectory(poses, t_cam), tau, truth, scale - 1.0
 
 
 def vo_equal_to_gps_2d(gps, seed: int):
@@ -583,7 +599,7 @@ def real_logs_section(root: Path, n_seeds: int) -> None:
             skipped.append((name, why))
             continue
         for seed in range(n_seeds):
-            traj, tau, truth = real_case(gps, seed)
+            traj, tau, truth, scale_err = real_case(gps, seed)
             res = {}
             for m in ("auto", "se3", "yaw"):
                 res[m] = evaluate(traj, gps, EvaluateConfig(align=AlignConfig(method=m)))
@@ -593,7 +609,8 @@ def real_logs_section(root: Path, n_seeds: int) -> None:
             e2 = {m: evaluate(vo2, gps2, EvaluateConfig(align=AlignConfig(method=m)))
                   for m in ("auto", "se3")}
             rows.append(dict(
-                log=name, seed=seed, fixes=len(gps), km=a.metrics["gps_distance_m"] / 1e3,
+                log=name, seed=seed, fixes=len(gps), scale_pct=100 * scale_err,
+                km=a.metrics["gps_distance_m"] / 1e3,
                 auto=ape_truth_m(a, truth), se3=ape_truth_m(res["se3"], truth),
                 yaw=ape_truth_m(res["yaw"], truth), auto_g=ape_rmse_m(a.metrics),
                 se3_g=ape_rmse_m(res["se3"].metrics), path=a.alignment.auto_path,
@@ -605,11 +622,12 @@ def real_logs_section(root: Path, n_seeds: int) -> None:
     print(f"   usable: {len({r['log'] for r in rows})} logs; not usable: {len(skipped)} "
           f"(fewer than {REAL_MIN_FIXES} fixes, under {REAL_MIN_SPAN_S:g} s, a path under "
           f"{REAL_MIN_PATH_M:g} m, or jumps)")
-    print(f"   {'log':24s} seed fixes    km | APE vs truth [m] auto   se3   yaw  auto/se3 | "
-          f"vs GPS auto/se3 | path      | offset err  CI width in | 2-D VO=GPS APE [cm] auto "
-          f"se3 offset err")
+    print(f"   {'log':24s} seed fixes    km scale % | APE vs truth [m] auto   se3   yaw  "
+          f"auto/se3 | vs GPS auto/se3 | path      | offset err  CI width in | 2-D VO=GPS APE [cm] "
+          f"auto se3 offset err")
     for r in rows:
-        print(f"   {r['log'][:24]:24s} {r['seed']:4d} {r['fixes']:5d} {r['km']:5.2f} | "
+        print(f"   {r['log'][:24]:24s} {r['seed']:4d} {r['fixes']:5d} {r['km']:5.2f} "
+              f"{r['scale_pct']:+7.2f} | "
               f"{r['auto']:20.3f} {r['se3']:5.3f} {r['yaw']:5.2f} {r['auto'] / r['se3']:9.3f} | "
               f"{r['auto_g'] / r['se3_g']:15.3f} | {str(r['path']):9s} | "
               f"{r['off_err_ms']:+8.1f} ms {r['ci_ms']:6.0f} ms "
@@ -638,6 +656,8 @@ def main() -> None:
                     help="a `geovo simulate drive` folder for section 5 (uses its vo_sim.txt)")
     ap.add_argument("--minutes", type=float, default=30.0,
                     help="length of the long drives of section 6 (issue 20: >= 30)")
+    ap.add_argument("--drift", default="low,realistic",
+                    help=f"section 6: pseudo-VO drifts, comma-separated ({', '.join(DRIFTS)})")
     ap.add_argument("--real-logs", action="store_true",
                     help="only section 7: real GPS logs (gpsd, fer-bumble GPX, KITTI OXTS) with "
                     "a pseudo-VO of known truth; --seeds cases per log (default here 5)")
@@ -652,7 +672,7 @@ def main() -> None:
         "fer": lambda: fer_section(root),
         "clock": lambda: clock_section(args.clock_seeds),
         "realvo": lambda: real_vo_section(root, args.sim_dir),
-        "long": lambda: long_section(args.seeds, args.minutes),
+        "long": lambda: long_section(args.seeds, args.minutes, tuple(args.drift.split(","))),
         "real": lambda: real_logs_section(root.parent, args.seeds if args.seeds_given else 5),
     }
     if args.real_logs:
@@ -660,9 +680,10 @@ def main() -> None:
     for name, run in sections.items():
         if args.only and name != args.only:
             continue
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run()
-        print(f"   ({time.perf_counter() - t0:.0f} s)")
+        print(f"   ({time.perf_counter() - t0:.0f} s wall, {time.process_time() - c0:.0f} s CPU; "
+              f"load average {os.getloadavg()[0]:.1f})")
 
 
 if __name__ == "__main__":
