@@ -643,6 +643,31 @@ def real_logs_section(root: Path, n_seeds: int) -> None:
         key = why.split(" ")[-1] if why.endswith("fixes") else why.split(" ")[0]
         reasons[key] = reasons.get(key, 0) + 1
     print(f"   not usable, by reason: {reasons}")
+    scale_bias_lines(root)
+
+
+def scale_bias_lines(root: Path) -> None:
+    """The Δs offset's blind spot: a VO scale error s moves tau by ~ -s v / a where the speed
+    trends (J matches (1 + s) v(t - tau) to v(t)); the interval does not see it (a bias, not
+    noise). KITTI's OXTS (11 s of a steadily accelerating car, RTK fixes = the truth, zero
+    drift but the scale): not an acceptance case (too short), a reproducer."""
+    from geovo.io.gps import read_gps
+
+    oxts = sorted((root / "kitti-raw").glob("*/*/oxts"))
+    if not oxts:
+        return
+    gps = read_gps(oxts[0])
+    DRIFTS.setdefault("none", (0.0, 0.0, 0.0))
+    traj, tau, _, _ = real_case(gps, 0, "none")
+    parts = []
+    for s in (0.0, 0.005, -0.005, 0.01):
+        poses = traj.poses.copy()
+        poses[:, :3, 3] *= 1.0 + s
+        m = evaluate(Trajectory(poses, traj.timestamps_s), gps, EvaluateConfig()).metrics
+        lo, hi = m["offset_ci_s"]
+        parts.append(f"scale {100 * s:+.1f} %: offset error {1e3 * (m['offset_s'] - tau):+6.1f} ms "
+                     f"(95 % +-{5e2 * (hi - lo):.1f}, {'in' if lo <= tau <= hi else 'OUT'})")
+    print(f"   VO scale error vs the offset, {oxts[0].parts[-2]} (5 s of VO): " + "; ".join(parts))
 
 
 def main() -> None:
