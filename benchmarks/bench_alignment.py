@@ -421,6 +421,7 @@ def long_section(n_seeds: int, minutes: float, drifts=("low", "realistic")) -> N
         ape = {m: [] for m in methods}
         ape_gps = {m: [] for m in methods}
         off_in, off_err, ci_w, paths, km, warned = 0, [], [], [], [], 0
+        misses = []
         for seed in range(n_seeds):
             traj, gps, offset, truth = long_drive(seed, minutes, drift)
             for m in methods:
@@ -430,6 +431,10 @@ def long_section(n_seeds: int, minutes: float, drifts=("low", "realistic")) -> N
                 if m == "auto":
                     lo, hi = res.metrics["offset_ci_s"]
                     off_in += lo <= offset <= hi
+                    if not lo <= offset <= hi:
+                        err_ms = 1e3 * (res.metrics["offset_s"] - offset)
+                        misses.append(f"seed {seed}: {err_ms:+.1f} ms, 95 % +-"
+                                      f"{5e2 * (hi - lo):.1f} ms")
                     off_err.append(1e3 * (res.metrics["offset_s"] - offset))
                     ci_w.append(1e3 * (hi - lo))
                     paths.append(res.alignment.auto_path)
@@ -451,7 +456,10 @@ def long_section(n_seeds: int, minutes: float, drifts=("low", "realistic")) -> N
         ae = np.abs(off_err)
         print(f"   offset (auto run): in its 95 % interval {off_in}/{n_seeds}; |error| median "
               f"{np.median(ae):.1f} ms worst {np.max(ae):.1f} ms; interval width median "
-              f"{np.median(ci_w):.0f} ms")
+              f"{np.median(ci_w):.0f} ms{'; outside: ' if misses else ''}{'; '.join(misses)}")
+        worse = [f"seed {i}: {r:.3f}" for i, r in enumerate(ratio) if r > 1.25]
+        if worse:
+            print(f"   auto/se3 vs truth above 1.25: {'; '.join(worse)}")
 
 
 # ----------------------------------------------------------------- real logs (issue 20)
