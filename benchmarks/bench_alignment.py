@@ -397,7 +397,9 @@ def long_drive(seed: int, minutes: float, drift: str):
 
 def ape_rmse_m(metrics: dict) -> float:
     """evaluate's APE against the GPS (one place to follow a rename of the metrics key)."""
-    return float(metrics["ape_rmse_m"])
+    from geovo.metrics import ape_key
+
+    return float(metrics[ape_key(metrics["ape_alignment"])])
 
 
 def ape_truth_m(res, truth_m: np.ndarray) -> float:
