@@ -233,7 +233,8 @@ def evaluate(
     _check_moves(gps_p, gps_name, "")
 
     try:
-        sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync)
+        sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync,
+                                        sigma_rel=_fix_quality(gps))
         frame_interval_s = float(np.median(np.diff(t_vo))) / cfg.frame_step
         clock, clock_warnings = _fit_clock(t_vo, p_vo, gps.t_s, gps_p, sync, cfg,
                                            frame_interval_s, _fix_quality(gps))
@@ -321,8 +322,10 @@ def evaluate(
                     f"rotation is likely wrong; rerun with --align {check_method}"
                 )
     # conditioning warnings first: they decide whether the absolute numbers mean anything
-    warnings = (check_first + list(alignment.warnings) + dim_warnings + list(sync.warnings)
-                + clock_warnings)
+    # ... and an offset the position stage chose over the Δs minimum comes before all
+    n_lead = 1 if sync.decided_by == "positions" else 0
+    warnings = (list(sync.warnings[:n_lead]) + check_first + list(alignment.warnings)
+                + dim_warnings + list(sync.warnings[n_lead:]) + clock_warnings)
     if short is not None:
         warnings.append(short)
     summary = intervals.summary()
@@ -332,6 +335,7 @@ def evaluate(
         "sync_cost": float(sync.cost_m2),
         "sync_range_s": [float(x) for x in sync.range_s],
         "sync_step_s": float(sync.step_s),
+        **_offset_choice_fields(sync),
         **{key: _jsonable(v) for key, v in summary.items()},
         "align_method": alignment.method,
         "align_rotation_deg": float(alignment.rotation_deg),
@@ -503,6 +507,23 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
             f"than one frame interval ({frame_interval_s * 1e3:.0f} ms)"
         )
     return clock, warnings
+
+
+def _offset_choice_fields(sync: sync_mod.SyncResult) -> dict:
+    """metrics.json's second opinion on the offset (README "Choosing the offset")."""
+    ch, ru = sync.chosen, sync.runner_up
+
+    def num(x):
+        return None if x is None or not np.isfinite(x) else float(x)
+
+    return {
+        "offset_decided_by": sync.decided_by,
+        "sync_cost_weighted": None if ch is None else num(ch.cost_weighted_m2),
+        "offset_position_rms_m": None if ch is None else num(ch.position_rms_m),
+        "offset_runner_up_s": None if ru is None else float(ru.offset_s),
+        "offset_runner_up_cost_ratio": num(sync.runner_up_cost_ratio),
+        "offset_runner_up_position_rms_m": None if ru is None else num(ru.position_rms_m),
+    }
 
 
 def _opt_float(x) -> float | None:

@@ -40,6 +40,8 @@ REPORT_KEYS = (
     "offset_s", "offset_ci_s", "clock_model", "clock_drift_ppm", "clock_drift_ci_ppm",
     "clock_stage", "clock_windows",
     "sync_cost", "n_intervals", "n_low_speed",
+    "offset_decided_by", "offset_position_rms_m", "offset_runner_up_s",
+    "offset_runner_up_cost_ratio", "offset_runner_up_position_rms_m", "sync_cost_weighted",
     "mse_trans_m2", "mae_trans_m", "mse_rot_deg2", "mae_rot_deg",
     "mse_trans_m2_highspeed", "mae_trans_m_highspeed",
     "mse_rot_deg2_highspeed", "mae_rot_deg_highspeed",
@@ -211,7 +213,10 @@ def evaluate_files(
     traj, track, read_warnings = load_inputs(poses_path, gps_path, frame_times_path, cfg,
                                               gps_topic)
     res = evaluate(traj, track, cfg, poses_name=str(poses_path))
-    res.metrics["warnings"] = read_warnings + res.metrics["warnings"]
+    # an offset the position stage chose over the Δs minimum stays the first warning
+    n_lead = 1 if res.sync.decided_by == "positions" else 0
+    res.metrics["warnings"] = (res.metrics["warnings"][:n_lead] + read_warnings
+                               + res.metrics["warnings"][n_lead:])
     # Absolute, so `georef --from` finds them from any directory.
     inputs = {
         "poses": os.path.abspath(poses_path),

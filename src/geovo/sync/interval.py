@@ -54,8 +54,14 @@ def offset_confidence(
     offset_s: float,
     rate: float = 0.0,
     fit_rate: bool = False,
+    interval_weights: np.ndarray | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float] | None]:
-    """95 % intervals of tau [s] (and rho [ppm] when fit_rate): HAC sandwich (see above)."""
+    """95 % intervals of tau [s] (and rho [ppm] when fit_rate): HAC sandwich (see above).
+
+    interval_weights (one per GPS interval, e.g. 1 / (s_j^2 + s_{j+1}^2) from fix quality):
+    the interval of the weighted least-squares offset; residuals and derivatives are scaled
+    by sqrt(w), so the sandwich is (G'WG)^-1 [HAC of G_j w_j r_j] (G'WG)^-1.
+    """
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
     d_gps = step_lengths_m(g_p)
     idx = _fixed_intervals(vo_t, g_t, offset_s, rate, _DERIV_TAU_S + abs(_DERIV_RHO) * vo_t[-1])
@@ -74,6 +80,9 @@ def offset_confidence(
         cols.append((r_at(offset_s, rate + _DERIV_RHO) - r_at(offset_s, rate - _DERIV_RHO))
                     / (2 * _DERIV_RHO))
     g = np.column_stack(cols)
+    if interval_weights is not None:
+        sw = np.sqrt(np.asarray(interval_weights, dtype=np.float64)[idx])
+        r, g = r * sw, g * sw[:, None]
     n = r.size
     score = g * r[:, None]
     lags = max(5, int(np.ceil(4.0 * (n / 100.0) ** (2.0 / 9.0))))

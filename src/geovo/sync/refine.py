@@ -1,8 +1,43 @@
-"""The offset search: default range, scan, bounded refinement and its warnings."""
+"""The offset search: range, scan, candidates and their second opinion, refinement, warnings.
+
+Choosing the offset (README "Choosing the offset", METHOD §3)
+-------------------------------------------------------------
+1. The range is the user's --offset-range (else the default) intersected with the
+   offsets that keep ``min_overlap_fraction`` of the VO span inside the GPS span (of the
+   GPS span when the log is the shorter): no minimum with less overlap can be chosen.
+2. The exact scan of J (unweighted, METHOD §3) gives the candidates: its global minimum
+   and the other basins (lowest point within one median GPS interval, outside the global
+   minimum's region below ``ambiguity_ratio`` x its cost) cheaper than that ratio x the
+   best, at most _MAX_CANDIDATES in all. Each is refined as before (bounded search
+   within one grid step, on the intervals inside over that bracket).
+3. With fix quality (per-fix sigma relative to the median: accuracy_m, else HDOP) that
+   is not uniform, each candidate is also refined on the weighted J, each interval
+   weighted by 1 / sigma_interval^2 = 1 / (s_j^2 + s_{j+1}^2) (the variance of a
+   difference of two independent fixes), within +-max(1 s, one GPS interval): a bias
+   cluster moves the minimum inside its basin. The weighted J ranks the candidates; the
+   weighted offset replaces the unweighted one of the same basin only when the two
+   differ by more than the half width of the weighted offset's 95 % interval (HAC, as
+   offset_confidence): otherwise they agree within noise and the unweighted offset, the
+   definition Table I reproduces, stands (on fer-bumble the HDOP-weighted minimum sits
+   45 ms away, inside its +-70 ms interval). Either change is ``decided_by`` "ds_weighted".
+4. The position stage: for each candidate whose Δs cost is within ``ambiguity_ratio``
+   of the Δs choice, one rigid (SE(3), no scale) fit of the VO at the GPS times onto
+   the GPS positions over the whole overlap, weighted 1 / s^2; its residual RMS [m].
+   Another candidate wins when its RMS is below _POSITION_RATIO (1/2) x the Δs choice's
+   (``decided_by`` "positions", a warning first in the report): Δs matches step lengths
+   only, so equal straights (or a repeated speed profile) give equal Δs costs, but
+   placing the VO on the wrong stretch bends its shape away from the GPS track by
+   metres; within a factor 2 the RMS difference may be VO drift or a shorter overlap,
+   and Δs (ties -> Δs) decides. Measured: the repeated-pattern case of
+   tests/test_sync_second_opinion.py.
+The runner-up (metrics.json ``offset_runner_up_*``) is the best candidate not chosen,
+else the lowest other basin even above the ratio; its cost ratio is
+J(runner-up) / J(chosen) on the cost that ranked them (weighted when used).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -17,10 +52,40 @@ from geovo.sync.basics import (
     _norm0,
     step_lengths_m,
 )
-from geovo.sync.scan import _cost_one, _scan
+from geovo.sync.interval import offset_confidence
+from geovo.sync.positions import _umeyama_batched
+from geovo.sync.scan import (
+    _MAX_GRID_OFFSETS,
+    _cost_one,
+    _scan,
+    _scan_coarse_fine,
+    _scan_size,
+    local_minima,
+)
 
 # Gaps longer than this multiple of the median GPS interval are reported.
 _GAP_FACTOR = 1.5
+# The Δs minimum and up to this many minus one other basins get a second opinion.
+_MAX_CANDIDATES = 4
+# Another candidate overturns the Δs choice when its position RMS is below this ratio of it.
+_POSITION_RATIO = 0.5
+# The weighted refinement searches +- max(this, one GPS interval) around a candidate.
+_WEIGHTED_HALF_S = 1.0
+
+
+@dataclass(frozen=True)
+class OffsetCandidate:
+    """One minimum of J with its second opinion (see the module docstring)."""
+
+    offset_s: float
+    cost_m2: float  # J (unweighted, METHOD §3) at offset_s
+    cost_weighted_m2: float | None  # min of the fix-quality-weighted J; None: no weights
+    position_rms_m: float  # residual RMS of the whole-overlap rigid fit; NaN if < 3 fixes
+    n_fixes: int  # fixes in that fit
+
+    @property
+    def rank_cost_m2(self) -> float:
+        return self.cost_m2 if self.cost_weighted_m2 is None else self.cost_weighted_m2
 
 
 @dataclass(frozen=True)
@@ -36,6 +101,19 @@ class SyncResult:
     step_s: float
     warnings: list[str] = field(default_factory=list)
     gaps: list[tuple[float, float]] = field(default_factory=list)  # (t_start_s, duration_s)
+    # which stage chose offset_s: "ds" (J's minimum), "ds_weighted" (the fix-quality
+    # weighted J moved it or chose another basin), "positions" (the rigid fit overturned
+    # Δs; then warnings[0] says so) or "given" (--offset)
+    decided_by: str = "ds"
+    chosen: OffsetCandidate | None = None
+    runner_up: OffsetCandidate | None = None
+
+    @property
+    def runner_up_cost_ratio(self) -> float | None:
+        """J(runner-up) / J(chosen) on the ranking cost (weighted when fix quality is used)."""
+        if self.runner_up is None or self.chosen is None or not self.chosen.rank_cost_m2 > 0:
+            return None
+        return self.runner_up.rank_cost_m2 / self.chosen.rank_cost_m2
 
 
 
@@ -62,29 +140,6 @@ def _gaps(g_t: np.ndarray) -> list[tuple[float, float]]:
     return [(float(g_t[i]), float(dt[i])) for i in idx]
 
 
-def _other_minima(curve: np.ndarray, best: int, ratio: float, merge_n: int) -> list[int]:
-    """Indices of the lowest point of every region with J < ratio*best apart from best's.
-
-    Regions closer than merge_n grid steps are one basin (noise wiggles near the
-    threshold must not count as a separate minimum).
-    """
-    level = ratio * curve[best]
-    low = np.isfinite(curve) & (curve < level)
-    idx = np.flatnonzero(low)
-    if idx.size == 0:
-        return []
-    breaks = np.flatnonzero(np.diff(idx) > merge_n)
-    starts = np.concatenate([[0], breaks + 1])
-    ends = np.concatenate([breaks + 1, [idx.size]])
-    out = []
-    for s, e in zip(starts, ends, strict=True):
-        region = idx[s:e]
-        if region[0] <= best <= region[-1]:
-            continue
-        out.append(int(region[np.argmin(curve[region])]))
-    return out
-
-
 def _overlap_fraction(offset_s, vo_t, g_t) -> float:
     lo = max(vo_t[0] + offset_s, g_t[0])
     hi = min(vo_t[-1] + offset_s, g_t[-1])
@@ -93,16 +148,129 @@ def _overlap_fraction(offset_s, vo_t, g_t) -> float:
 
 
 
+def _fix_weights(sigma_rel, n_fix: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """(per-fix weights 1/s^2, per-interval weights 1/(s_j^2 + s_{j+1}^2) or None).
+
+    sigma_rel: per-fix sigma relative to the median (accuracy_m, else HDOP); unknown (NaN)
+    counts as the median. The interval weights are None when every fix is alike: then the
+    weighted J is J and nothing changes.
+    """
+    if sigma_rel is None:
+        return np.ones(n_fix), None
+    s = np.asarray(sigma_rel, dtype=np.float64)
+    if s.shape != (n_fix,):
+        raise SyncError(f"fix quality must have one value per fix ({n_fix}), got {s.shape}")
+    s = np.where(np.isfinite(s) & (s > 0), s, 1.0)
+    if np.ptp(s) == 0:
+        return np.ones(n_fix), None
+    return 1.0 / s**2, 1.0 / (s[:-1] ** 2 + s[1:] ** 2)
+
+
+def _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int):
+    """J (weighted by w_int when given) on the intervals inside for every tau in [lo, hi].
+
+    The mean over a set that changes with tau jumps where an interval enters or leaves the
+    VO span, and such a jump must not pose as the minimum (seen on real data at
+    whole-second offsets). Returns (objective, number of such intervals).
+    """
+    t_lo, t_hi = vo_t[0] - _TIME_TOL_S, vo_t[-1] + _TIME_TOL_S
+    fixed = (g_t[:-1] - hi >= t_lo) & (g_t[1:] - lo <= t_hi)
+    n_fixed = int(np.count_nonzero(fixed))
+    keep = np.flatnonzero(np.concatenate([fixed, [False]]) | np.concatenate([[False], fixed]))
+    g_fix, d_fix = g_t[keep], step_lengths_m(g_p[keep])
+    pair_ok = np.diff(keep) == 1  # consecutive kept fixes that form one original interval
+    w = None if w_int is None or keep.size < 2 else w_int[keep[:-1][pair_ok]]
+
+    def objective(tau: float) -> float:
+        p, _ = _interp(g_fix - tau, vo_t, vo_c, np.inf)
+        a = _norm0(p[:, 1:] - p[:, :-1])
+        r2 = (a[pair_ok] - d_fix[pair_ok]) ** 2
+        return float(np.mean(r2)) if w is None else float(np.sum(w * r2) / np.sum(w))
+
+    return objective, n_fixed
+
+
+def _refine(c, h, rng, vo_t, vo_c, g_t, g_p, min_intervals) -> float:
+    """Bounded search of J within one grid step of the grid offset c (METHOD §3)."""
+    lo, hi = max(c - h, rng[0]), min(c + h, rng[1])
+    objective, n_fixed = _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, None)
+    tau = float(c)
+    if hi > lo and n_fixed >= min_intervals:
+        res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
+                              options={"xatol": min(1e-4, h * 1e-2)})
+        if np.isfinite(res.fun) and res.fun <= objective(tau):
+            tau = float(res.x)
+    return tau
+
+
+def _refine_weighted(c, half_s, h, rng, vo_t, vo_c, g_t, g_p, w_int,
+                     min_intervals) -> float | None:
+    """Minimum of the weighted J within +-half_s of c: a scan at step h on the intervals
+    inside over the whole bracket, then a bounded search within one step; None if too few."""
+    lo, hi = max(c - half_s, rng[0]), min(c + half_s, rng[1])
+    objective, n_fixed = _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int)
+    if not hi > lo or n_fixed < min_intervals:
+        return None
+    grid = np.linspace(lo, hi, max(3, int(np.ceil((hi - lo) / h)) + 1))
+    costs = np.array([objective(t) for t in grid])
+    b = int(np.argmin(costs))
+    tau = float(grid[b])
+    res = minimize_scalar(objective, bounds=(max(lo, tau - h), min(hi, tau + h)),
+                          method="bounded", options={"xatol": min(1e-4, h * 1e-2)})
+    if np.isfinite(res.fun) and res.fun <= costs[b]:
+        tau = float(res.x)
+    return tau
+
+
+def _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int) -> float:
+    """The weighted J at tau over every interval inside (the full set, like _cost_one)."""
+    p, ins = _interp(g_t - tau, vo_t, vo_c, _TIME_TOL_S)
+    ok = ins[:-1] & ins[1:]
+    if not ok.any():
+        return float("nan")
+    a = _norm0(p[:, 1:] - p[:, :-1])
+    return float(np.sum(w_int[ok] * (a[ok] - d_gps[ok]) ** 2) / np.sum(w_int[ok]))
+
+
+def _position_rms(tau, vo_t, vo_c, g_t, g_p, w_fix) -> tuple[float, int]:
+    """(weighted RMS [m] of one rigid SE(3) fit of the VO at the GPS times onto the fixes
+    inside the VO span, number of those fixes); NaN with fewer than 3."""
+    tc = g_t - tau
+    idx = np.flatnonzero((tc >= vo_t[0] - _TIME_TOL_S) & (tc <= vo_t[-1] + _TIME_TOL_S))
+    if idx.size < 3:
+        return float("nan"), int(idx.size)
+    p, _ = _interp(tc[idx], vo_t, vo_c, np.inf)
+    w = w_fix[idx]
+    r = _umeyama_batched(p.T, g_p[idx], w, np.array([0]), np.zeros(idx.size, dtype=np.int64))
+    return float(np.sqrt(np.sum(r * r) / np.sum(w))), int(idx.size)
+
+
+def _overlap_error(user, allowed, vo_t, g_t, fraction, shift) -> SyncError:
+    best = max(_overlap_fraction(user[0], vo_t, g_t), _overlap_fraction(user[1], vo_t, g_t))
+    return SyncError(
+        f"no offset in the offset range [{user[0] + shift:.3f}, {user[1] + shift:.3f}] s keeps "
+        f"{fraction:.0%} of the VO span ({vo_t[-1] - vo_t[0]:.1f} s) inside the GPS span "
+        f"(min_overlap_fraction): the range's best overlap is {best:.0%}; offsets with "
+        f"enough overlap are [{allowed[0] + shift:.3f}, {allowed[1] + shift:.3f}] s"
+    )
+
+
 def estimate_offset(
     vo_t_s: np.ndarray,
     vo_p_m: np.ndarray,
     gps_t_s: np.ndarray,
     gps_p_m: np.ndarray,
     cfg: SyncConfig | None = None,
+    sigma_rel: np.ndarray | None = None,
 ) -> SyncResult:
-    """Find tau (GPS time of VO time 0) minimising J; coarse exact scan + bounded refinement."""
+    """Find tau (GPS time of VO time 0): exact scan of J, candidates, second opinion.
+
+    sigma_rel: per-fix sigma relative to the median (accuracy_m, else HDOP; NaN =
+    unknown) or None; it weights the Δs cost and the position stage (module docstring).
+    """
     cfg = cfg or SyncConfig()
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
+    w_fix, w_int = _fix_weights(sigma_rel, g_t.size)
     d_gps = step_lengths_m(g_p)
     warnings: list[str] = []
     gaps = _gaps(g_t)
@@ -140,16 +308,35 @@ def estimate_offset(
                 f"sync: too little overlap: at offset {tau + shift:.3f} s only {frac:.0%} of the "
                 f"VO span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
             )
+        rms, n_fix = _position_rms(tau, vo_t, vo_c, g_t, g_p, w_fix)
+        chosen = OffsetCandidate(
+            tau + shift, cost,
+            None if w_int is None else _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int),
+            rms, n_fix)
         return SyncResult(tau + shift, cost, n, off + shift, curve,
-                          (rng[0] + shift, rng[1] + shift), h, warnings, gaps)
+                          (rng[0] + shift, rng[1] + shift), h, warnings, gaps, "given", chosen)
 
+    # The minimum-overlap rule holds for any range (METHOD §3): offsets with less overlap
+    # are not scanned, so no minimum there can be chosen.
+    allowed, w = _default_range(vo_t, g_t, cfg.min_overlap_fraction)
+    warnings += w
     if cfg.offset_range_s is not None:
-        rng = (float(cfg.offset_range_s[0]) - shift, float(cfg.offset_range_s[1]) - shift)
+        user = (float(cfg.offset_range_s[0]) - shift, float(cfg.offset_range_s[1]) - shift)
+        rng = (max(user[0], allowed[0]), min(user[1], allowed[1]))
+        if rng[0] > rng[1]:
+            raise _overlap_error(user, allowed, vo_t, g_t, cfg.min_overlap_fraction, shift)
     else:
-        rng, w = _default_range(vo_t, g_t, cfg.min_overlap_fraction)
-        warnings += w
-    off, curve, cnt, h = _scan(rng, step_target, vo_t, vo_c, g_t, d_gps, cfg.min_intervals)
-    finite = np.flatnonzero(np.isfinite(curve))
+        rng = allowed
+    n_fine, h = _scan_size(rng, step_target, vo_t, g_t)
+    med_dt = float(np.median(np.diff(g_t)))
+    if n_fine > _MAX_GRID_OFFSETS and h < med_dt / 1.5:
+        # a week of fixes against a short clip: coarse pass, fine scan around its basins
+        off, curve, _, h, fine = _scan_coarse_fine(rng, step_target, vo_t, vo_c, g_t, d_gps,
+                                                   cfg.min_intervals)
+    else:
+        off, curve, _, h = _scan(rng, step_target, vo_t, vo_c, g_t, d_gps, cfg.min_intervals)
+        fine = np.ones(off.size, dtype=bool)
+    finite = np.flatnonzero(np.isfinite(curve) & fine)
     if finite.size == 0:
         raise SyncError(
             f"no offset in [{rng[0] + shift:.3f}, {rng[1] + shift:.3f}] s puts at least "
@@ -157,45 +344,107 @@ def estimate_offset(
         )
     best = int(finite[np.argmin(curve[finite])])
 
-    # Refine on the intervals inside over the whole bracket: the mean over a set that
-    # changes with tau jumps where an interval enters or leaves the VO span, and such a
-    # jump must not pose as the minimum (seen on real data at whole-second offsets).
-    lo = max(off[best] - h, rng[0])
-    hi = min(off[best] + h, rng[1])
-    t_lo, t_hi = vo_t[0] - _TIME_TOL_S, vo_t[-1] + _TIME_TOL_S
-    fixed = (g_t[:-1] - hi >= t_lo) & (g_t[1:] - lo <= t_hi)
-    keep = np.flatnonzero(np.concatenate([fixed, [False]]) | np.concatenate([[False], fixed]))
-    g_fix, d_fix = g_t[keep], step_lengths_m(g_p[keep])
-    pair_ok = np.diff(keep) == 1  # consecutive kept fixes that form one original interval
+    # Candidates (module docstring, 2.): the global minimum, then the other basins; a
+    # basin is the lowest point within one GPS interval, outside the best's region below
+    # ambiguity_ratio x its cost (wiggles of that region are not a second minimum).
+    merge_s = max(med_dt, h)
+    level = cfg.ambiguity_ratio * curve[best]
+    low = finite[curve[finite] < level]
+    cut = np.flatnonzero(np.diff(off[low]) > merge_s)
+    r_lo = np.searchsorted(cut, int(np.searchsorted(low, best)), side="left")
+    reg_a = off[low[0 if r_lo == 0 else cut[r_lo - 1] + 1]]
+    reg_b = off[low[cut[r_lo] if r_lo < cut.size else low.size - 1]]
+    mins = local_minima(off, curve, merge_s, fine, k_max=4 * _MAX_CANDIDATES)
+    others = [int(i) for i in mins
+              if off[i] < reg_a - merge_s or off[i] > reg_b + merge_s]
+    below = [i for i in others if curve[i] < level][: _MAX_CANDIDATES - 1]
+    grid_idx = [best] + below
 
-    def objective(tau: float) -> float:
-        p, _ = _interp(g_fix - tau, vo_t, vo_c, np.inf)
-        a = _norm0(p[:, 1:] - p[:, :-1])
-        return float(np.mean((a[pair_ok] - d_fix[pair_ok]) ** 2))
+    half_w = max(_WEIGHTED_HALF_S, med_dt)
 
-    tau = float(off[best])
-    if hi > lo and np.count_nonzero(fixed) >= cfg.min_intervals:
-        res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
-                              options={"xatol": min(1e-4, h * 1e-2)})
-        if np.isfinite(res.fun) and res.fun <= objective(tau):
-            tau = float(res.x)
-    sq_best, n_best = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
-    cost = sq_best / n_best if n_best else float("nan")
+    def assess(i: int) -> tuple[OffsetCandidate, bool]:
+        """The candidate of grid point i, and whether fix-quality weighting moved it."""
+        tau_u = _refine(off[i], h, rng, vo_t, vo_c, g_t, g_p, cfg.min_intervals)
+        tau, cost_w, moved = tau_u, None, False
+        if w_int is not None:
+            tau_w = _refine_weighted(tau_u, half_w, h, rng, vo_t, vo_c, g_t, g_p, w_int,
+                                     cfg.min_intervals)
+            if tau_w is not None:
+                cost_w = _weighted_cost(tau_w, vo_t, vo_c, g_t, d_gps, w_int)
+                try:
+                    ci, _ = offset_confidence(vo_t, vo_c.T, g_t, g_p, tau_w,
+                                              interval_weights=w_int)
+                    hw = 0.5 * (ci[1] - ci[0])
+                except SyncError:
+                    hw = np.inf
+                if abs(tau_w - tau_u) > hw:
+                    tau, moved = tau_w, True
+            else:
+                cost_w = _weighted_cost(tau_u, vo_t, vo_c, g_t, d_gps, w_int)
+        sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+        rms, n_fix = _position_rms(tau, vo_t, vo_c, g_t, g_p, w_fix)
+        return OffsetCandidate(tau, sq / n if n else float("nan"), cost_w, rms, n_fix), moved
 
-    if best in (int(finite[0]), int(finite[-1])):
+    assessed = [assess(i) for i in grid_idx]
+    cands = [c for c, _ in assessed]
+    # Δs choice: the lowest J (weighted where the fix quality varies) after refinement
+    k_ds = min(range(len(cands)), key=lambda k: (cands[k].rank_cost_m2, k))
+    decided_by = "ds_weighted" if (k_ds != 0 and w_int is not None) or assessed[k_ds][1] \
+        else "ds"
+    pick = cands[k_ds]
+    pool = [k for k in range(len(cands))
+            if cands[k].rank_cost_m2 <= cfg.ambiguity_ratio * pick.rank_cost_m2]
+    k_pos = min(pool, key=lambda k: (np.nan_to_num(cands[k].position_rms_m, nan=np.inf), k))
+    k_chosen = k_ds
+    lead: list[str] = []
+    if k_pos != k_ds and cands[k_pos].position_rms_m < _POSITION_RATIO * pick.position_rms_m:
+        k_chosen, decided_by = k_pos, "positions"
+        c = cands[k_pos]
+        lead.append(
+            f"sync: the position stage overturned the Δs minimum: offset "
+            f"{c.offset_s + shift:.3f} s (J {c.rank_cost_m2:.4g} m^2, rigid-fit RMS "
+            f"{c.position_rms_m:.3g} m) instead of "
+            f"{pick.offset_s + shift:.3f} s (J {pick.rank_cost_m2:.4g} m^2, RMS "
+            f"{pick.position_rms_m:.3g} m); Δs alone was ambiguous: check the J(tau) curve"
+        )
+    chosen = cands[k_chosen]
+    tau = chosen.offset_s
+    rest = [k for k in range(len(cands)) if k != k_chosen]
+    if rest:
+        runner_up = cands[min(rest, key=lambda k: (cands[k].rank_cost_m2, k))]
+    elif others:
+        runner_up = assess(others[0])[0]
+    else:
+        runner_up = None
+    # unresolved: another pooled basin whose rigid fit is not clearly worse than the chosen
+    unresolved = [k for k in pool if k != k_chosen
+                  and not cands[k].position_rms_m * _POSITION_RATIO > chosen.position_rms_m]
+
+    i_chosen = grid_idx[k_chosen]
+    if i_chosen in (int(finite[0]), int(finite[-1])):
         warnings.append(
             f"sync: the minimum of J at offset {tau + shift:.3f} s is on the edge of the search "
             f"range [{off[finite[0]] + shift:.3f}, {off[finite[-1]] + shift:.3f}] s; the true "
             "offset may lie outside it: widen the offset range"
         )
-    merge_n = int(np.ceil(float(np.median(np.diff(g_t))) / h))
-    others = _other_minima(curve, best, cfg.ambiguity_ratio, merge_n)
-    if others:
-        o = min(others, key=lambda i: curve[i])
+    if unresolved:
+        o = cands[min(unresolved, key=lambda k: (cands[k].rank_cost_m2, k))]
         warnings.append(
-            f"sync: ambiguous offset: another minimum at {off[o] + shift:.3f} s has cost "
-            f"{curve[o]:.4g} m^2, less than {cfg.ambiguity_ratio}x the best {cost:.4g} m^2 at "
-            f"{tau + shift:.3f} s; check the J(tau) curve or narrow the offset range"
+            f"sync: ambiguous offset: another minimum at {o.offset_s + shift:.3f} s has cost "
+            f"{o.rank_cost_m2:.4g} m^2, less than {cfg.ambiguity_ratio}x the best "
+            f"{chosen.rank_cost_m2:.4g} m^2 at {tau + shift:.3f} s, and the position stage "
+            "cannot tell them apart (rigid-fit RMS "
+            f"{o.position_rms_m:.3g} vs {chosen.position_rms_m:.3g} m); check the J(tau) curve "
+            "or narrow the offset range"
+        )
+    if decided_by == "ds_weighted":
+        warnings.append(
+            f"sync: weighting the Δs cost by fix quality moved the offset to {tau + shift:.3f} s "
+            f"(unweighted J's minimum {cands[0].offset_s + shift:.3f} s, beyond the weighted "
+            "offset's 95 % interval): some fixes are reported much worse than others"
+            if k_ds == 0 else
+            f"sync: weighting the Δs cost by fix quality chose the minimum at {tau + shift:.3f} s "
+            f"over the unweighted J's at {cands[0].offset_s + shift:.3f} s"
         )
     frac = _overlap_fraction(tau, vo_t, g_t)
     if frac < cfg.min_overlap_fraction:
@@ -203,5 +452,11 @@ def estimate_offset(
             f"sync: too little overlap: at offset {tau + shift:.3f} s only {frac:.0%} of the VO "
             f"span is inside the GPS span (min {cfg.min_overlap_fraction:.0%})"
         )
-    return SyncResult(tau + shift, cost, n_best, off + shift, curve,
-                      (rng[0] + shift, rng[1] + shift), h, warnings, gaps)
+    _, n_best = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
+
+    def out(c: OffsetCandidate | None) -> OffsetCandidate | None:
+        return None if c is None else replace(c, offset_s=c.offset_s + shift)
+
+    return SyncResult(tau + shift, chosen.cost_m2, n_best, off + shift, curve,
+                      (rng[0] + shift, rng[1] + shift), h, lead + warnings, gaps, decided_by,
+                      out(chosen), out(runner_up))

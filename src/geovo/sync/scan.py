@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 import scipy.fft
+from scipy.ndimage import minimum_filter1d
 
 from geovo.errors import SyncError
 from geovo.sync.basics import (
@@ -370,3 +371,95 @@ def _scan(range_s, step_s, vo_t, vo_c, g_t, d_gps, min_intervals, force=None):
         cost = np.where(cnt >= max(1, min_intervals), sq / np.maximum(cnt, 1), np.nan)
     return np.concatenate(offs), cost, cnt, h
 
+
+
+def _scan_size(range_s, step_s, vo_t, g_t) -> tuple[int, float]:
+    """(grid offsets the scan of range_s would evaluate, its step h), without scanning."""
+    h = _grid_step(step_s, g_t)
+    return sum(s[1] for s in _scan_segments(range_s, h, vo_t, g_t)), h
+
+
+def local_minima(off: np.ndarray, cost: np.ndarray, radius_s: float,
+                 eligible: np.ndarray | None = None, k_max: int = 16) -> np.ndarray:
+    """Indices of the (at most k_max) points lowest within +-radius_s of themselves,
+    lowest first.
+
+    The curve is uniform in pieces (a step h, NaN points or jumps where the scan skipped
+    offsets); each piece is filtered on its own, so a point across a skipped stretch never
+    suppresses another. Of equal neighbours (a flat bottom) the first is kept.
+    """
+    c = np.where(np.isfinite(cost) & (True if eligible is None else eligible), cost, np.inf)
+    if c.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    d = np.diff(off)
+    h = float(np.min(d)) if d.size else 1.0
+    cuts = np.flatnonzero(d > 1.5 * h) + 1
+    is_min = np.zeros(c.size, dtype=bool)
+    n_w = max(1, int(np.ceil(radius_s / h - 1e-9)))
+    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [c.size]]), strict=True):
+        piece = c[a:b]
+        mf = minimum_filter1d(piece, size=2 * n_w + 1, mode="constant", cval=np.inf)
+        is_min[a:b] = np.isfinite(piece) & (piece == mf)
+    idx = np.flatnonzero(is_min)
+    idx = idx[np.argsort(c[idx], kind="stable")]
+    kept: list[int] = []
+    for i in idx.tolist():  # flat bottoms give several equal points: one per radius
+        if all(abs(off[i] - off[k]) > radius_s for k in kept):
+            kept.append(i)
+            if len(kept) == k_max:
+                break
+    return np.array(kept, dtype=np.int64)
+
+
+# The coarse first pass keeps this many basins for the exact fine scan, each scanned over
+# +- this many coarse steps.
+COARSE_BASINS = 8
+_COARSE_HALF_STEPS = 2
+
+
+def _scan_coarse_fine(range_s, step_s, vo_t, vo_c, g_t, d_gps, min_intervals):
+    """J on a coarse grid (step = the median GPS interval), then exactly on the fine grid of
+    `_scan` around the COARSE_BASINS lowest coarse minima: (offsets, cost, count, h, fine).
+
+    For logs whose fine grid exceeds _MAX_GRID_OFFSETS (a week of fixes against a short
+    clip). The coarse grid is a grid of the same exact scan (P = 1 step per median GPS
+    interval): its values are J itself at those offsets, no approximation. What it can
+    miss is a basin narrower than one GPS interval, i.e. a Δs pattern that changes faster
+    than the fixes sample it; a basin of J is as wide as the speed's correlation time
+    (seconds for a vehicle), and 8 basins are kept, not one. `fine` marks the points of
+    the fine windows (the only ones the offset may be chosen from); the coarse points
+    elsewhere stay in the curve for the J(tau) figure.
+    """
+    med = float(np.median(np.diff(g_t)))
+    off_c, cost_c, cnt_c, hc = _scan(range_s, med, vo_t, vo_c, g_t, d_gps, min_intervals)
+    picks = local_minima(off_c, cost_c, _COARSE_HALF_STEPS * hc, k_max=COARSE_BASINS)
+    if picks.size == 0:
+        return off_c, cost_c, cnt_c, _grid_step(step_s, g_t), np.zeros(off_c.size, bool)
+    half = _COARSE_HALF_STEPS * hc
+    wins = sorted((max(range_s[0], off_c[i] - half), min(range_s[1], off_c[i] + half))
+                  for i in picks.tolist())
+    merged = [list(wins[0])]
+    for a, b in wins[1:]:
+        if a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    offs, costs, cnts, fine = [], [], [], []
+    h = _grid_step(step_s, g_t)
+    for a, b in merged:
+        o, c, n, h = _scan((a, b), step_s, vo_t, vo_c, g_t, d_gps, min_intervals)
+        offs.append(o)
+        costs.append(c)
+        cnts.append(n)
+        fine.append(np.ones(o.size, dtype=bool))
+    inside = np.zeros(off_c.size, dtype=bool)
+    for a, b in merged:
+        inside |= (off_c >= a) & (off_c <= b)
+    offs.append(off_c[~inside])
+    costs.append(cost_c[~inside])
+    cnts.append(cnt_c[~inside])
+    fine.append(np.zeros(int(np.count_nonzero(~inside)), dtype=bool))
+    off = np.concatenate(offs)
+    order = np.argsort(off, kind="stable")
+    return (off[order], np.concatenate(costs)[order], np.concatenate(cnts)[order], h,
+            np.concatenate(fine)[order])
