@@ -233,8 +233,10 @@ def evaluate(
     _check_moves(gps_p, gps_name, "")
 
     try:
+        # the receiver's accuracy is a sigma; HDOP only scales one (README "Choosing the offset")
+        kind = "accuracy" if np.isfinite(gps.accuracy_m).any() else "hdop"
         sync = sync_mod.estimate_offset(t_vo, p_vo, gps.t_s, gps_p, cfg.sync,
-                                        sigma_rel=_fix_quality(gps))
+                                        sigma_rel=_fix_quality(gps), sigma_kind=kind)
         frame_interval_s = float(np.median(np.diff(t_vo))) / cfg.frame_step
         clock, clock_warnings = _fit_clock(t_vo, p_vo, gps.t_s, gps_p, sync, cfg,
                                            frame_interval_s, _fix_quality(gps))

@@ -14,12 +14,14 @@ Choosing the offset (README "Choosing the offset", METHOD §3)
    is not uniform, each candidate is also refined on the weighted J, each interval
    weighted by 1 / sigma_interval^2 = 1 / (s_j^2 + s_{j+1}^2) (the variance of a
    difference of two independent fixes), within +-max(1 s, one GPS interval): a bias
-   cluster moves the minimum inside its basin. The weighted J ranks the candidates; the
-   weighted offset replaces the unweighted one of the same basin only when the two
-   differ by more than the half width of the weighted offset's 95 % interval (HAC, as
-   offset_confidence): otherwise they agree within noise and the unweighted offset, the
-   definition Table I reproduces, stands (on fer-bumble the HDOP-weighted minimum sits
-   45 ms away, inside its +-70 ms interval). Either change is ``decided_by`` "ds_weighted".
+   cluster moves the minimum inside its basin. The weighted J ranks the candidates.
+   With the receiver's accuracy (a sigma in metres) the weighted offset is the
+   estimate. HDOP is a geometry factor that only scales a sigma, so with HDOP alone
+   the weighted offset replaces the unweighted one only when the two differ by more
+   than the half width of the weighted offset's 95 % interval (HAC, as
+   offset_confidence); otherwise the unweighted offset, the definition Table I
+   reproduces, stands (on fer-bumble the HDOP-weighted minimum sits 45 ms away, inside
+   its +-70 ms interval). A weighted choice is ``decided_by`` "ds_weighted".
 4. The position stage: for each candidate whose Δs cost is within ``ambiguity_ratio``
    of the Δs choice, one rigid (SE(3), no scale) fit of the VO at the GPS times onto
    the GPS positions over the whole overlap, weighted 1 / s^2; its residual RMS [m].
@@ -38,6 +40,7 @@ J(runner-up) / J(chosen) on the cost that ranked them (weighted when used).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -65,8 +68,9 @@ from geovo.sync.scan import (
 
 # Gaps longer than this multiple of the median GPS interval are reported.
 _GAP_FACTOR = 1.5
-# The Δs minimum and up to this many minus one other basins get a second opinion.
-_MAX_CANDIDATES = 4
+# The Δs minimum and up to this many minus one other basins get a second opinion (a
+# repeated pattern, equal straights, gives one basin per repetition: all must be seen).
+_MAX_CANDIDATES = 32
 # Another candidate overturns the Δs choice when its position RMS is below this ratio of it.
 _POSITION_RATIO = 0.5
 # The weighted refinement searches +- max(this, one GPS interval) around a candidate.
@@ -262,11 +266,14 @@ def estimate_offset(
     gps_p_m: np.ndarray,
     cfg: SyncConfig | None = None,
     sigma_rel: np.ndarray | None = None,
+    sigma_kind: Literal["accuracy", "hdop"] = "accuracy",
 ) -> SyncResult:
     """Find tau (GPS time of VO time 0): exact scan of J, candidates, second opinion.
 
     sigma_rel: per-fix sigma relative to the median (accuracy_m, else HDOP; NaN =
     unknown) or None; it weights the Δs cost and the position stage (module docstring).
+    sigma_kind: "accuracy" (a sigma: the weighted offset is taken) or "hdop" (a geometry
+    factor that only scales one: taken only beyond its 95 % interval from the unweighted).
     """
     cfg = cfg or SyncConfig()
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
@@ -354,42 +361,51 @@ def estimate_offset(
     r_lo = np.searchsorted(cut, int(np.searchsorted(low, best)), side="left")
     reg_a = off[low[0 if r_lo == 0 else cut[r_lo - 1] + 1]]
     reg_b = off[low[cut[r_lo] if r_lo < cut.size else low.size - 1]]
-    mins = local_minima(off, curve, merge_s, fine, k_max=4 * _MAX_CANDIDATES)
+    mins = local_minima(off, curve, merge_s, fine, k_max=2 * _MAX_CANDIDATES)
     others = [int(i) for i in mins
               if off[i] < reg_a - merge_s or off[i] > reg_b + merge_s]
-    below = [i for i in others if curve[i] < level][: _MAX_CANDIDATES - 1]
+    below_all = [i for i in others if curve[i] < level]
+    below = below_all[: _MAX_CANDIDATES - 1]
+    if len(below_all) > len(below) or (len(mins) == 2 * _MAX_CANDIDATES
+                                        and curve[mins[-1]] < level):
+        warnings.append(
+            f"sync: J has more than {_MAX_CANDIDATES} minima below {cfg.ambiguity_ratio}x the "
+            f"best; only the {_MAX_CANDIDATES} lowest got the position stage's opinion: "
+            "narrow the offset range"
+        )
     grid_idx = [best] + below
 
     half_w = max(_WEIGHTED_HALF_S, med_dt)
 
-    def assess(i: int) -> tuple[OffsetCandidate, bool]:
-        """The candidate of grid point i, and whether fix-quality weighting moved it."""
+    def assess(i: int) -> tuple[OffsetCandidate, float, bool, bool]:
+        """(candidate of grid point i, its unweighted offset, whether the weighted offset
+        was taken, whether it lies beyond the weighted 95 % half width from the unweighted)."""
         tau_u = _refine(off[i], h, rng, vo_t, vo_c, g_t, g_p, cfg.min_intervals)
-        tau, cost_w, moved = tau_u, None, False
+        tau, cost_w, taken, material = tau_u, None, False, False
         if w_int is not None:
             tau_w = _refine_weighted(tau_u, half_w, h, rng, vo_t, vo_c, g_t, g_p, w_int,
                                      cfg.min_intervals)
             if tau_w is not None:
-                cost_w = _weighted_cost(tau_w, vo_t, vo_c, g_t, d_gps, w_int)
                 try:
                     ci, _ = offset_confidence(vo_t, vo_c.T, g_t, g_p, tau_w,
                                               interval_weights=w_int)
                     hw = 0.5 * (ci[1] - ci[0])
                 except SyncError:
                     hw = np.inf
-                if abs(tau_w - tau_u) > hw:
-                    tau, moved = tau_w, True
-            else:
-                cost_w = _weighted_cost(tau_u, vo_t, vo_c, g_t, d_gps, w_int)
+                material = abs(tau_w - tau_u) > hw
+                if material or sigma_kind == "accuracy":
+                    tau, taken = tau_w, tau_w != tau_u
+            cost_w = _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int)
         sq, n = _cost_one(tau, vo_t, vo_c, g_t, d_gps)
         rms, n_fix = _position_rms(tau, vo_t, vo_c, g_t, g_p, w_fix)
-        return OffsetCandidate(tau, sq / n if n else float("nan"), cost_w, rms, n_fix), moved
+        cand = OffsetCandidate(tau, sq / n if n else float("nan"), cost_w, rms, n_fix)
+        return cand, tau_u, taken, material
 
     assessed = [assess(i) for i in grid_idx]
-    cands = [c for c, _ in assessed]
+    cands = [a[0] for a in assessed]
     # Δs choice: the lowest J (weighted where the fix quality varies) after refinement
     k_ds = min(range(len(cands)), key=lambda k: (cands[k].rank_cost_m2, k))
-    decided_by = "ds_weighted" if (k_ds != 0 and w_int is not None) or assessed[k_ds][1] \
+    decided_by = "ds_weighted" if (k_ds != 0 and w_int is not None) or assessed[k_ds][2] \
         else "ds"
     pick = cands[k_ds]
     pool = [k for k in range(len(cands))
@@ -437,14 +453,14 @@ def estimate_offset(
             f"{o.position_rms_m:.3g} vs {chosen.position_rms_m:.3g} m); check the J(tau) curve "
             "or narrow the offset range"
         )
-    if decided_by == "ds_weighted":
+    if decided_by == "ds_weighted" and (k_ds != 0 or assessed[k_ds][3]):
         warnings.append(
             f"sync: weighting the Δs cost by fix quality moved the offset to {tau + shift:.3f} s "
-            f"(unweighted J's minimum {cands[0].offset_s + shift:.3f} s, beyond the weighted "
-            "offset's 95 % interval): some fixes are reported much worse than others"
+            f"from the unweighted J's minimum {assessed[0][1] + shift:.3f} s, beyond the "
+            "weighted offset's 95 % interval: some fixes are reported much worse than others"
             if k_ds == 0 else
             f"sync: weighting the Δs cost by fix quality chose the minimum at {tau + shift:.3f} s "
-            f"over the unweighted J's at {cands[0].offset_s + shift:.3f} s"
+            f"over the unweighted J's at {assessed[0][1] + shift:.3f} s"
         )
     frac = _overlap_fraction(tau, vo_t, g_t)
     if frac < cfg.min_overlap_fraction:

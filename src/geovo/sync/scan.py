@@ -388,19 +388,22 @@ def local_minima(off: np.ndarray, cost: np.ndarray, radius_s: float,
     offsets); each piece is filtered on its own, so a point across a skipped stretch never
     suppresses another. Of equal neighbours (a flat bottom) the first is kept.
     """
-    c = np.where(np.isfinite(cost) & (True if eligible is None else eligible), cost, np.inf)
+    if eligible is not None:  # only eligible points compete (the fine windows' pieces)
+        sub = np.flatnonzero(eligible)
+        return sub[local_minima(off[sub], cost[sub], radius_s, None, k_max)]
+    c = np.where(np.isfinite(cost), cost, np.inf)
     if c.size == 0:
         return np.zeros(0, dtype=np.int64)
     d = np.diff(off)
     h = float(np.min(d)) if d.size else 1.0
     cuts = np.flatnonzero(d > 1.5 * h) + 1
-    is_min = np.zeros(c.size, dtype=bool)
     n_w = max(1, int(np.ceil(radius_s / h - 1e-9)))
-    for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [c.size]]), strict=True):
-        piece = c[a:b]
-        mf = minimum_filter1d(piece, size=2 * n_w + 1, mode="constant", cval=np.inf)
-        is_min[a:b] = np.isfinite(piece) & (piece == mf)
-    idx = np.flatnonzero(is_min)
+    # one filter over the pieces with n_w inf between neighbours (no piece sees another)
+    padded = np.insert(c, np.repeat(cuts, n_w), np.inf)
+    mf = minimum_filter1d(padded, size=2 * n_w + 1, mode="constant", cval=np.inf)
+    i = np.arange(c.size)
+    mf = mf[i + n_w * np.searchsorted(cuts, i, side="right")]  # back to the points
+    idx = np.flatnonzero(np.isfinite(c) & (c == mf))
     idx = idx[np.argsort(c[idx], kind="stable")]
     kept: list[int] = []
     for i in idx.tolist():  # flat bottoms give several equal points: one per radius
