@@ -3,8 +3,9 @@
 A stretch of fixes with a multipath-like 6 m bias is a cluster the Huber loss cannot
 reject on its own (the fixes agree with each other); when the receiver says those fixes
 are 20x less accurate, the weighted fit must come out closer to the truth. The offset is
-given (the true 40 s): the Δs search does not weight fixes, and the cluster's edges move
-it by ~0.3 s, which would mix a sync error into the alignment this test is about.
+given (the true 40 s) to isolate the alignment: unweighted, the cluster's edges move the
+Δs offset by ~0.3 s (the weighted Δs search undoing that is tested in
+test_sync_second_opinion.py).
 """
 
 from __future__ import annotations

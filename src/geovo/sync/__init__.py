@@ -48,7 +48,10 @@ interval j fits for tau in [g_{j+1} - t_N, g_j - t_0], and the union of those ra
 most (fixes x VO span) long, whatever the requested range or the gaps in the log. It is
 scanned in blocks (ranges closer than the VO span merged), each with only the fixes that
 can overlap inside it, so a one-year gap or a range of +-1e9 s costs what the data cost.
-Scans that would still exceed 10^7 offsets (or VO samples) are refused in words. All of it
+Scans that would still exceed 10^7 offsets get a coarse first pass (the same scan at the
+median GPS interval, then the fine grid around its lowest basins, `_scan_coarse_fine`);
+a VO span of more than 10^7 samples, or a coarse scan still above the cap, is refused in
+words. All of it
 runs in times relative to the first VO and GPS time: phase keys, the grid and the
 refinement's tolerance would otherwise degrade at epoch magnitudes (~1.7e9 s).
 
@@ -59,7 +62,9 @@ whole-second offsets for whole-second GPS); such a jump must not pose as the
 minimum. The reported cost is J at the refined tau, by the definition above.
 
 Layout: ``basics`` (interpolation, step lengths, input checks), ``scan`` (J and its
-exact fast scan), ``refine`` (the offset search: range, scan, refinement, warnings),
+exact fast scan), ``refine`` (the offset search: range, scan, candidates and their
+second opinion from fix-quality-weighted Δs and a rigid fit of positions, refinement,
+warnings),
 ``interval`` (the offset's 95 % interval), ``clock`` (affine clock from Δs) and
 ``positions`` (the affine clock refined on positions, METHOD §8).
 """
@@ -74,11 +79,12 @@ from geovo.sync.basics import (
 )
 from geovo.sync.clock import ClockFit, estimate_offset_affine
 from geovo.sync.interval import offset_confidence
-from geovo.sync.refine import SyncResult, estimate_offset
+from geovo.sync.refine import OffsetCandidate, SyncResult, estimate_offset
 from geovo.sync.scan import scan_curve, sync_cost
 
 __all__ = [
     "ClockFit",
+    "OffsetCandidate",
     "SyncResult",
     "estimate_offset",
     "estimate_offset_affine",
