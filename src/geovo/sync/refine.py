@@ -13,8 +13,10 @@ Choosing the offset (README "Choosing the offset", METHOD §3)
 3. With fix quality (per-fix sigma relative to the median: accuracy_m, else HDOP) that
    is not uniform, each candidate is also refined on the weighted J, each interval
    weighted by 1 / sigma_interval^2 = 1 / (s_j^2 + s_{j+1}^2) (the variance of a
-   difference of two independent fixes), within +-max(1 s, one GPS interval): a bias
-   cluster moves the minimum inside its basin. The weighted J ranks the candidates.
+   difference of two independent fixes), within +-max(1 s, one GPS interval) (a bias
+   cluster moves the minimum inside its basin) and the way the unweighted one is found:
+   on the scan's grid over every interval inside, then the bounded refinement. The
+   weighted J ranks the candidates.
    With the receiver's accuracy (a sigma in metres) the weighted offset is the
    estimate. HDOP is a geometry factor that only scales a sigma, so with HDOP alone
    the weighted offset replaces the unweighted one only when the two differ by more
@@ -209,28 +211,38 @@ def _refine(c, h, rng, vo_t, vo_c, g_t, g_p, min_intervals) -> float:
 
 def _refine_weighted(c, half_s, h, rng, vo_t, vo_c, g_t, g_p, w_int,
                      min_intervals) -> float | None:
-    """Minimum of the weighted J within +-half_s of c: a scan at step h on the intervals
-    inside over the whole bracket, then a bounded search within one step; None if too few."""
+    """Minimum of the weighted J within +-half_s of c, the way the unweighted one is found:
+    the weighted J on the grid c + k h over every interval inside (as the scan), then a
+    bounded search within one step on the intervals inside over that bracket (_refine);
+    None if no grid offset has min_intervals intervals. With equal weights this is the
+    unweighted procedure, so only the weights can move the result."""
     lo, hi = max(c - half_s, rng[0]), min(c + half_s, rng[1])
-    objective, n_fixed = _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int)
-    if not hi > lo or n_fixed < min_intervals:
+    d_gps = step_lengths_m(g_p)
+    n_half = int(np.floor(half_s / h + 1e-9))
+    grid = c + h * np.arange(-n_half, n_half + 1)
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    costs = np.array([_weighted_cost(t, vo_t, vo_c, g_t, d_gps, w_int, min_intervals)
+                      for t in grid])
+    if grid.size == 0 or not np.isfinite(costs).any():
         return None
-    grid = np.linspace(lo, hi, max(3, int(np.ceil((hi - lo) / h)) + 1))
-    costs = np.array([objective(t) for t in grid])
-    b = int(np.argmin(costs))
+    b = int(np.nanargmin(costs))
     tau = float(grid[b])
-    res = minimize_scalar(objective, bounds=(max(lo, tau - h), min(hi, tau + h)),
-                          method="bounded", options={"xatol": min(1e-4, h * 1e-2)})
-    if np.isfinite(res.fun) and res.fun <= costs[b]:
-        tau = float(res.x)
+    blo, bhi = max(tau - h, lo), min(tau + h, hi)
+    objective, n_fixed = _fixed_objective(blo, bhi, vo_t, vo_c, g_t, g_p, w_int)
+    if bhi > blo and n_fixed >= min_intervals:
+        res = minimize_scalar(objective, bounds=(blo, bhi), method="bounded",
+                              options={"xatol": min(1e-4, h * 1e-2)})
+        if np.isfinite(res.fun) and res.fun <= objective(tau):
+            tau = float(res.x)
     return tau
 
 
-def _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int) -> float:
-    """The weighted J at tau over every interval inside (the full set, like _cost_one)."""
+def _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int, min_intervals: int = 1) -> float:
+    """The weighted J at tau over every interval inside (the full set, like _cost_one);
+    NaN with fewer than min_intervals."""
     p, ins = _interp(g_t - tau, vo_t, vo_c, _TIME_TOL_S)
     ok = ins[:-1] & ins[1:]
-    if not ok.any():
+    if np.count_nonzero(ok) < max(1, min_intervals):
         return float("nan")
     a = _norm0(p[:, 1:] - p[:, :-1])
     return float(np.sum(w_int[ok] * (a[ok] - d_gps[ok]) ** 2) / np.sum(w_int[ok]))
@@ -361,7 +373,8 @@ def estimate_offset(
     r_lo = np.searchsorted(cut, int(np.searchsorted(low, best)), side="left")
     reg_a = off[low[0 if r_lo == 0 else cut[r_lo - 1] + 1]]
     reg_b = off[low[cut[r_lo] if r_lo < cut.size else low.size - 1]]
-    mins = local_minima(off, curve, merge_s, fine, k_max=2 * _MAX_CANDIDATES)
+    mins = local_minima(off, curve, merge_s, None if fine.all() else fine,
+                        k_max=2 * _MAX_CANDIDATES)
     others = [int(i) for i in mins
               if off[i] < reg_a - merge_s or off[i] > reg_b + merge_s]
     below_all = [i for i in others if curve[i] < level]
