@@ -197,8 +197,13 @@ def test_navsatfix_and_sentence_bags_evaluate_like_files(fer_bumble, tmp_path):
     # reader's seconds). Sync and interval metrics then agree to ~1e-14 relative; the
     # first-n alignment is less well conditioned and was measured to move by 1e-8
     # relative for exactly this 1e-14 s change, so 1e-6 bounds rounding, not a bug.
+    # The offset's second opinion weights fixes by their quality (README "Choosing the
+    # offset"): the GPX's HDOP varies, the bag's 2.5 m covariance does not, so the weighted
+    # cost and the weighted rigid fits differ by design (the offset itself is checked below).
+    by_quality = {"sync_cost_weighted", "offset_position_rms_m", "offset_runner_up_s",
+                  "offset_runner_up_cost_ratio", "offset_runner_up_position_rms_m"}
     for key, v in m_file.items():
-        if isinstance(v, float):
+        if isinstance(v, float) and key not in by_quality:
             assert m_bag[key] == pytest.approx(v, rel=1e-6, abs=1e-12, nan_ok=True), key
     assert m_bag["offset_s"] == pytest.approx(m_file["offset_s"], rel=1e-12)
     # nmea_msgs/Sentence: the same as the same sentences in a file
