@@ -203,7 +203,11 @@ def test_report_lists_the_runs_warnings_once_each(exp_dir, tmp_path):
 NOT_SCORES = ("vo.key_frames", "vo.ba_window", "gps.align_heading_deg", "gps.clock_t0_s",
               "gps.clock_rate", "gps.clock_drift_ppm", "gps.offset_s", "gps.camera_t0_s",
               "gps.align_rotation_deg", "gps.align_tilt_ci_deg", "gps.n_intervals",
-              "gps.gps_distance_m", "vo.frames", "vo.first_frame_ms", "gps.sync_step_s")
+              "gps.gps_distance_m", "vo.frames", "vo.first_frame_ms", "gps.sync_step_s",
+              # the offset's second opinion: diagnostics, though they hold "cost" and "rms"
+              "gps.offset_runner_up_cost_ratio", "gps.offset_runner_up_s",
+              "gps.offset_runner_up_position_rms_m", "gps.offset_position_rms_m",
+              "gps.offset_decided_by")
 # APE under the names that say their alignment (gps.ape_auto_*, its se3 check, gt.ape_se3_*,
 # gt.ape_origin_*), and gt.ape_rmse_m of records written before the names
 SCORES = ("gps.ape_auto_rmse_m", "gps.ape_auto_max_m", "gps.ape_se3_rmse_m",

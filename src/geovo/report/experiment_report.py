@@ -199,11 +199,16 @@ SCORE_PATTERNS: tuple[str, ...] = (
     r"(^|_)failures$",  # frames the VO lost
 )
 _SCORE_RE = re.compile("|".join(f"(?:{p})" for p in SCORE_PATTERNS))
+# Diagnostics that contain a score's word but are none: the offset's runner-up (its cost
+# ratio is higher when the minimum is clearer; its position RMS says nothing of the run).
+NOT_SCORE_PATTERNS: tuple[str, ...] = (r"(^|_)runner_up(_|$)",)
+_NOT_SCORE_RE = re.compile("|".join(f"(?:{p})" for p in NOT_SCORE_PATTERNS))
 
 
 def is_score(metric: str) -> bool:
     """Whether a metric name is a score by SCORE_PATTERNS (lower is better)."""
-    return _SCORE_RE.search(metric.rsplit(".", 1)[-1]) is not None
+    leaf = metric.rsplit(".", 1)[-1]
+    return _SCORE_RE.search(leaf) is not None and _NOT_SCORE_RE.search(leaf) is None
 
 
 def direction_of(metric: str, records: list[RunRecord]) -> Any:
