@@ -116,10 +116,15 @@ def main(
         help="ROS bag: left image topic (default: found when one stereo pair has camera_info).")
     ] = None,
     right_topic: Annotated[str | None, typer.Option(help="ROS bag: right image topic.")] = None,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="Threads: the next frames are loaded and their features detected while "
+        "this one is matched and estimated (default: all cores this process may use; 1: one "
+        "thread, in turn). The poses do not depend on it.")] = None,
 ) -> None:
     from geovo.io.atomic import check_out_dir
     from geovo.vo.config import VOConfig
     from geovo.vo.pipeline import RUN_FILES, run_to_dir
+    from geovo.vo.readahead import available_cores
 
     out_dir = out if out is not None else Path("results") / datetime.now().strftime(
         "run-%Y%m%d-%H%M%S"
@@ -173,7 +178,8 @@ def main(
         topics = {k: v for k, v in (("left_topic", left_topic), ("right_topic", right_topic))
                   if v is not None}
         summary = run_to_dir(dataset_dir, out_dir, cfg, on_progress, evaluate, on_start,
-                             sequence_options=topics)
+                             sequence_options=topics,
+                             workers=available_cores() if workers is None else workers)
     finally:
         progress.stop()
     line = (

@@ -51,7 +51,7 @@ class Features:
         return int(self.u_px.shape[0])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _blob(img, box3, box5):
     """Blob response 2*box3 - box5 + 7*centre == the 5x5 blob mask."""
     h, w = img.shape
@@ -108,7 +108,7 @@ def nms(
     return np.concatenate(us), np.concatenate(vs), np.concatenate(cs)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def describe(du, dv, u, v, pattern):
     """(N, 32) int16 descriptors: du then dv sampled at the pattern around each feature."""
     n = u.shape[0]

@@ -7,6 +7,10 @@ frame) plus the milliseconds spent detecting and matching. `rematch()` redoes
 the last matching without the motion prediction (the frame loop calls it when
 the predicted matches give no trustworthy motion); it returns None when the
 last matching used no prediction, so there is nothing different to try.
+`detect(left, right)` is the part of `process` that depends on this frame's
+images only (the features, or the corners, of the pair); it keeps no state, so
+the frame loop may run it for later frames on other threads and hand the
+result to `process(..., detected=)`, which then does only the matching.
 
 The viso front end also keeps feature tracks: every left feature of the
 latest frame carries a track id and an age (key-frames it has been matched
@@ -55,9 +59,21 @@ class FrontEndOutput:
     state: TrackState | None = None  # the current frame's track state if this is adopted
 
 
+@dataclass(frozen=True)
+class Detected:
+    """One stereo pair's detections, made before (and apart from) its matching."""
+
+    left: object  # viso: BinnedFeatures; klt: the left image's corners (or None)
+    right: object  # viso: BinnedFeatures; klt: None (LK tracks into the right image)
+    detection_ms: float
+
+
 class FrontEnd(Protocol):
+    def detect(self, left: np.ndarray, right: np.ndarray) -> Detected: ...
+
     def process(
-        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None,
+        detected: Detected | None = None,
     ) -> FrontEndOutput: ...
 
     def rematch(self, wide: bool = False) -> FrontEndOutput | None: ...
@@ -136,13 +152,21 @@ class VisoFrontEnd:
             detect(img, self.cfg.detector), c.height_px, c.width_px, row_bin_px
         )
 
-    def process(
-        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
-    ) -> FrontEndOutput:
+    def detect(self, left: np.ndarray, right: np.ndarray) -> Detected:
+        """Binned features of both images (no state: safe on another thread)."""
         _check_pair(left, right, self.camera)
         t0 = timing.now()
         cur = (self._detect(left), self._detect(right))
-        det_ms = timing.ms_since(t0)
+        return Detected(cur[0], cur[1], timing.ms_since(t0))
+
+    def process(
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None,
+        detected: Detected | None = None,
+    ) -> FrontEndOutput:
+        if detected is None:
+            detected = self.detect(left, right)
+        cur = (detected.left, detected.right)
+        det_ms = detected.detection_ms
         self._ref = (self._prev, self._tracks_cur)  # for keep_reference()
         prev, self._prev = self._prev, cur
         self._img_ref = img_prev = self._img_prev
@@ -308,16 +332,23 @@ class KltFrontEnd:
         ok &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
         return q, ok
 
-    def process(
-        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None
-    ) -> FrontEndOutput:
+    def detect(self, left: np.ndarray, right: np.ndarray) -> Detected:
+        """Shi-Tomasi corners of the left image (no state: safe on another thread)."""
         _check_pair(left, right, self.camera)
         k = self.cfg.klt
         t0 = timing.now()
         corners = cv2.goodFeaturesToTrack(
             left, k.max_corners, k.quality_level, k.min_distance_px, blockSize=7
         )
-        det_ms = timing.ms_since(t0)
+        return Detected(corners, None, timing.ms_since(t0))
+
+    def process(
+        self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None,
+        detected: Detected | None = None,
+    ) -> FrontEndOutput:
+        if detected is None:
+            detected = self.detect(left, right)
+        corners, det_ms = detected.left, detected.detection_ms
         self._ref = self._prev
         prev, self._prev = self._prev, (left, right, corners)
         if prev is None or prev[2] is None:

@@ -96,7 +96,7 @@ def _left_update(dR, R, t, dx):
     return R2, t2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def residual_sq(X, hw, obs, R, t, f, cu, cv, b, out):
     """Squared norm of the 4 stereo residuals per point (inf when behind the camera).
 
@@ -120,7 +120,7 @@ def residual_sq(X, hw, obs, R, t, f, cu, cv, b, out):
         out[i] = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
     """Minimise sum_i w_i^2 |obs_i - proj(R X_i + hw_i t)|^2 over the points idx.
 

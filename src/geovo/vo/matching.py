@@ -94,7 +94,7 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
     return best, best_cost
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _quad(
     Ulp, Vlp, Clp, Dlp, Slp,
     Urp, Vrp, Drp, Srp,
@@ -330,7 +330,7 @@ def _template(rdu, rdv, ur, vr, r, tg, gx, gy, hinv) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, steps, lk_iters,
             lk_max_flow_px):
     """Refine right(t-1), left(t), right(t) against the left(t-1) gradient patch.
@@ -461,7 +461,7 @@ def _delaunay_triangles(pts: np.ndarray) -> np.ndarray:
     return order[at[found]]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _support(tri, pos, n, flow_tol, disp_tol):
     """Per match, the number of Delaunay neighbours (each edge once) that agree."""
     m = tri.shape[0]

@@ -23,7 +23,11 @@ geovo.vo.rotation_first, then the wide search if still untrustworthy) and the
 best estimate kept. A failed frame takes the previous motion (constant
 velocity) or the identity and the run goes on. Only the previous key-frame's
 features are kept, so memory is
-flat. `run_to_dir` adds opening the dataset and writing the result files.
+flat. With workers > 1 the next key-frames are loaded and their features
+detected on other threads while this one is matched, estimated and adjusted
+(geovo.vo.readahead); the order-dependent steps stay on this thread in the same
+order, so the poses are bit for bit those of workers=1. `run_to_dir` adds
+opening the dataset and writing the result files.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from geovo.vo import timing
 from geovo.vo.config import VOConfig
 from geovo.vo.estimate import make_estimator
 from geovo.vo.frontend import make_frontend
+from geovo.vo.readahead import ReadAhead, check_workers, opencv_threads
 from geovo.vo.window_ba import WindowBA
 
 RUN_FILES = ("poses_kitti.txt", "poses_tum.txt", "frames.csv", "config.json", "summary.json",
@@ -126,9 +131,26 @@ def run_vo(
     sequence: StereoSequence,
     cfg: VOConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    workers: int = 1,
 ) -> VOResult:
-    """Run the VO over the key-frames of a sequence; progress(done, total) after each frame."""
+    """Run the VO over the key-frames of a sequence; progress(done, total) after each frame.
+
+    workers: threads for loading and detecting ahead (1: all on this thread, in turn).
+    OpenCV runs single-threaded inside (the frames are the unit of parallelism).
+    """
     cfg = cfg or VOConfig()
+    workers = check_workers(workers)
+    with opencv_threads(1), ReadAhead(sequence, key_frames(len(sequence), cfg).tolist(),
+                                      _detector(sequence, cfg), workers) as feed:
+        return _run(sequence, cfg, progress, feed)
+
+
+def _detector(sequence: StereoSequence, cfg: VOConfig):
+    """The front end's detect(), on a front end of its own (it keeps no state)."""
+    return make_frontend(sequence.camera, cfg).detect
+
+
+def _run(sequence, cfg: VOConfig, progress, feed: ReadAhead) -> VOResult:
     frames = key_frames(len(sequence), cfg)
     name = getattr(sequence, "name", "sequence")
     if frames.size < 2:
@@ -161,12 +183,10 @@ def run_vo(
     out_ref = np.eye(4)  # written pose of the reference key-frame (chained output)
     ref_k, skipped = 0, 0
     last_motion: np.ndarray | None = None  # between consecutive processed frames
-    for k, fi in enumerate(frames):
-        t0 = timing.now()
-        left, right = sequence.load_pair(int(fi))
-        rec["load"][k] = timing.ms_since(t0)
+    for k, frame in enumerate(feed):
+        rec["load"][k] = frame.load_ms
         pred = None if last_motion is None else T_ref_last @ last_motion
-        out = frontend.process(left, right, pred)
+        out = frontend.process(frame.left, frame.right, pred, detected=frame.detected)
         rec["det"][k] = out.detection_ms
         rec["mat"][k] = out.matching_ms
         if k == 0:
@@ -394,17 +414,20 @@ def run_to_dir(
     evaluate: bool = False,
     on_start: Callable[[int], None] | None = None,
     sequence_options: dict | None = None,
+    workers: int = 1,
 ) -> dict:
     """Open a dataset, run the VO, write poses/frames/summary/config into out_dir.
 
     Returns the summary dict (also written to summary.json). on_start(n_key_frames)
     is called once the dataset is open (e.g. to size a progress bar). With evaluate,
     the ground truth at the key-frames goes to ground_truth_kitti.txt beside the poses.
-    sequence_options go to open_sequence (e.g. bag topics).
+    sequence_options go to open_sequence (e.g. bag topics). workers: see run_vo (the poses
+    do not depend on it).
     """
     from geovo.io.poses import write_kitti_poses, write_tum_trajectory
 
     cfg = cfg or VOConfig()
+    workers = check_workers(workers)
     check_out_dir(out_dir, RUN_FILES, "geovo run", {"DATASET": dataset_dir})
     seq = open_sequence(dataset_dir, **(sequence_options or {}))
     if evaluate and seq.ground_truth is None:
@@ -415,7 +438,7 @@ def run_to_dir(
         seq.ground_truth_at(key_frames(len(seq), cfg))  # a frame without truth: say so now
     if on_start is not None:
         on_start(int(key_frames(len(seq), cfg).size))
-    result = run_vo(seq, cfg, progress)
+    result = run_vo(seq, cfg, progress, workers)
     summary = {"dataset": str(dataset_dir), "camera": result.camera.to_dict(),
                "frontend": cfg.frontend, "estimator": cfg.estimator.kind,
                "ba_window": cfg.ba.window if cfg.ba.enabled and cfg.frontend == "viso" else 0,

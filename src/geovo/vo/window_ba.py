@@ -77,7 +77,7 @@ def _huber(e, delta):
     return delta * (e - 0.5 * delta), delta / e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
     """Sum of Huber costs of the weighted residuals; behind-camera ones cost as outliers."""
     res = np.zeros(4)
@@ -116,7 +116,7 @@ def _inv3(A):
     return out, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter):
     """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
 

@@ -49,6 +49,9 @@ class StereoSequence(abc.ABC):
     gps: GpsTrack | None
     ground_truth_frames: np.ndarray | None = None  # frame of each ground-truth pose
     ground_truth_source: str = "the ground truth"  # named in errors
+    # load_pair may run on several threads at once and out of order (each frame is its own
+    # files); False (a streamed input) makes the VO's read-ahead load one frame at a time
+    concurrent_loads: bool = False
 
     def __init__(
         self,

@@ -208,6 +208,8 @@ def scan_raw_folder(folder: Path) -> tuple[list[Path], np.ndarray, list[Path]]:
 class BumblebeeSequence(StereoSequence):
     """A folder of Bumblebee2 raw frames plus the rig's calibration file (to rectify)."""
 
+    concurrent_loads = True  # one set of files per frame, nothing streamed
+
     def __init__(
         self, path: str | os.PathLike, calibration: StereoCalibration | None = None
     ) -> None:

@@ -126,6 +126,8 @@ def _read_csv(path: Path) -> tuple[np.ndarray, list[str]]:
 class EurocSequence(StereoSequence):
     """An EuRoC MAV sequence; pairs are rectified with the sensor.yaml calibration."""
 
+    concurrent_loads = True  # one set of files per frame, nothing streamed
+
     def __init__(self, path: str | os.PathLike, alpha: float = 0.0) -> None:
         root = Path(path)
         mav0 = euroc_root(root)

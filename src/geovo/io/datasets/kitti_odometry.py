@@ -100,6 +100,8 @@ def is_kitti_odometry(path: Path) -> bool:
 class KittiOdometrySequence(StereoSequence):
     """A KITTI odometry sequence folder (`image_0`, `image_1`, `calib.txt`, `times.txt`)."""
 
+    concurrent_loads = True  # one set of files per frame, nothing streamed
+
     def __init__(self, path: str | os.PathLike) -> None:
         root = Path(path)
         if not is_kitti_odometry(root):

@@ -126,6 +126,8 @@ def kitti_raw_ground_truth(drive: str | os.PathLike,
 class KittiRawSequence(StereoSequence):
     """A KITTI raw drive, sync or extract form (grey cameras 00 = left, 01 = right)."""
 
+    concurrent_loads = True  # one set of files per frame, nothing streamed
+
     def __init__(self, path: str | os.PathLike) -> None:
         drive = Path(path)
         if not is_kitti_raw(drive):

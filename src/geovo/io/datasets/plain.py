@@ -66,6 +66,8 @@ def _first_existing(root: Path, names: tuple[str, ...]) -> Path | None:
 class PlainSequence(StereoSequence):
     """`left/` + `right/` images, `frame_times.txt` and `calib.yaml` in one folder."""
 
+    concurrent_loads = True  # one set of files per frame, nothing streamed
+
     def __init__(self, path: str | os.PathLike) -> None:
         root = Path(path)
         if not is_plain(root):
