@@ -1,0 +1,223 @@
+"""Wall time of `geovo run --workers N` against --workers 1 (issue 23: a frame pipeline).
+
+Runs the real command line in subprocesses (imports, PNG decoding from disk and
+writing the results included, as a user waits for it), interleaved: 1, 2, 1, 2, ...
+so that a machine shared with other jobs slows both alike. Prints every run's wall
+time, CPU time (user+sys of the child), the machine's load during the run (mean of
+the runnable-task count of /proc/loadavg sampled every 0.2 s, and the 1-minute load
+average at the end), then best-of and median per worker count and their ratios to
+--workers 1, and checks that every run wrote the same poses (byte for byte).
+
+Default data: KITTI 06 (51 frames) played forth and back to --frames frames (a
+temporary folder of symbolic links, nothing copied), or any dataset via --dataset.
+
+    .venv/bin/python benchmarks/bench_vo_workers.py --workers 1,2 --repeats 4
+    .venv/bin/python benchmarks/bench_vo_workers.py --dataset DRIVE --workers 1,2
+
+--stages also prints, in this process, each stage's CPU ms per frame (thread CPU
+time, workers=1), the calling thread's share of the CPU with the read-ahead on
+(the part that cannot overlap: Amdahl's bound on the speed-up) and the cost of
+OpenCV's own threads against single-threaded OpenCV with --workers 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))  # the in-process stages use the same code as the runs
+
+
+def ping_pong(src: Path, out: Path, n_frames: int) -> Path:
+    """A KITTI odometry folder of n_frames: src's frames 0..m-1, m-2..0, 1.. (symlinks)."""
+    m = len(list((src / "image_0").iterdir()))
+    order, i, step = [], 0, 1
+    while len(order) < n_frames:
+        order.append(i)
+        if not 0 <= i + step < m:
+            step = -step
+        i += step
+    for cam in ("image_0", "image_1"):
+        (out / cam).mkdir(parents=True)
+        for k, i in enumerate(order):
+            (out / cam / f"{k:06d}.png").symlink_to(src / cam / f"{i:06d}.png")
+    (out / "calib.txt").symlink_to(src / "calib.txt")
+    # frame times as KITTI's 10 Hz (the VO only needs them increasing)
+    (out / "times.txt").write_text("".join(f"{0.1 * k:.6f}\n" for k in range(n_frames)))
+    return out
+
+
+class LoadSampler:
+    """Mean runnable-task count (4th field of /proc/loadavg) while the block runs."""
+
+    def __init__(self, every_s: float = 0.2) -> None:
+        self.every_s, self.samples = every_s, []
+        self._stop = threading.Event()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.every_s):
+            with contextlib.suppress(OSError, ValueError):
+                fields = Path("/proc/loadavg").read_text().split()
+                self.samples.append(int(fields[3].split("/")[0]))
+
+    def __enter__(self):
+        self._t = threading.Thread(target=self._loop, daemon=True)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._t.join()
+
+    @property
+    def mean(self) -> float:
+        return statistics.fmean(self.samples) if self.samples else float("nan")
+
+
+def run_once(dataset: Path, out: Path, workers: int, extra: list[str]) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    cmd = [sys.executable, "-m", "geovo", "run", str(dataset), "--workers", str(workers),
+           "--out", str(out), *extra]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    with LoadSampler() as load:
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        wall_s = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        sys.exit(f"geovo run --workers {workers} failed:\n{r.stderr}")
+    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"workers": workers, "wall_s": wall_s, "cpu_s": cpu_s, "running": load.mean,
+            "load1": os.getloadavg()[0], "poses": (out / "poses_kitti.txt").read_bytes()}
+
+
+def stages(dataset: Path, workers: int) -> None:
+    """Per-stage CPU ms (workers=1), the calling thread's share with the read-ahead on."""
+    import numpy as np
+
+    from geovo.io.datasets import open_sequence
+    from geovo.vo import VOConfig, pipeline, timing
+
+    seq = open_sequence(dataset)
+    cfg = VOConfig()
+    pipeline.run_vo(seq, VOConfig(max_frames=3), workers=workers)  # numba cache, page cache
+    timing.use_cpu_clock(True)
+    try:
+        for w in (1, workers):
+            c0, m0, t0 = time.process_time(), time.thread_time(), time.perf_counter()
+            res = pipeline.run_vo(seq, cfg, workers=w)
+            cpu, main = time.process_time() - c0, time.thread_time() - m0
+            wall = time.perf_counter() - t0
+            n = len(res.frame_index)
+            if w == 1:
+                med = {k: float(np.mean(getattr(res, k)[1:])) for k in
+                       ("load_ms", "detection_ms", "matching_ms", "estimation_ms", "ba_ms")}
+                print("CPU ms per frame (mean over frames 1..N, this thread's CPU time): "
+                      + ", ".join(f"{k[:-3]} {v:.1f}" for k, v in med.items())
+                      + f"; whole loop {1e3 * cpu / n:.1f}")
+                par = med["load_ms"] + med["detection_ms"]
+                print(f"  load+detect (can run ahead) {par:.1f} ms, the rest (in order) "
+                      f"{1e3 * cpu / n - par:.1f} ms")
+            else:
+                bound = cpu / max(main, cpu / w)
+                print(f"workers {w}: process CPU {1e3 * cpu / n:.1f} ms/frame, calling thread "
+                      f"{1e3 * main / n:.1f} ms/frame ({100 * main / cpu:.0f} %): speed-up bound "
+                      f"on {w} idle cores x{bound:.2f} (this run: wall {wall:.1f} s)")
+    finally:
+        timing.use_cpu_clock(False)
+    # OpenCV's own threads on the sequential path (what `geovo run` did before --workers)
+    import cv2
+
+    @contextlib.contextmanager
+    def keep(n):
+        yield
+
+    real = pipeline.opencv_threads
+    cores = cv2.getNumThreads()
+    out = {}
+    for _rep in range(2):
+        for name in ("opencv 1 thread", f"opencv {cores} threads"):
+            if name.endswith("1 thread"):
+                pipeline.opencv_threads = real
+            else:
+                pipeline.opencv_threads = keep
+            try:
+                c0, t0 = time.process_time(), time.perf_counter()
+                pipeline.run_vo(seq, cfg, workers=1)
+                out.setdefault(name, []).append((time.perf_counter() - t0,
+                                                 time.process_time() - c0))
+            finally:
+                pipeline.opencv_threads = real
+    for name, runs in out.items():
+        print(f"--workers 1, {name}: " + ", ".join(f"wall {w:.2f} s cpu {c:.2f} s"
+                                                  for w, c in runs))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, default=Path(os.environ.get(
+        "GEOVO_DATA", ROOT.parent / "shared" / "data")))
+    ap.add_argument("--dataset", type=Path, help="dataset folder (default: KITTI 06 forth "
+                    "and back to --frames frames)")
+    ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
+    ap.add_argument("--stages", action="store_true", help="stage CPU times and Amdahl bound")
+    ap.add_argument("run_args", nargs="*", help="more `geovo run` options (after --)")
+    args = ap.parse_args()
+    counts = [int(w) for w in args.workers.split(",")]
+    with tempfile.TemporaryDirectory(prefix="bench-vo-workers-") as tmp:
+        tmp = Path(tmp)
+        dataset = args.dataset or ping_pong(args.data / "kitti-odometry" / "06",
+                                            tmp / "kitti06-pingpong", args.frames)
+        print(f"dataset {dataset}; cores {sorted(os.sched_getaffinity(0))}; "
+              f"{args.repeats} interleaved round(s) of --workers {counts}")
+        if args.stages:
+            stages(dataset, max(counts))
+        run_once(dataset, tmp / "warm", counts[0], args.run_args + ["--max-frames", "3"])
+        runs = []
+        print(f"{'round':>5} {'workers':>7} {'wall s':>7} {'cpu s':>7} {'running':>7} "
+              f"{'load1':>5}")
+        for rep in range(args.repeats):
+            order = counts if rep % 2 == 0 else counts[::-1]
+            for w in order:
+                r = run_once(dataset, tmp / f"w{w}-{rep}", w, args.run_args)
+                runs.append(r)
+                print(f"{rep:5d} {w:7d} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
+                      f"{r['running']:7.1f} {r['load1']:5.2f}", flush=True)
+        same = all(r["poses"] == runs[0]["poses"] for r in runs)
+        base = [r for r in runs if r["workers"] == counts[0]]
+        print("running = mean runnable tasks on the machine during the run (incl. this one); "
+              "load1 = 1-min load average at its end")
+        for w in counts:
+            mine = [r for r in runs if r["workers"] == w]
+            best, med = min(r["wall_s"] for r in mine), statistics.median(
+                r["wall_s"] for r in mine)
+            b0, m0 = min(r["wall_s"] for r in base), statistics.median(
+                r["wall_s"] for r in base)
+            cpu = statistics.median(r["cpu_s"] for r in mine)
+            print(f"--workers {w}: wall best {best:.2f} s median {med:.2f} s, cpu median "
+                  f"{cpu:.2f} s; speed-up vs --workers {counts[0]}: best x{b0 / best:.2f}, "
+                  f"median x{m0 / med:.2f}")
+        if len(counts) == 2:
+            pairs = [a["wall_s"] / b["wall_s"] for a, b in zip(
+                [r for r in runs if r["workers"] == counts[0]],
+                [r for r in runs if r["workers"] == counts[1]], strict=True)]
+            print("per-round ratio " + " ".join(f"x{p:.2f}" for p in pairs))
+        print(f"poses identical in all {len(runs)} runs: {same}")
+        if not same:
+            sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
