@@ -77,9 +77,13 @@ def test_kitti06_workers_give_identical_poses(kitti06):
 def test_klt_and_parallax_identical(kitti06):
     # the klt front end's detect() and the parallax policy's non-key-frames go the same way
     seq = open_sequence(kitti06)
+    # thresholds above KITTI 06's ~1.2 m per frame: frames 2, 4 are matched to the frame before
+    kf = {"policy": "parallax", "parallax_px": 100.0, "min_motion_m": 2.0, "max_skipped": 1}
     for cfg in (VOConfig(max_frames=5, frontend="klt"),
-                VOConfig.model_validate({"max_frames": 6, "keyframes": {"policy": "parallax"}})):
-        _assert_same(run_vo(seq, cfg, workers=2), run_vo(seq, cfg, workers=1))
+                VOConfig.model_validate({"max_frames": 6, "keyframes": kf})):
+        one = run_vo(seq, cfg, workers=1)
+        _assert_same(run_vo(seq, cfg, workers=2), one)
+    assert not one.key_frame.all()
 
 
 def test_demo_drive_identical(tmp_path):
