@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -110,6 +111,7 @@ class ReadAhead:
         self._closed = False
         self._pool: ThreadPoolExecutor | None = None
         self._pending: deque[Future] = deque()
+        self.waited_s = 0.0  # wall time the caller waited for a frame not yet ready
 
     def __enter__(self) -> ReadAhead:
         if self.workers > 1:
@@ -160,7 +162,9 @@ class ReadAhead:
             self._pending.append(self._pool.submit(self._prepare, nxt))
             nxt += 1
         while self._pending:
+            t0 = time.perf_counter()
             frame = self._pending[0].result()  # a worker's error is raised here, in order
+            self.waited_s += time.perf_counter() - t0
             self._pending.popleft()
             if nxt < len(self.frames):
                 self._pending.append(self._pool.submit(self._prepare, nxt))
