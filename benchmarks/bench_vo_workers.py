@@ -14,10 +14,13 @@ temporary folder of symbolic links, nothing copied), or any dataset via --datase
     .venv/bin/python benchmarks/bench_vo_workers.py --workers 1,2 --repeats 4
     .venv/bin/python benchmarks/bench_vo_workers.py --dataset DRIVE --workers 1,2
 
---stages also prints, in this process, each stage's CPU ms per frame (thread CPU
-time, workers=1), the calling thread's share of the CPU with the read-ahead on
-(the part that cannot overlap: Amdahl's bound on the speed-up) and the cost of
-OpenCV's own threads against single-threaded OpenCV with --workers 1.
+--stages first runs the loop in this process (interleaved as well): each stage's CPU
+ms per frame (thread CPU time, workers=1); for the calling thread, whose matching,
+estimation and BA cannot overlap (Amdahl), its time on a CPU, in the CPU queue
+(behind other jobs) and blocked (GIL, a frame not ready), read from
+/proc/self/task/*/schedstat; wall minus the queue time estimates the run on cores of
+its own, which a shared machine does not give; and OpenCV's own threads against
+single-threaded OpenCV with --workers 1. --no-cli skips the command-line runs.
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -88,21 +90,65 @@ def run_once(dataset: Path, out: Path, workers: int, extra: list[str]) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     cmd = [sys.executable, "-m", "geovo", "run", str(dataset), "--workers", str(workers),
            "--out", str(out), *extra]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    with LoadSampler() as load:
+    with LoadSampler() as load, tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
-        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        child = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(child.pid, 0)  # this child's own CPU time and peak RSS
         wall_s = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if r.returncode != 0:
-        sys.exit(f"geovo run --workers {workers} failed:\n{r.stderr}")
-    cpu_s = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"workers": workers, "wall_s": wall_s, "cpu_s": cpu_s, "running": load.mean,
+        child.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        if child.returncode != 0:
+            sys.exit(f"geovo run --workers {workers} failed:\n{err.read().decode()}")
+    return {"workers": workers, "wall_s": wall_s, "cpu_s": usage.ru_utime + usage.ru_stime,
+            "rss_mb": usage.ru_maxrss / 1024, "running": load.mean,
             "load1": os.getloadavg()[0], "poses": (out / "poses_kitti.txt").read_bytes()}
 
 
-def stages(dataset: Path, workers: int) -> None:
-    """Per-stage CPU ms (workers=1), the calling thread's share with the read-ahead on."""
+def _thread_times() -> dict[int, tuple[float, float]]:
+    """Per thread of this process: (seconds on a CPU, seconds runnable but waiting for one)."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError, ValueError):
+            run_ns, wait_ns, _ = map(int, Path(f"/proc/self/task/{tid}/schedstat").read_text()
+                                     .split())
+            out[int(tid)] = (run_ns / 1e9, wait_ns / 1e9)
+    return out
+
+
+def _timed_run(seq, cfg, workers: int) -> dict:
+    """run_vo with the calling thread's on-CPU, CPU-queue and blocked seconds (schedstat).
+
+    Blocked = neither running nor waiting for a CPU: waiting for the GIL or for a frame
+    the read-ahead has not finished. Time in the CPU queue is the other jobs' doing; wall
+    minus it is what the run would take on cores of its own (an upper bound: the GIL
+    holder and the read-ahead were themselves slowed by the queue).
+    """
+    from geovo.vo import pipeline
+
+    me = threading.get_native_id()
+    closing = {}
+    real_close = pipeline.ReadAhead.close
+
+    def close(self):  # the threads' counters before the pool shuts down
+        closing.update(times=_thread_times(), t=time.perf_counter())
+        real_close(self)
+
+    pipeline.ReadAhead.close = close
+    try:
+        before, c0, t0 = _thread_times(), time.process_time(), time.perf_counter()
+        res = pipeline.run_vo(seq, cfg, workers=workers)
+        cpu_s = time.process_time() - c0
+    finally:
+        pipeline.ReadAhead.close = real_close
+    wall_s = closing["t"] - t0
+    run_s, queue_s = (a - b for a, b in zip(closing["times"][me], before[me], strict=True))
+    return {"res": res, "wall_s": wall_s, "cpu_s": cpu_s, "main_cpu_s": run_s,
+            "queue_s": queue_s, "blocked_s": max(0.0, wall_s - run_s - queue_s)}
+
+
+def stages(dataset: Path, workers: int, repeats: int) -> None:
+    """Stage CPU times, the calling thread's critical path, OpenCV's own threads (module doc)."""
+    import cv2
     import numpy as np
 
     from geovo.io.datasets import open_sequence
@@ -113,54 +159,55 @@ def stages(dataset: Path, workers: int) -> None:
     pipeline.run_vo(seq, VOConfig(max_frames=3), workers=workers)  # numba cache, page cache
     timing.use_cpu_clock(True)
     try:
-        for w in (1, workers):
-            c0, m0, t0 = time.process_time(), time.thread_time(), time.perf_counter()
-            res = pipeline.run_vo(seq, cfg, workers=w)
-            cpu, main = time.process_time() - c0, time.thread_time() - m0
-            wall = time.perf_counter() - t0
-            n = len(res.frame_index)
-            if w == 1:
-                med = {k: float(np.mean(getattr(res, k)[1:])) for k in
-                       ("load_ms", "detection_ms", "matching_ms", "estimation_ms", "ba_ms")}
-                print("CPU ms per frame (mean over frames 1..N, this thread's CPU time): "
-                      + ", ".join(f"{k[:-3]} {v:.1f}" for k, v in med.items())
-                      + f"; whole loop {1e3 * cpu / n:.1f}")
-                par = med["load_ms"] + med["detection_ms"]
-                print(f"  load+detect (can run ahead) {par:.1f} ms, the rest (in order) "
-                      f"{1e3 * cpu / n - par:.1f} ms")
-            else:
-                bound = cpu / max(main, cpu / w)
-                print(f"workers {w}: process CPU {1e3 * cpu / n:.1f} ms/frame, calling thread "
-                      f"{1e3 * main / n:.1f} ms/frame ({100 * main / cpu:.0f} %): speed-up bound "
-                      f"on {w} idle cores x{bound:.2f} (this run: wall {wall:.1f} s)")
+        runs: dict[int, list[dict]] = {1: [], workers: []}
+        for rep in range(repeats):
+            for w in ((1, workers) if rep % 2 == 0 else (workers, 1)):
+                runs[w].append(_timed_run(seq, cfg, w))
     finally:
         timing.use_cpu_clock(False)
+    res = runs[1][0]["res"]
+    n = len(res.frame_index)
+    med = {k: float(np.mean(getattr(res, k)[1:])) for k in
+           ("load_ms", "detection_ms", "matching_ms", "estimation_ms", "ba_ms")}
+    print("in process, CPU ms per frame (mean over frames 1..N, thread CPU time, workers 1): "
+          + ", ".join(f"{k[:-3]} {v:.1f}" for k, v in med.items()))
+    par = med["load_ms"] + med["detection_ms"]
+    print(f"  load+detect (run ahead) {par:.1f} ms; matching+estimation+BA (in order) "
+          f"{med['matching_ms'] + med['estimation_ms'] + med['ba_ms']:.1f} ms")
+    print("  calling thread: cpu = on a CPU, queue = waiting for a CPU (other jobs), blocked = "
+          "waiting for the GIL or a frame; 'own cores' = wall - queue")
+    own = {}
+    for w, rs in runs.items():
+        for r in rs:
+            own_s = r["wall_s"] - r["queue_s"]
+            own.setdefault(w, []).append(max(own_s, r["cpu_s"] / w))
+            print(f"  workers {w}: wall {r['wall_s']:6.2f} s, process cpu {r['cpu_s']:6.2f} s "
+                  f"({1e3 * r['cpu_s'] / n:.1f} ms/frame), calling thread cpu "
+                  f"{r['main_cpu_s']:6.2f} s queue {r['queue_s']:6.2f} s blocked "
+                  f"{r['blocked_s']:5.2f} s -> own cores {own_s:6.2f} s")
+        for r in rs:
+            np.testing.assert_array_equal(r["res"].trajectory.poses, res.trajectory.poses)
+    best = {w: min(v) for w, v in own.items()}
+    print(f"  loop on cores of its own (max of wall - queue and cpu / workers), best: "
+          f"workers 1 {best[1]:.2f} s, workers {workers} {best[workers]:.2f} s: "
+          f"x{best[1] / best[workers]:.2f} (poses identical in all {2 * repeats} runs)")
     # OpenCV's own threads on the sequential path (what `geovo run` did before --workers)
-    import cv2
 
     @contextlib.contextmanager
-    def keep(n):
+    def keep(_n):
         yield
 
     real = pipeline.opencv_threads
     cores = cv2.getNumThreads()
-    out = {}
-    for _rep in range(2):
-        for name in ("opencv 1 thread", f"opencv {cores} threads"):
-            if name.endswith("1 thread"):
-                pipeline.opencv_threads = real
-            else:
-                pipeline.opencv_threads = keep
-            try:
-                c0, t0 = time.process_time(), time.perf_counter()
-                pipeline.run_vo(seq, cfg, workers=1)
-                out.setdefault(name, []).append((time.perf_counter() - t0,
-                                                 time.process_time() - c0))
-            finally:
-                pipeline.opencv_threads = real
-    for name, runs in out.items():
-        print(f"--workers 1, {name}: " + ", ".join(f"wall {w:.2f} s cpu {c:.2f} s"
-                                                  for w, c in runs))
+    for name, ctx in (("opencv 1 thread", real), (f"opencv {cores} threads", keep)):
+        pipeline.opencv_threads = ctx
+        try:
+            c0, t0 = time.process_time(), time.perf_counter()
+            pipeline.run_vo(seq, cfg, workers=1)
+            print(f"  workers 1, {name}: wall {time.perf_counter() - t0:.2f} s, cpu "
+                  f"{time.process_time() - c0:.2f} s")
+        finally:
+            pipeline.opencv_threads = real
 
 
 def main() -> None:
@@ -173,6 +220,7 @@ def main() -> None:
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
     ap.add_argument("--stages", action="store_true", help="stage CPU times and Amdahl bound")
+    ap.add_argument("--no-cli", action="store_true", help="skip the `geovo run` subprocesses")
     ap.add_argument("run_args", nargs="*", help="more `geovo run` options (after --)")
     args = ap.parse_args()
     counts = [int(w) for w in args.workers.split(",")]
@@ -183,17 +231,19 @@ def main() -> None:
         print(f"dataset {dataset}; cores {sorted(os.sched_getaffinity(0))}; "
               f"{args.repeats} interleaved round(s) of --workers {counts}")
         if args.stages:
-            stages(dataset, max(counts))
+            stages(dataset, max(counts), args.repeats)
+        if args.no_cli:
+            return
         run_once(dataset, tmp / "warm", counts[0], args.run_args + ["--max-frames", "3"])
         runs = []
-        print(f"{'round':>5} {'workers':>7} {'wall s':>7} {'cpu s':>7} {'running':>7} "
-              f"{'load1':>5}")
+        print(f"{'round':>5} {'workers':>7} {'wall s':>7} {'cpu s':>7} {'RSS MB':>6} "
+              f"{'running':>7} {'load1':>5}")
         for rep in range(args.repeats):
             order = counts if rep % 2 == 0 else counts[::-1]
             for w in order:
                 r = run_once(dataset, tmp / f"w{w}-{rep}", w, args.run_args)
                 runs.append(r)
-                print(f"{rep:5d} {w:7d} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
+                print(f"{rep:5d} {w:7d} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} {r['rss_mb']:6.0f} "
                       f"{r['running']:7.1f} {r['load1']:5.2f}", flush=True)
         same = all(r["poses"] == runs[0]["poses"] for r in runs)
         base = [r for r in runs if r["workers"] == counts[0]]

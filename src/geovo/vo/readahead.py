@@ -8,7 +8,12 @@ load + detect of the next frames on a small thread pool while the caller
 matches the current one, and hands the frames back strictly in order. The
 work on the threads is pure (same images in, same features out, on any thread)
 and everything that depends on the order stays on the caller's thread in the
-same order, so the poses are bit for bit those of the sequential loop.
+same order, so the poses are bit for bit those of the sequential loop. The
+windowed BA stays in that order too: its refined poses of frames k-1 and k give
+the motion that predicts frame k+1's matches, so adjusting frame k beside frame
+k+1's matching would match k+1 with another prediction (other poses). Its time,
+with matching and estimation, is the part that cannot overlap (Amdahl): about
+half of a KITTI frame's CPU, so two cores are the most this layout can fill.
 Threads pay because the heavy parts release the GIL: OpenCV's decoders and
 filters, and the numba kernels (compiled `nogil=True`).
 
