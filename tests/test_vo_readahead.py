@@ -10,6 +10,7 @@ the CLI refuses bad --workers values in words.
 
 from __future__ import annotations
 
+import textwrap
 import threading
 import time
 
@@ -22,6 +23,7 @@ from geovo.vo import VOConfig
 from geovo.vo.pipeline import run_to_dir, run_vo
 from geovo.vo.readahead import ReadAhead, available_cores
 from test_evaluate_cli import assert_one_line_error, run_geovo
+from test_interrupt import _interrupt
 
 
 def _assert_same(a, b) -> None:
@@ -198,3 +200,34 @@ def test_cli_workers_and_corrupt_frame(kitti06, tmp_path):
     r = run_geovo("run", ds, "--workers", "2", "--out", tmp_path / "bad")
     assert_one_line_error(r, "image_1/000004.png", "cannot decode image")
     assert not (tmp_path / "bad").exists()
+
+
+# geovo run --workers 2 whose loads from frame 3 on are slow (a worker is inside a load
+# and the main thread waits for a frame when SIGINT comes): one line, exit 130, no hang.
+SLOW_LOADS = textwrap.dedent("""
+    import sys, time
+    from geovo import cli
+    from geovo.io.datasets.kitti_odometry import KittiOdometrySequence as K
+
+    real = K._load_pair
+
+    def slow(self, i):
+        if i == 3:
+            print("ready", flush=True)
+        if i >= 3:
+            time.sleep(0.5)
+        return real(self, i)
+
+    K._load_pair = slow
+    sys.argv = ["geovo", "run", sys.argv[1], "--workers", "2", "--out", sys.argv[2]]
+    cli.main()
+""")
+
+
+def test_ctrl_c_with_workers(kitti06, tmp_path):
+    t0 = time.perf_counter()
+    r = _interrupt(SLOW_LOADS, str(kitti06), str(tmp_path / "run"), timeout_s=60)
+    assert r.returncode == 130, r.stderr
+    assert [ln for ln in r.stderr.splitlines() if ln.strip()] == ["geovo: interrupted"]
+    assert list(tmp_path.iterdir()) == []
+    assert time.perf_counter() - t0 < 60
