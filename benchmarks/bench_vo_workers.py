@@ -234,7 +234,9 @@ def main() -> None:
             stages(dataset, max(counts), args.repeats)
         if args.no_cli:
             return
-        run_once(dataset, tmp / "warm", counts[0], args.run_args + ["--max-frames", "3"])
+        warm = run_once(dataset, tmp / "warm", counts[0], args.run_args + ["--max-frames", "3"])
+        print(f"start-up and 3 frames (serial part of every run: imports, numba cache): wall "
+              f"{warm['wall_s']:.2f} s, cpu {warm['cpu_s']:.2f} s")
         runs = []
         print(f"{'round':>5} {'workers':>7} {'wall s':>7} {'cpu s':>7} {'RSS MB':>6} "
               f"{'running':>7} {'load1':>5}")
