@@ -10,6 +10,7 @@ the CLI refuses bad --workers values in words.
 
 from __future__ import annotations
 
+import json
 import textwrap
 import threading
 import time
@@ -194,7 +195,9 @@ def test_cli_workers_and_corrupt_frame(kitti06, tmp_path):
     (ds / "times.txt").write_text("".join(f"{0.1 * i:.1f}\n" for i in range(6)))
     ok = run_geovo("run", ds, "--workers", "2", "--out", tmp_path / "ok")
     assert ok.returncode == 0, ok.stderr
-    assert "6 key-frames" in ok.stderr
+    assert "6 key-frames" in ok.stderr and "ms/frame wall on 2 threads" in ok.stderr
+    summary = json.loads((tmp_path / "ok" / "summary.json").read_text())
+    assert summary["workers"] == 2 and summary["wall_ms_per_frame"] > 0
     (ds / "image_1" / "000004.png").unlink()
     (ds / "image_1" / "000004.png").write_bytes(b"not a png")
     r = run_geovo("run", ds, "--workers", "2", "--out", tmp_path / "bad")

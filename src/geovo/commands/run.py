@@ -186,6 +186,9 @@ def main(
         f"{summary['frames']} key-frames, {summary['failures']} failed, median "
         f"{summary['median_ms_per_frame']:.1f} ms/frame"
     )
+    if summary.get("workers", 1) > 1:  # the stages overlapped: the loop's own pace too
+        line += (f" of stages, {summary['wall_ms_per_frame']:.1f} ms/frame wall on "
+                 f"{summary['workers']} threads")
     ev = summary.get("evaluation")
     if ev and ev.get("rpe_translation_percent") is None:  # too short a path (warned)
         line += (f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), "

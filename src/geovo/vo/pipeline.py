@@ -35,9 +35,10 @@ from __future__ import annotations
 import csv
 import io
 import os
+import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -79,6 +80,10 @@ class VOResult:
     ba_ms: np.ndarray | None = None  # windowed bundle adjustment per frame
     key_frame: np.ndarray | None = None  # bool: became a reference (parallax policy)
     smoothed: Trajectory | None = None  # poses when they left the BA window (non-causal)
+    # wall time of the whole loop: with workers > 1 the stages overlap (detection_ms is
+    # then measured on a read-ahead thread), so their sum is not what the user waits for
+    loop_wall_s: float | None = None
+    workers: int = 1
 
     @property
     def rematches(self) -> int:
@@ -116,6 +121,9 @@ class VOResult:
             "median_inliers": float(np.median(self.n_inliers[1:])) if len(ms) else 0.0,
             "key_frames": int(len(self.frame_index) if self.key_frame is None
                               else self.key_frame.sum()),
+            "workers": self.workers,
+            **({} if self.loop_wall_s is None else {
+                "wall_ms_per_frame": 1e3 * self.loop_wall_s / len(self.frame_index)}),
         }
 
 
@@ -140,9 +148,11 @@ def run_vo(
     """
     cfg = cfg or VOConfig()
     workers = check_workers(workers)
+    t0 = time.perf_counter()
     with opencv_threads(1), ReadAhead(sequence, key_frames(len(sequence), cfg).tolist(),
                                       _detector(sequence, cfg), workers) as feed:
-        return _run(sequence, cfg, progress, feed)
+        res = _run(sequence, cfg, progress, feed)
+    return replace(res, loop_wall_s=time.perf_counter() - t0, workers=workers)
 
 
 def _detector(sequence: StereoSequence, cfg: VOConfig):
