@@ -52,6 +52,9 @@ class StereoSequence(abc.ABC):
     # looked up at the frames' times, not by index
     ground_truth_by_time: bool = False
     ground_truth_source: str = "the ground truth"  # named in errors
+    # load_pair may run on several threads at once and out of order (each frame is its own
+    # files); False (a streamed input) makes the VO's read-ahead load one frame at a time
+    concurrent_loads: bool = False
 
     def __init__(
         self,
