@@ -143,7 +143,7 @@ def test_run_evaluate_on_the_static_head_gives_no_ratios(euroc_v101: Path, tmp_p
     assert ev["warnings"] == [want]
     warned = [ln for ln in r.stderr.splitlines() if "warning" in ln]
     assert warned == [f"geovo: warning: {want}"]
-    assert "RPE %, drift % and deg/m null" in r.stderr and "ATE(SE3)" in r.stderr
+    assert "RPE %, drift % and deg/m null" in r.stderr and "APE (se3) " in r.stderr
 
 
 def _mirror_head(src: Path, dst: Path) -> Path:
