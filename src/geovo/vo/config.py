@@ -167,6 +167,14 @@ class EstimatorConfig(_Strict):
         "floor then has no effect). Clamping made a rendered 700 m drive pitch by +0.007 "
         "deg per metre (12 m of height error); signed: ATE x0.62, final drift 1.7 -> 0.3 %."
     )
+    refine_disparity: bool = Field(
+        True, description="signed policy: the final refinement is a two-frame bundle "
+        "adjustment that estimates each inlier's previous-frame pixel and disparity with "
+        "the motion (its 4 previous-frame residuals join the 4 current ones). Held exact, "
+        "the noisy disparities attenuate the translation (regression dilution: the "
+        "rendered drives came out 0.3 percent short). clamp and drop keep the paper's "
+        "fixed triangulated points."
+    )
     ransac_iterations: int = Field(200, ge=1, description="RANSAC iterations.")
     sample_size: int = Field(3, ge=3, description="Matches per minimal sample.")
     inlier_threshold_px: float = Field(

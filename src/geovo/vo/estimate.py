@@ -165,10 +165,14 @@ class _StereoBase:
         # libviso2's reweighting: points near the centre column are better conditioned.
         return 1.0 / (np.abs(obs[:, 0] - camera.cx_px) / abs(camera.cx_px) + 0.05)
 
-    def _refine(self, X, hw, obs, R, t, camera: StereoCamera, idx0=None):
+    def _refine(self, X, hw, obs, R, t, camera: StereoCamera, idx0=None, prev=None):
         """Weighted GN on the inliers of (R, t) until the inlier set settles (<= 4 rounds).
 
         idx0, if given, is the first round's point set (e.g. OpenCV's PnP inliers).
+        prev, if given, (N, 4) previous-frame observations: the solve is then the two-frame
+        bundle adjustment (gn_kernels.gauss_newton_points: each point's disparity is
+        estimated with the motion, no attenuation of the translation); the inlier test
+        stays the 4 current residuals of the triangulated points.
         """
         cfg = self.cfg
         f, cu, cv, b = camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m
@@ -176,19 +180,26 @@ class _StereoBase:
         res = np.empty(X.shape[0])
         w = self._weights(obs, camera)
         ok = True
-        prev = None
+        last = None
         for k in range(4):
             if k == 0 and idx0 is not None:
                 idx = np.asarray(idx0, dtype=np.int64)
             else:
                 gn_kernels.residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
                 idx = np.flatnonzero(res < thr_sq)
-            if idx.size < cfg.min_matches or (prev is not None and np.array_equal(idx, prev)):
+            if idx.size < cfg.min_matches or (last is not None and np.array_equal(idx, last)):
                 break
-            prev = idx
-            R2, t2, ok = gn_kernels.gauss_newton(
-                X, hw, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations, cfg.gn_step_tolerance
-            )
+            last = idx
+            if prev is not None:
+                R2, t2, ok = gn_kernels.gauss_newton_points(
+                    prev, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations,
+                    cfg.gn_step_tolerance,
+                )
+            else:
+                R2, t2, ok = gn_kernels.gauss_newton(
+                    X, hw, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations,
+                    cfg.gn_step_tolerance,
+                )
             if not ok:
                 break
             R, t = R2, t2
@@ -209,7 +220,10 @@ class _StereoBase:
 
     def _finish(self, m, keep_idx, X, hw, obs, R, t, camera, idx0=None) -> MotionEstimate:
         n = m.shape[0]
-        R, t, inl, ok = self._refine(X, hw, obs, R, t, camera, idx0)
+        prev = None
+        if self.cfg.floor_policy == "signed" and self.cfg.refine_disparity:
+            prev = np.ascontiguousarray(m[keep_idx, 0:4])
+        R, t, inl, ok = self._refine(X, hw, obs, R, t, camera, idx0, prev)
         n_inl = int(inl.sum())
         inliers = np.zeros(n, dtype=bool)
         inliers[keep_idx[inl]] = True

@@ -255,3 +255,225 @@ def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
             best_R = R
             best_t = t
     return best_R, best_t, best_n
+
+
+@njit(cache=True, nogil=True)
+def _inv3_sym(A, out):
+    """Inverse of a symmetric 3x3 matrix into out; False when (near) singular."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    if not abs(det) > 1e-300:
+        return False
+    inv = 1.0 / det
+    out[0, 0] = c00 * inv
+    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * inv
+    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * inv
+    out[1, 0] = c01 * inv
+    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * inv
+    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * inv
+    out[2, 0] = c02 * inv
+    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * inv
+    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * inv
+    return True
+
+
+@njit(cache=True, nogil=True)
+def gauss_newton_points(prev, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
+    """Two-frame bundle adjustment: [R|t] and every point's (u, v, d) of the previous frame.
+
+    Why: with the points triangulated once and held exact (gauss_newton), the noise of
+    the previous disparity d is an error in the regressor: a point's translation flow
+    is proportional to d, so the fit of t on noisy d attenuates it by about
+    sum(d^2) / sum(d^2 + var d) (regression dilution; a rendered drive came out 0.3 %
+    short, simulated matches with 0.25 px noise 4 %). Here each point is a parameter
+    (u, v, d): the previous left pixel and the disparity, i.e. the homogeneous point
+    ((u - cu) b, (v - cv) b, f b, d) in the previous camera, which the current camera
+    sees as R X + d t (any sign of d: the "signed" policy's far points cross infinity
+    freely). Its 4 previous-frame residuals (u_l - u, v_l - v, u_r - (u - d), v_r - v)
+    and 4 current ones are all measurements with the same pixel noise, so the fit is
+    the maximum-likelihood one and its scale has no attenuation. Each point's 3x3 block
+    is eliminated (Schur complement), leaving the 6x6 pose system of gauss_newton.
+
+    prev, obs: (N, 4) u_left, v_left, u_right, v_right in the previous / current images;
+    w: per-point weight of all 8 residuals; idx: the points used.
+    Returns (R, t, ok) like gauss_newton.
+    """
+    R = R0.copy()
+    t = t0.copy()
+    m = idx.shape[0]
+    P = np.empty((m, 3))  # (u, v, d) per used point
+    for k in range(m):
+        i = idx[k]
+        P[k, 0] = prev[i, 0]
+        P[k, 1] = 0.5 * (prev[i, 1] + prev[i, 3])
+        P[k, 2] = prev[i, 0] - prev[i, 2]
+    Hinv = np.zeros((m, 3, 3))
+    Hcp = np.zeros((m, 6, 3))
+    bp = np.zeros((m, 3))
+    use = np.zeros(m, np.bool_)
+    S = np.zeros((6, 6))
+    g = np.zeros(6)
+    Jc = np.zeros((4, 6))
+    Jq = np.zeros((4, 3))
+    rc = np.zeros(4)
+    rp = np.zeros(4)
+    Hpp = np.zeros((3, 3))
+    Hi = np.zeros((3, 3))
+    W = np.zeros((6, 3))
+    fb = f * b
+    for _ in range(max_iter):
+        S[:] = 0.0
+        g[:] = 0.0
+        used = 0
+        for k in range(m):
+            i = idx[k]
+            u, v, d = P[k, 0], P[k, 1], P[k, 2]
+            X0 = (u - cu) * b
+            X1 = (v - cv) * b
+            x = R[0, 0] * X0 + R[0, 1] * X1 + R[0, 2] * fb + d * t[0]
+            y = R[1, 0] * X0 + R[1, 1] * X1 + R[1, 2] * fb + d * t[1]
+            z = R[2, 0] * X0 + R[2, 1] * X1 + R[2, 2] * fb + d * t[2]
+            use[k] = False
+            if z <= 1e-9:
+                continue
+            iz = 1.0 / z
+            wi = w[i]
+            wi2 = wi * wi
+            xr = x - d * b
+            rc[0] = obs[i, 0] - (f * x * iz + cu)
+            rc[1] = obs[i, 1] - (f * y * iz + cv)
+            rc[2] = obs[i, 2] - (f * xr * iz + cu)
+            rc[3] = obs[i, 3] - (f * y * iz + cv)
+            rp[0] = prev[i, 0] - u
+            rp[1] = prev[i, 1] - v
+            rp[2] = prev[i, 2] - (u - d)
+            rp[3] = prev[i, 3] - v
+            a_u = f * iz
+            pzl = -f * x * iz * iz
+            pzv = -f * y * iz * iz
+            pzr = -f * xr * iz * iz
+            # pose columns as gauss_newton with h = d
+            Jc[0, 0] = pzl * y
+            Jc[0, 1] = a_u * z - pzl * x
+            Jc[0, 2] = -a_u * y
+            Jc[0, 3] = a_u * d
+            Jc[0, 4] = 0.0
+            Jc[0, 5] = pzl * d
+            Jc[1, 0] = -a_u * z + pzv * y
+            Jc[1, 1] = -pzv * x
+            Jc[1, 2] = a_u * x
+            Jc[1, 3] = 0.0
+            Jc[1, 4] = a_u * d
+            Jc[1, 5] = pzv * d
+            Jc[2, 0] = pzr * y
+            Jc[2, 1] = a_u * z - pzr * x
+            Jc[2, 2] = -a_u * y
+            Jc[2, 3] = a_u * d
+            Jc[2, 4] = 0.0
+            Jc[2, 5] = pzr * d
+            for c in range(6):
+                Jc[3, c] = Jc[1, c]
+            # point columns: dX'/du = b R[:, 0], dX'/dv = b R[:, 1], dX'/dd = t; the right
+            # camera's x is x - d b (its d column has t[0] - b)
+            for c in range(3):
+                if c < 2:
+                    dx_ = b * R[0, c]
+                    dy_ = b * R[1, c]
+                    dz_ = b * R[2, c]
+                    dxr = dx_
+                else:
+                    dx_ = t[0]
+                    dy_ = t[1]
+                    dz_ = t[2]
+                    dxr = t[0] - b
+                Jq[0, c] = a_u * dx_ + pzl * dz_
+                Jq[1, c] = a_u * dy_ + pzv * dz_
+                Jq[2, c] = a_u * dxr + pzr * dz_
+                Jq[3, c] = Jq[1, c]
+            # point block: current rows plus the previous rows, whose Jacobian is
+            # [[1,0,0],[0,1,0],[1,0,-1],[0,1,0]] (J^T J = [[2,0,-1],[0,2,0],[-1,0,1]])
+            for a in range(3):
+                s = 0.0
+                for r in range(4):
+                    s += Jq[r, a] * rc[r]
+                bp[k, a] = s
+                for c in range(3):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jq[r, a] * Jq[r, c]
+                    Hpp[a, c] = s
+            bp[k, 0] += rp[0] + rp[2]
+            bp[k, 1] += rp[1] + rp[3]
+            bp[k, 2] -= rp[2]
+            Hpp[0, 0] += 2.0
+            Hpp[1, 1] += 2.0
+            Hpp[0, 2] -= 1.0
+            Hpp[2, 0] -= 1.0
+            Hpp[2, 2] += 1.0
+            # the common weight wi^2 scales every block alike: Hinv carries 1 / wi^2
+            if not _inv3_sym(Hpp, Hi):
+                continue
+            use[k] = True
+            used += 1
+            for a in range(3):
+                for c in range(3):
+                    Hinv[k, a, c] = Hi[a, c] / wi2
+                bp[k, a] *= wi2
+            for a in range(6):
+                s = 0.0
+                for r in range(4):
+                    s += Jc[r, a] * rc[r]
+                g[a] += wi2 * s
+                for c in range(a, 6):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jc[r, a] * Jc[r, c]
+                    S[a, c] += wi2 * s
+                for c in range(3):
+                    s = 0.0
+                    for r in range(4):
+                        s += Jc[r, a] * Jq[r, c]
+                    Hcp[k, a, c] = wi2 * s
+            # S -= Hcp Hinv Hcp^T, g -= Hcp Hinv bp
+            for a in range(6):
+                for c in range(3):
+                    W[a, c] = (Hcp[k, a, 0] * Hinv[k, 0, c] + Hcp[k, a, 1] * Hinv[k, 1, c]
+                               + Hcp[k, a, 2] * Hinv[k, 2, c])
+            for a in range(6):
+                g[a] -= W[a, 0] * bp[k, 0] + W[a, 1] * bp[k, 1] + W[a, 2] * bp[k, 2]
+                for c in range(a, 6):
+                    S[a, c] -= (W[a, 0] * Hcp[k, c, 0] + W[a, 1] * Hcp[k, c, 1]
+                                + W[a, 2] * Hcp[k, c, 2])
+        if used < 3:
+            return R, t, False
+        for a in range(6):
+            for c in range(a):
+                S[a, c] = S[c, a]
+        dx, ok = _solve6(S, g)
+        if not ok:
+            return R, t, False
+        # back-substitution: dP = Hinv (bp - Hcp^T dx)
+        for k in range(m):
+            if not use[k]:
+                continue
+            r0 = bp[k, 0]
+            r1 = bp[k, 1]
+            r2 = bp[k, 2]
+            for a in range(6):
+                r0 -= Hcp[k, a, 0] * dx[a]
+                r1 -= Hcp[k, a, 1] * dx[a]
+                r2 -= Hcp[k, a, 2] * dx[a]
+            for c in range(3):
+                P[k, c] += Hinv[k, c, 0] * r0 + Hinv[k, c, 1] * r1 + Hinv[k, c, 2] * r2
+        dR = so3_exp(dx[:3])
+        R, t = _left_update(dR, R, t, dx)
+        step = 0.0
+        for a in range(6):
+            step += dx[a] * dx[a]
+        if not np.isfinite(step) or step > 1e6:
+            return R, t, False
+        if step < tol * tol:
+            break
+    return R, t, True
