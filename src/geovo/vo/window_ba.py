@@ -117,11 +117,42 @@ def _inv3(A):
 
 
 @njit(cache=True)
+def _tangent_basis(X, B):
+    """B (4x3): an orthonormal basis of the complement of the unit 4-vector X (Householder).
+
+    The point's update X + B delta moves it in all three directions its projections see,
+    its homogeneous w included: a far point can go to, or beyond, infinity in a step.
+    """
+    k = 0
+    for c in range(1, 4):
+        if abs(X[c]) > abs(X[k]):
+            k = c
+    s = 1.0 if X[k] >= 0 else -1.0
+    v = np.empty(4)
+    for c in range(4):
+        v[c] = X[c]
+    v[k] += s  # v = X + s e_k: the reflection H = I - 2 v v^T / |v|^2 maps X to -s e_k
+    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]
+    j = 0
+    for c in range(4):
+        if c == k:
+            continue
+        for r in range(4):
+            B[r, j] = (1.0 if r == c else 0.0) - 2.0 * v[r] * v[c] / vv
+        j += 1
+
+
+@njit(cache=True)
 def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter):
     """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
 
     R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 4) homogeneous world points
-    (x, y, z free, w fixed: 1 for a Cartesian point); the
+    (w = 1 for a Cartesian point). Each point is normalised to unit length and updated in
+    the 3-D tangent space of its 4-vector (_tangent_basis), so its inverse depth w is
+    free: with (x, y, z) free and w fixed, a far point moves along its ray by changing a
+    large depth, where the projections are far from linear, and cannot cross infinity;
+    the few iterations of a window then leave its noisy first disparity almost in place,
+    and that noise shortens the translation (regression dilution, issue 23). The
     observations of point p are rows pt_start[p]:pt_start[p+1] of obs_f (frame),
     obs (u_l, v_l, u_r, v_r) and wt (residual weight: the cost of an observation
     is Huber(wt * |r|)). Poses are updated by a left perturbation
@@ -133,6 +164,12 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     R = R0.copy()
     t = t0.copy()
     X = X0.copy()
+    for p in range(n_p):  # positive scale: the same projections
+        nrm = np.sqrt(X[p, 0] ** 2 + X[p, 1] ** 2 + X[p, 2] ** 2 + X[p, 3] ** 2)
+        for c in range(4):
+            X[p, c] /= nrm
+    Bt = np.zeros((n_p, 4, 3))
+    J4 = np.zeros((4, 4))
     obs_p = np.empty(n_o, np.int64)
     for p in range(n_p):
         for m in range(pt_start[p], pt_start[p + 1]):
@@ -162,6 +199,8 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         bc[:] = 0.0
         Hpp[:] = 0.0
         bp[:] = 0.0
+        for p in range(n_p):
+            _tangent_basis(X[p], Bt[p])
         for m in range(n_o):
             fr = obs_f[m]
             p = obs_p[m]
@@ -180,9 +219,16 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 Jc[r, 3] = Jx[r, 0] * hw
                 Jc[r, 4] = Jx[r, 1] * hw
                 Jc[r, 5] = Jx[r, 2] * hw
+                # d proj / d X (4 homogeneous coordinates): [R | t]; the right camera's
+                # x is x - w b, so its w column has t[0] - b
                 for c in range(3):
-                    Jp[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
+                    J4[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
                                 + Jx[r, 2] * R[fr, 2, c])
+                tx = t[fr, 0] - b if r == 2 else t[fr, 0]
+                J4[r, 3] = Jx[r, 0] * tx + Jx[r, 1] * t[fr, 1] + Jx[r, 2] * t[fr, 2]
+                for c in range(3):
+                    Jp[r, c] = (J4[r, 0] * Bt[p, 0, c] + J4[r, 1] * Bt[p, 1, c]
+                                + J4[r, 2] * Bt[p, 2, c] + J4[r, 3] * Bt[p, 3, c])
             for a in range(3):
                 s = 0.0
                 for r in range(4):
@@ -282,8 +328,16 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     for a in range(6):
                         s += Hcp[m, a, c] * dxi[o + a]
                     rhs[c] -= s
+            dl = np.empty(3)
             for c in range(3):
-                X2[p, c] += Hinv[p, c, 0] * rhs[0] + Hinv[p, c, 1] * rhs[1] + Hinv[p, c, 2] * rhs[2]
+                dl[c] = Hinv[p, c, 0] * rhs[0] + Hinv[p, c, 1] * rhs[1] + Hinv[p, c, 2] * rhs[2]
+            nrm = 0.0
+            for c in range(4):
+                X2[p, c] += Bt[p, c, 0] * dl[0] + Bt[p, c, 1] * dl[1] + Bt[p, c, 2] * dl[2]
+                nrm += X2[p, c] ** 2
+            nrm = np.sqrt(nrm)
+            for c in range(4):
+                X2[p, c] /= nrm
         new_cost = robust_cost(R2, t2, X2, obs_p, obs_f, obs, wt, f, cu, cv, b, delta)
         if new_cost < cost:
             step_small = cost - new_cost < 1e-4 * cost  # converged: 0.01 % of the cost
@@ -302,7 +356,9 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
     """The same problem with scipy.optimize.least_squares (trf, huber, jac_sparsity).
 
     Residuals are the 4 stereo components (scipy's Huber acts per component,
-    not on the 4-norm); poses are Exp(w) (R0, t0) + dt offsets from the start.
+    not on the 4-norm); poses are Exp(w) (R0, t0) + dt offsets from the start; points
+    are the unit 4-vectors X0 / |X0| plus offsets in their tangent basis at the start
+    (w free, as schur_lm's).
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
@@ -320,13 +376,17 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
         t = t0.copy()
         R[1:] = dR @ R0[1:]
         t[1:] = np.einsum("fij,fj->fi", dR, t0[1:]) + xi[:, 3:]
-        return R, t, np.column_stack([x[nv:].reshape(-1, 3), hw])
+        X = Xn + np.einsum("pij,pj->pi", B0, x[nv:].reshape(-1, 3))
+        return R, t, X / np.linalg.norm(X, axis=1, keepdims=True)
 
-    hw = X0[:, 3].copy()
-    wo = hw[obs_p]
+    Xn = X0 / np.linalg.norm(X0, axis=1, keepdims=True)
+    B0 = np.zeros((n_p, 4, 3))
+    for p in range(n_p):
+        _tangent_basis(Xn[p], B0[p])
 
     def fun(x):
         R, t, X = unpack(x)
+        wo = X[obs_p, 3]
         Xc = np.einsum("mij,mj->mi", R[obs_f], X[obs_p, :3]) + wo[:, None] * t[obs_f]
         z = np.maximum(Xc[:, 2], 1e-6)
         pred = np.column_stack([f * Xc[:, 0] / z + cu, f * Xc[:, 1] / z + cv,
@@ -341,7 +401,7 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
         moving = obs_f > 0
         for c in range(6):
             A[4 * rows[moving] + r, 6 * (obs_f[moving] - 1) + c] = 1
-    x0 = np.concatenate([np.zeros(nv), X0[:, :3].ravel()])
+    x0 = np.zeros(nv + 3 * n_p)
     sol = least_squares(fun, x0, jac_sparsity=A, loss="huber", f_scale=delta, method="trf",
                         max_nfev=max_iter * 5, x_scale="jac")
     R, t, X = unpack(sol.x)
