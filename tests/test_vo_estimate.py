@@ -204,8 +204,10 @@ def test_signed_policy_equals_clamp_above_the_floor():
     assert np.all(m[:, 0] - m[:, 2] > 0.01)
 
     def estimate(policy, matches):
-        return make_estimator(EstimatorConfig(floor_policy=policy)).estimate(
-            matches, CAM, np.random.default_rng(0)).T_prev_cur
+        # refine_disparity off: signed's two-frame BA refinement is another solve (its
+        # own test below); the triangulated points are what this test compares
+        cfg = EstimatorConfig(floor_policy=policy, refine_disparity=False)
+        return make_estimator(cfg).estimate(matches, CAM, np.random.default_rng(0)).T_prev_cur
 
     np.testing.assert_array_equal(estimate("clamp", m), estimate("signed", m))
     # the comparison can fail: with far points below the floor (d ~ 0 +- noise) the two
@@ -235,3 +237,52 @@ def test_signed_triangulation_is_the_inverse_depth_with_its_sign():
     assert keep.all()
     X2, w2, _ = triangulate_h(u_l, v, u_r, CAM, 0.01, "clamp")
     np.testing.assert_array_equal(w2, 1.0)
+
+
+def _sideways_pairs(noise_px: float, seed: int = 3, n: int = 150):
+    """A 0.3 m sideways step seen by n points at disparities 1-6 px; every point twice,
+    with noise +e and -e on its six independent positions (v_r = v_l), so over a pair the
+    disparity noise is uncorrelated with the disparity exactly."""
+    rng = np.random.default_rng(seed)
+    fb = CAM.f_px * CAM.baseline_m
+    d = rng.uniform(1, 6, n)
+    Z = fb / d
+    u, v = rng.uniform(100, 1100, n), rng.uniform(20, 350, n)
+    X_prev = np.column_stack([(u - CAM.cx_px) * Z / CAM.f_px, (v - CAM.cy_px) * Z / CAM.f_px, Z])
+    t = np.array([0.3, 0.0, 0.0])
+    m = np.column_stack([_project(X_prev, CAM), _project(X_prev - t, CAM)])
+    e = rng.normal(0, noise_px, (n, 6))
+    M = np.vstack([m, m])
+    M[:, [0, 1, 2, 4, 5, 6]] += np.vstack([e, -e])
+    M[:, 3], M[:, 7] = M[:, 1], M[:, 5]
+    e_d = np.concatenate([e[:, 0] - e[:, 2], e[:, 2] - e[:, 0]])
+    return M, np.concatenate([d, d]), e_d, t
+
+
+def test_two_frame_refinement_removes_the_attenuation_of_noisy_disparities():
+    """Regression dilution (issue 23): a sideways step t moves a point's image by
+    f t / Z = t d / b, so the fit of t on the triangulated disparities d_hat = d + e_d is a
+    regression on a noisy regressor, with the yaw as its intercept (yaw moves every point
+    alike). Its slope is attenuated to Var(d) / (Var(d) + mean(e_d^2)) (e_d uncorrelated
+    with d by construction): 0.91 here, the translation 9 % short. The tolerance 0.015
+    covers the linearisation (a 0.3 m step at depths of 60-380 m). The two-frame bundle
+    adjustment (floor_policy signed, refine_disparity) estimates each d with the motion
+    from all eight positions with the same noise, the errors-in-variables maximum
+    likelihood, which has no such attenuation: within 2 % of the truth, a quarter of the
+    bias it removes (its second-order terms are ~0.1 %).
+    """
+    M, d, e_d, t = _sideways_pairs(0.3)
+    attenuation = d.var() / (d.var() + np.mean(e_d**2))
+    assert attenuation < 0.93  # the scene provokes the effect
+    ratio = {}
+    for refine in (False, True):
+        # no centre weights (the formula is the unweighted fit); a wide inlier gate: the
+        # 0.3 px noise is the measurement, no outliers
+        cfg = EstimatorConfig(refine_disparity=refine, center_weighting=False,
+                              inlier_threshold_px=50.0)
+        r = make_estimator(cfg).estimate(M, CAM, np.random.default_rng(0))
+        assert r.success and r.n_inliers == M.shape[0]
+        # T_prev_cur's translation is the camera's step in previous-camera coordinates
+        ratio[refine] = r.T_prev_cur[0, 3] / t[0]
+    assert abs(ratio[False] - attenuation) < 0.015
+    assert abs(ratio[True] - 1.0) < 0.02

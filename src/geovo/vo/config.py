@@ -170,10 +170,11 @@ class EstimatorConfig(_Strict):
     refine_disparity: bool = Field(
         True, description="signed policy: the final refinement is a two-frame bundle "
         "adjustment that estimates each inlier's previous-frame pixel and disparity with "
-        "the motion (its 4 previous-frame residuals join the 4 current ones). Held exact, "
-        "the noisy disparities attenuate the translation (regression dilution: the "
-        "rendered drives came out 0.3 percent short). clamp and drop keep the paper's "
-        "fixed triangulated points."
+        "the motion (its 4 previous-frame residuals join the 4 current ones), and the "
+        "windowed BA updates its points with their inverse depth w free. Held exact (or "
+        "with w fixed), the noisy disparities attenuate the translation (regression "
+        "dilution: the rendered drives came out 0.3 percent short). clamp and drop keep "
+        "the paper's fixed triangulated points (and w fixed in the BA)."
     )
     ransac_iterations: int = Field(200, ge=1, description="RANSAC iterations.")
     sample_size: int = Field(3, ge=3, description="Matches per minimal sample.")

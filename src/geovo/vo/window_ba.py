@@ -143,16 +143,18 @@ def _tangent_basis(X, B):
 
 
 @njit(cache=True)
-def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter):
+def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter,
+             free_w=True):
     """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
 
-    R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 4) homogeneous world points
-    (w = 1 for a Cartesian point). Each point is normalised to unit length and updated in
-    the 3-D tangent space of its 4-vector (_tangent_basis), so its inverse depth w is
-    free: with (x, y, z) free and w fixed, a far point moves along its ray by changing a
-    large depth, where the projections are far from linear, and cannot cross infinity;
-    the few iterations of a window then leave its noisy first disparity almost in place,
-    and that noise shortens the translation (regression dilution, issue 23). The
+    R0, t0: (F, 3, 3), (F, 3) world-to-camera; X0: (P, 4) homogeneous world points (w = 1
+    for a Cartesian point). free_w: each point is normalised to unit length and updated in
+    the 3-D tangent space of its 4-vector (_tangent_basis), so its inverse depth w is free
+    (else x, y, z move and w stays, the clamp/drop way). With (x, y, z) free and w fixed, a
+    far point moves along its ray by changing a large depth, where the projections are far
+    from linear, and cannot cross infinity; the few iterations of a window then leave its
+    noisy first disparity almost in place, and that noise shortens the translation
+    (regression dilution, issue 23). The
     observations of point p are rows pt_start[p]:pt_start[p+1] of obs_f (frame),
     obs (u_l, v_l, u_r, v_r) and wt (residual weight: the cost of an observation
     is Huber(wt * |r|)). Poses are updated by a left perturbation
@@ -165,6 +167,8 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     t = t0.copy()
     X = X0.copy()
     for p in range(n_p):  # positive scale: the same projections
+        if not free_w:
+            break
         nrm = np.sqrt(X[p, 0] ** 2 + X[p, 1] ** 2 + X[p, 2] ** 2 + X[p, 3] ** 2)
         for c in range(4):
             X[p, c] /= nrm
@@ -200,7 +204,12 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         Hpp[:] = 0.0
         bp[:] = 0.0
         for p in range(n_p):
-            _tangent_basis(X[p], Bt[p])
+            if free_w:
+                _tangent_basis(X[p], Bt[p])
+            else:
+                Bt[p, 0, 0] = 1.0
+                Bt[p, 1, 1] = 1.0
+                Bt[p, 2, 2] = 1.0
         for m in range(n_o):
             fr = obs_f[m]
             p = obs_p[m]
@@ -335,9 +344,10 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
             for c in range(4):
                 X2[p, c] += Bt[p, c, 0] * dl[0] + Bt[p, c, 1] * dl[1] + Bt[p, c, 2] * dl[2]
                 nrm += X2[p, c] ** 2
-            nrm = np.sqrt(nrm)
-            for c in range(4):
-                X2[p, c] /= nrm
+            if free_w:
+                nrm = np.sqrt(nrm)
+                for c in range(4):
+                    X2[p, c] /= nrm
         new_cost = robust_cost(R2, t2, X2, obs_p, obs_f, obs, wt, f, cu, cv, b, delta)
         if new_cost < cost:
             step_small = cost - new_cost < 1e-4 * cost  # converged: 0.01 % of the cost
@@ -352,13 +362,14 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     return R, t, X, cost0, cost
 
 
-def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter):
+def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter,
+             free_w: bool = True):
     """The same problem with scipy.optimize.least_squares (trf, huber, jac_sparsity).
 
     Residuals are the 4 stereo components (scipy's Huber acts per component,
     not on the 4-norm); poses are Exp(w) (R0, t0) + dt offsets from the start; points
     are the unit 4-vectors X0 / |X0| plus offsets in their tangent basis at the start
-    (w free, as schur_lm's).
+    (free_w, as schur_lm's; else x, y, z offsets with w fixed).
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
@@ -377,11 +388,12 @@ def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, 
         R[1:] = dR @ R0[1:]
         t[1:] = np.einsum("fij,fj->fi", dR, t0[1:]) + xi[:, 3:]
         X = Xn + np.einsum("pij,pj->pi", B0, x[nv:].reshape(-1, 3))
-        return R, t, X / np.linalg.norm(X, axis=1, keepdims=True)
+        return R, t, X / np.linalg.norm(X, axis=1, keepdims=True) if free_w else X
 
-    Xn = X0 / np.linalg.norm(X0, axis=1, keepdims=True)
+    Xn = X0 / np.linalg.norm(X0, axis=1, keepdims=True) if free_w else X0
     B0 = np.zeros((n_p, 4, 3))
-    for p in range(n_p):
+    B0[:, :3, :] = np.eye(3)
+    for p in range(n_p if free_w else 0):
         _tangent_basis(Xn[p], B0[p])
 
     def fun(x):
@@ -536,14 +548,16 @@ class WindowBA:
             return
         R, t, X, pt_start, obs_f, obs, wt = prob
         c = self.camera
+        # the points' inverse depth estimated too (the estimator's refine_disparity)
+        free_w = self.est.floor_policy == "signed" and self.est.refine_disparity
         if self.cfg.solver == "scipy":
             R2, t2, _ = scipy_lm(R, t, X, pt_start, obs_f, obs, wt, c, self.cfg.huber_px,
-                                 self.cfg.max_iterations)
+                                 self.cfg.max_iterations, free_w)
             self.last_cost = (0.0, 0.0)
         else:
             R2, t2, _, c0, c1 = schur_lm(R, t, X, pt_start, obs_f, obs, wt, c.f_px, c.cx_px,
                                          c.cy_px, c.baseline_m, self.cfg.huber_px,
-                                         self.cfg.max_iterations)
+                                         self.cfg.max_iterations, free_w)
             self.last_cost = (float(c0), float(c1))
         if not (np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
             return
