@@ -77,7 +77,7 @@ def _huber(e, delta):
     return delta * (e - 0.5 * delta), delta / e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
     """Sum of Huber costs of the weighted residuals; behind-camera ones cost as outliers."""
     res = np.zeros(4)
@@ -116,7 +116,7 @@ def _inv3(A):
     return out, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _tangent_basis(X, B):
     """B (4x3): an orthonormal basis of the complement of the unit 4-vector X (Householder).
 
@@ -142,7 +142,7 @@ def _tangent_basis(X, B):
         j += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter,
              free_w=True):
     """Levenberg-Marquardt on the Huber reprojection cost; pose 0 fixed.
