@@ -21,8 +21,11 @@ def drive(seed: int, duration_s: float = 20.0, speed_mps: float = 14.0,
           key_hz: float = 25.0 / 3.0, a_t: float = 0.01, c_t: float = 0.002,
           a_r: float = 0.02, c_r: float = 0.01, white_m: float = 0.5, bias_m: float = 0.5,
           tau_s: float = 60.0, vertical: float = 1.5, yaw_rate_dps: float = 0.0,
-          offset_s: float = 3.3) -> dict:
-    """Truth, VO and GPS of a drive (straight at yaw_rate 0, else a steady right turn)."""
+          offset_s: float = 3.3, vo_scale: float = 1.0, lever_arm_m=(0.0, 0.0, 0.0)) -> dict:
+    """Truth, VO and GPS of a drive (straight at yaw_rate 0, else a steady right turn).
+
+    vo_scale: every VO translation is this times the true one (a scale error);
+    lever_arm_m: the GPS antenna in the camera frame (x right, y down, z forward)."""
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, duration_s, 1.0 / key_hz)
     n = t.size
@@ -43,14 +46,16 @@ def drive(seed: int, duration_s: float = 20.0, speed_mps: float = 14.0,
         e = np.eye(4)
         e[:3, :3] = Rotation.from_rotvec(sr[k] * rng.standard_normal(3)).as_matrix()
         e[:3, 3] = st[k] * rng.standard_normal(3)
-        vo.append(vo[-1] @ rel[k] @ e)
+        step = rel[k] @ e
+        step[:3, 3] *= vo_scale
+        vo.append(vo[-1] @ step)
     vo = np.stack(vo)
     t_gps = np.arange(np.ceil(offset_s), offset_s + t[-1], 1.0)
     at_fix = interpolate_poses(t_gps - offset_s, t, truth)
     axis = np.array([1.0, 1.0, vertical])
     err = (np.column_stack([gauss_markov(t_gps, tau_s, bias_m, rng) for _ in range(3)])
            + white_m * rng.standard_normal((t_gps.size, 3))) * axis
-    z = at_fix[:, :3, 3] + err
+    z = at_fix[:, :3, 3] + at_fix[:, :3, :3] @ np.asarray(lever_arm_m, float) + err
     lat, lon, h = from_local_m(z, ORIGIN, "enu")
     gps = GpsTrack(t_gps - t_gps[0], lat, lon, h, np.ones(t_gps.size))
     # truth in the fusion's frame: ENU at the first (noisy) fix

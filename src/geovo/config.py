@@ -203,6 +203,16 @@ class FuseConfig(_Strict):
         "consumer value); 0: no bias states, the GPS error is white.")
     bias_tau_s: float = Field(
         30.0, gt=0, description="Correlation time of the GPS bias [s] (METHOD §8).")
+    estimate_scale: bool = Field(
+        False, description="A VO scale state per key-frame (the true step = scale x the VO's "
+        "translation), a random walk along the distance driven, estimated with the poses: a "
+        "VO whose scale is off (a small baseline, a far scene) then does not bend the fusion.")
+    scale_prior_sigma: float = Field(
+        0.3, gt=0, description="Prior sigma of the first key-frame's VO scale around 1.")
+    scale_walk_per_sqrt_m: float = Field(
+        1e-3, gt=0, description="Random walk of the VO scale: sigma of its change per sqrt "
+        "metre driven (1e-3: 3 % per km, 1 % per 100 m); small values approach one global "
+        "scale.")
     huber_k: float | None = Field(
         1.345, gt=0, description="Huber threshold of the GPS factors [whitened units]; None: "
         "plain least squares.")

@@ -16,7 +16,12 @@ Factors:
   b_{j+1} - phi b_j ~ N(0, q^2): linear, so a LinearContainerFactor (exact on
   Point3, evaluated in C++);
 - a weak prior on X(0)'s rotation around the initial guess (gauge of the roll
-  a straight drive leaves open), its position free (1 km).
+  a straight drive leaves open), its position free (1 km);
+- optionally (FuseConfig.estimate_scale) a VO scale S(k) per key-frame: the VO
+  factor's measured translation is S(k) times the VO's (a CustomFactor on X(k),
+  X(k+1), S(k), its Jacobians from GTSAM's own between/Logmap), a prior
+  S(0) ~ N(1, sigma^2) and a random walk S(k+1) - S(k) ~ N(0, q^2 |dp_k|) along the
+  distance driven (linear: LinearContainerFactor).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, X
+from gtsam.symbol_shorthand import B, S, X
 from scipy.spatial.transform import Rotation
 
 from geovo.config import FuseConfig
@@ -114,6 +119,31 @@ def _gps_bias_factor(noise, kx: int, kb: int, z: np.ndarray, q: np.ndarray):
     return gtsam.CustomFactor(noise, [kx, kb], error)
 
 
+def _scaled_between_factor(noise, k1: int, k2: int, ks: int, rel: np.ndarray):
+    """e = Log(Z(s)^-1 T1^-1 T2), Z(s) = [R_z, s t_z]: GTSAM's between/Logmap Jacobians, and
+    Z(s + ds) = Z(s) Exp([0, R_z^T t_z ds]) for the scale."""
+    r_z, t_z = rel[:3, :3], rel[:3, 3]
+    dz_ds = np.concatenate([np.zeros(3), r_z.T @ t_z])[:, None]
+
+    def error(this, values, jac):
+        t1, t2 = values.atPose3(k1), values.atPose3(k2)
+        s = float(values.atVector(ks)[0])
+        z = gtsam.Pose3(gtsam.Rot3(r_z), s * t_z)
+        h1, h2 = np.zeros((6, 6), order="F"), np.zeros((6, 6), order="F")
+        hz, ha = np.zeros((6, 6), order="F"), np.zeros((6, 6), order="F")
+        hl = np.zeros((6, 6), order="F")
+        a = t1.between(t2, h1, h2)
+        e_pose = z.between(a, hz, ha)
+        e = gtsam.Pose3.Logmap(e_pose, hl)
+        if jac is not None:
+            jac[0] = hl @ ha @ h1
+            jac[1] = hl @ ha @ h2
+            jac[2] = hl @ hz @ dz_ds
+        return e
+
+    return gtsam.CustomFactor(noise, [k1, k2, ks], error)
+
+
 def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
                    cfg: FuseConfig) -> tuple[Problem, np.ndarray]:
     """The factors of the graph as arrays (see the module docstring), and the VO gaps."""
@@ -134,6 +164,8 @@ def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
     delta = np.linalg.inv(inp.vo_poses[near]) @ vo_at_fix
     q = delta[:, :3, :3] @ inp.lever_arm_m + delta[:, :3, 3]
     phi, qs = bias.step(np.diff(inp.fix_t_gps_s))
+    has_scale = bool(cfg.estimate_scale)
+    walk = cfg.scale_walk_per_sqrt_m * np.sqrt(np.maximum(dp, 1e-3)) if has_scale else None
     pb = Problem(
         rel=rel, between_sigma=np.column_stack([sr, sr, sr, st, st, st]),
         prior_pose=inp.init_poses[0].copy(),
@@ -141,7 +173,8 @@ def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
         fix_key=near.astype(int), fix_q_m=q, fix_z_m=np.asarray(inp.fix_enu_m, float),
         fix_sigma_m=np.asarray(inp.fix_sigma_m, float), huber_k=cfg.huber_k,
         has_bias=bias.sigma_m > 0, bias_prior_sigma_m=bias.axis_sigma_m, bias_phi=phi,
-        bias_q_m=qs)
+        bias_q_m=qs, has_scale=has_scale, scale_prior_sigma=cfg.scale_prior_sigma,
+        scale_walk_sigma=walk)
     return pb, gaps
 
 
@@ -156,7 +189,25 @@ def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
         v.insert(X(k), _pose3(inp.init_poses[k]))
     for k in range(n_key - 1):
         noise = gtsam.noiseModel.Diagonal.Sigmas(pb.between_sigma[k])
-        g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), _pose3(pb.rel[k]), noise))
+        if pb.has_scale:
+            g.add(_scaled_between_factor(noise, X(k), X(k + 1), S(k), pb.rel[k]))
+        else:
+            g.add(gtsam.BetweenFactorPose3(X(k), X(k + 1), _pose3(pb.rel[k]), noise))
+    if pb.has_scale:
+        one = np.ones(1)
+        for k in range(n_key):
+            v.insert(S(k), one)
+        g.add(gtsam.PriorFactorVector(S(0), one, gtsam.noiseModel.Isotropic.Sigma(
+            1, pb.scale_prior_sigma)))
+        unit1 = gtsam.noiseModel.Unit.Create(1)
+        for k in range(n_key - 1):
+            w = 1.0 / pb.scale_walk_sigma[k]
+            lin = gtsam.Values()
+            lin.insert(S(k), one)
+            lin.insert(S(k + 1), one)
+            jf = gtsam.JacobianFactor(S(k), np.array([[-w]]), S(k + 1), np.array([[w]]),
+                                      np.zeros(1), unit1)
+            g.add(gtsam.LinearContainerFactor(jf, lin))
     prior = gtsam.noiseModel.Diagonal.Sigmas(pb.prior_sigma)
     g.add(gtsam.PriorFactorPose3(X(0), _pose3(pb.prior_pose), prior))
     near, q = pb.fix_key, pb.fix_q_m

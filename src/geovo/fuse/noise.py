@@ -90,14 +90,21 @@ def estimate_vo_noise(ds_vo_m: np.ndarray, ds_gps_m: np.ndarray, steps_per_inter
     Var(Δs_vo - Δs_gps) = n (a_t d + c_t)^2 + Var(Δs_gps), n key-frame steps of length d
     per interval; the GPS share along the track is 2 sigma_w^2 + 2 sigma_b^2 (1 - phi).
     The residual variance is a robust mean square about zero, (1.4826 median |r|)^2: a VO
-    scale error (the residuals' mean) is VO error too (no scale state absorbs it). When
+    scale error (the residuals' mean) is VO error too, unless cfg.estimate_scale: then the
+    scale state absorbs it and the residuals are taken after the ratio of the total
+    distances, sum Δs_gps / sum Δs_vo, has scaled the VO's. When
     the VO's share is not above twice the standard error of that variance, the GPS hides
     it: the config's a_t is kept and the reason returned.
     """
     base = VoNoise(cfg.vo_sigma_t_per_m, cfg.vo_sigma_t_m, cfg.vo_sigma_r_per_deg,
                    cfg.vo_sigma_r_deg)
-    r = np.asarray(ds_vo_m, float) - np.asarray(ds_gps_m, float)
+    ds_vo_m = np.asarray(ds_vo_m, float)
+    r = ds_vo_m - np.asarray(ds_gps_m, float)
     ok = np.isfinite(r)
+    if cfg.estimate_scale and ok.any() and np.sum(ds_vo_m[ok]) > 0:
+        ratio = float(np.sum(np.asarray(ds_gps_m, float)[ok]) / np.sum(ds_vo_m[ok]))
+        ds_vo_m = ds_vo_m * ratio
+        r = ds_vo_m - np.asarray(ds_gps_m, float)
     r = r[ok]
     if r.size < 20:
         return base, f"only {r.size} GPS intervals to estimate the VO noise from (need 20)"

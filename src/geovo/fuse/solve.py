@@ -71,6 +71,8 @@ class FusionResult:
     solve_s: float
     metrics: dict
     warnings: list[str] = field(default_factory=list)
+    key_vo_scale: np.ndarray | None = None  # (K,) true step / VO step (estimate_scale only)
+    key_vo_scale_sigma: np.ndarray | None = None  # (K,)
 
     @property
     def frame_attitude_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -102,7 +104,7 @@ def optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
              cfg: FuseConfig) -> tuple[gtsam.Values, int, float]:
     """Levenberg-Marquardt from `values` (see the module docstring): (values, iterations, cost)."""
     keys = list(values.keys())
-    dims = [6 if gtsam.Symbol(k).chr() == ord("x") else 3 for k in keys]
+    dims = [{ord("x"): 6, ord("s"): 1}.get(gtsam.Symbol(k).chr(), 3) for k in keys]
     cost = graph.error(values)
     lam = 0.0
     it = 0
@@ -230,10 +232,10 @@ def fuse(
                       lever)
     pb, vo_gaps = problem_arrays(inp, vo_noise, bias, cfg)
     with np.errstate(all="ignore"):
-        key_poses, bias_m, iterations, cost = sparse.optimize(
+        key_poses, bias_m, scale, iterations, cost = sparse.optimize(
             pb, init, np.zeros((fix_index.size, 3)), cfg.max_iterations, cfg.relative_tolerance)
         try:
-            cov6, cov_b = sparse.marginals(pb, key_poses, bias_m)
+            cov6, cov_b, var_s = sparse.marginals(pb, key_poses, bias_m, scale)
         except (np.linalg.LinAlgError, RuntimeError) as err:
             raise DataError(f"{poses_name}: the fused poses are not determined by the data "
                             f"({err}); a VO gap on a straight road, or too few GPS fixes"
@@ -278,6 +280,10 @@ def fuse(
         "fused_lever_arm_m": [float(x) for x in lever],
         "fused_frame": "local ENU (pymap3d) at the first GPS fix",
     }
+    scale_sig = None
+    if pb.has_scale:
+        scale_sig = np.sqrt(np.maximum(var_s, 0.0))
+        metrics.update(_scale_metrics(scale, scale_sig, pb.rel, cfg))
     return FusionResult(
         config=cfg, origin=_origin(gps), vo_noise=vo_noise, bias=bias, lever_arm_m=lever,
         key_t_cam_s=t_key, key_poses=key_poses, key_cov_enu_m2=cov_p, key_rot_cov_rad2=cov_r,
@@ -288,7 +294,22 @@ def fuse(
         vo_gaps=np.column_stack([t_key[vo_gaps], t_key[vo_gaps + 1]]),
         iterations=iterations, cost=float(cost), dof=dof,
         solve_s=time.perf_counter() - t0, metrics=metrics, warnings=warnings,
+        key_vo_scale=scale if pb.has_scale else None, key_vo_scale_sigma=scale_sig,
     )
+
+
+def _scale_metrics(scale: np.ndarray, sigma: np.ndarray, rel: np.ndarray,
+                   cfg: FuseConfig) -> dict:
+    """The VO scale state in metrics.json: its distance-weighted mean, the median marginal
+    sigma of a key-frame's scale (the mean's own sigma for a near-constant walk), the range."""
+    w = np.linalg.norm(rel[:, :3, 3], axis=1)
+    s_step = scale[:-1]
+    mean = float(np.sum(w * s_step) / np.sum(w)) if np.sum(w) > 0 else float(np.mean(scale))
+    return {"fused_vo_scale": mean, "fused_vo_scale_sigma": float(np.median(sigma)),
+            "fused_vo_scale_range": [float(scale.min()), float(scale.max())],
+            "fused_vo_scale_walk_per_sqrt_m": cfg.scale_walk_per_sqrt_m,
+            "fused_vo_scale_meaning": "true step = scale x VO step (the VO's translation); "
+            "a random walk per key-frame along the distance driven"}
 
 
 def _origin(gps: GpsTrack) -> tuple[float, float, float]:

@@ -45,6 +45,11 @@ class Problem:
     bias_prior_sigma_m: np.ndarray  # (3,)
     bias_phi: np.ndarray  # (J-1,)
     bias_q_m: np.ndarray  # (J-1, 3)
+    # the VO scale s_k per key-frame (true step k = s_k x the VO's translation): a prior on
+    # s_0 around 1 and a random walk s_{k+1} - s_k ~ N(0, scale_walk_sigma_k^2)
+    has_scale: bool = False
+    scale_prior_sigma: float = 1.0
+    scale_walk_sigma: np.ndarray | None = None  # (K-1,)
 
 
 def hat(w: np.ndarray) -> np.ndarray:
@@ -117,32 +122,53 @@ def _huber(r: np.ndarray, k: float | None) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Layout:
-    """Columns of the states, ordered by time: X(k) (6), then the biases of its fixes (3)."""
+    """Columns of the states, ordered by time: X(k) (6), its VO scale s_k (1, with a scale
+    state), then the biases of its fixes (3)."""
 
-    def __init__(self, n_key: int, fix_key: np.ndarray, has_bias: bool) -> None:
-        size = np.full(n_key, 6)
+    def __init__(self, n_key: int, fix_key: np.ndarray, has_bias: bool,
+                 has_scale: bool = False) -> None:
+        ns = 1 if has_scale else 0
+        size = np.full(n_key, 6 + ns)
         if has_bias:
             np.add.at(size, fix_key, 3)
         start = np.concatenate([[0], np.cumsum(size)[:-1]])
         self.x_col = start
+        self.s_col = start + 6 if has_scale else np.empty(0, int)
         self.n = int(size.sum())
         if has_bias:  # the j-th fix of a key-frame (fixes are in time order)
             order = np.argsort(fix_key, kind="stable")
             first = np.searchsorted(fix_key[order], fix_key[order])
             rank = np.empty(len(fix_key), int)
             rank[order] = np.arange(len(fix_key)) - first
-            self.b_col = start[fix_key] + 6 + 3 * rank
+            self.b_col = start[fix_key] + 6 + ns + 3 * rank
         else:
             self.b_col = np.empty(0, int)
 
 
-def cost(pb: Problem, poses: np.ndarray, bias: np.ndarray) -> float:
-    return _residuals(pb, poses, bias)[0]
+def layout(pb: Problem, n_key: int) -> Layout:
+    return Layout(n_key, pb.fix_key, pb.has_bias, pb.has_scale)
 
 
-def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray):
+def _scaled_rel(pb: Problem, scale: np.ndarray | None) -> np.ndarray:
+    """The VO motions with each translation times its step's scale s_k."""
+    if not pb.has_scale or scale is None:
+        return pb.rel
+    z = pb.rel.copy()
+    z[:, :3, 3] *= scale[:-1, None]
+    return z
+
+
+def cost(pb: Problem, poses: np.ndarray, bias: np.ndarray,
+         scale: np.ndarray | None = None) -> float:
+    return _residuals(pb, poses, bias, scale)[0]
+
+
+def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray,
+               scale: np.ndarray | None = None):
     """(cost, parts): the whitened residuals of every factor kind."""
-    e_btw = se3_log(inv_rigid(pb.rel) @ inv_rigid(poses[:-1]) @ poses[1:])
+    if pb.has_scale and scale is None:
+        scale = np.ones(len(poses))
+    e_btw = se3_log(inv_rigid(_scaled_rel(pb, scale)) @ inv_rigid(poses[:-1]) @ poses[1:])
     r_btw = e_btw / pb.between_sigma
     e_pr = se3_log((inv_rigid(pb.prior_pose) @ poses[0])[None])
     r_pr = e_pr / pb.prior_sigma
@@ -158,12 +184,19 @@ def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray):
         r_b0 = (bias[0] / pb.bias_prior_sigma_m)[None]
         r_bc = (bias[1:] - pb.bias_phi[:, None] * bias[:-1]) / pb.bias_q_m
         c += 0.5 * float(np.sum(r_b0**2) + np.sum(r_bc**2))
-    return c, (e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc)
+    r_s0 = r_sw = np.empty(0)
+    if pb.has_scale:
+        r_s0 = np.array([(scale[0] - 1.0) / pb.scale_prior_sigma])
+        r_sw = np.diff(scale) / pb.scale_walk_sigma
+        c += 0.5 * float(np.sum(r_s0**2) + np.sum(r_sw**2))
+    return c, (e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw)
 
 
-def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray):
+def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray,
+              scale: np.ndarray | None = None):
     """(cost, J (sparse, whitened and reweighted), r): the model r + J dx."""
-    c, (e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc) = _residuals(pb, poses, bias)
+    c, parts = _residuals(pb, poses, bias, scale)
+    e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw = parts
     rows, cols, vals, res = [], [], [], []
     row0 = 0
 
@@ -187,6 +220,12 @@ def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray):
     r_idx = row0 + 6 * np.arange(k - 1)
     block(-jri @ ad, lay.x_col[:-1], r_idx)
     block(jri, lay.x_col[1:], r_idx)
+    if pb.has_scale:
+        # Z(s + ds) = Z(s) Exp([0, R_z^T t_z ds]), so e(s + ds) = Log(Exp(-delta) E):
+        # de/ds = -Jl^-1(e) [0; R_z^T t_z], Jl^-1(e) = Jr^-1(-e); t_z the VO's own translation
+        u = np.einsum("nji,nj->ni", pb.rel[:, :3, :3], pb.rel[:, :3, 3])
+        js = -np.einsum("nij,nj->ni", _jr_inv(-e_btw)[:, :, 3:], u) / pb.between_sigma
+        block(js[:, :, None], lay.s_col[:-1], r_idx)
     res.append(r_btw.ravel())
     row0 += 6 * (k - 1)
     block(_jr_inv(e_pr) / pb.prior_sigma[None, :, None], lay.x_col[:1], np.array([row0]))
@@ -215,15 +254,29 @@ def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray):
             block((1.0 / pb.bias_q_m)[:, :, None] * np.eye(3), lay.b_col[1:], r_idx)
             res.append(r_bc.ravel())
             row0 += 3 * (nj - 1)
+    if pb.has_scale:
+        block(np.full((1, 1, 1), 1.0 / pb.scale_prior_sigma), lay.s_col[:1], np.array([row0]))
+        res.append(r_s0)
+        row0 += 1
+        if k > 1:
+            r_idx = row0 + np.arange(k - 1)
+            w = (1.0 / pb.scale_walk_sigma)[:, None, None]
+            block(-w, lay.s_col[:-1], r_idx)
+            block(w, lay.s_col[1:], r_idx)
+            res.append(r_sw)
+            row0 += k - 1
     jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                         shape=(row0, lay.n))
     return c, jac, np.concatenate(res)
 
 
-def retract(lay: Layout, poses: np.ndarray, bias: np.ndarray, dx: np.ndarray, has_bias: bool):
+def retract(lay: Layout, poses: np.ndarray, bias: np.ndarray, dx: np.ndarray, has_bias: bool,
+            scale: np.ndarray | None = None):
+    """(poses, bias, scale) moved by dx (scale None without a scale state)."""
     xi = dx[lay.x_col[:, None] + np.arange(6)[None]]
     new_b = bias + dx[lay.b_col[:, None] + np.arange(3)[None]] if has_bias else bias
-    return poses @ se3_exp(xi), new_b
+    new_s = scale + dx[lay.s_col] if lay.s_col.size else scale
+    return poses @ se3_exp(xi), new_b, new_s
 
 
 MAX_BAND = 512  # wider (a long GPS outage): the sparse LU, whose fill stays in the arrow
@@ -251,43 +304,49 @@ def _solve(h: sp.csc_matrix, g: np.ndarray) -> np.ndarray:
 
 
 def optimize(pb: Problem, poses: np.ndarray, bias: np.ndarray, max_iterations: int,
-             relative_tolerance: float):
+             relative_tolerance: float, scale: np.ndarray | None = None):
     """Levenberg-Marquardt as `geovo.fuse.solve.optimize` (Gauss-Newton, then lambda I x10
-    until the cost falls, /10 after a success): (poses, bias, iterations, cost)."""
-    lay = Layout(len(poses), pb.fix_key, pb.has_bias)
-    c = cost(pb, poses, bias)
+    until the cost falls, /10 after a success): (poses, bias, scale, iterations, cost).
+
+    `scale`: the initial VO scale per key-frame (a scale state; None: ones)."""
+    lay = layout(pb, len(poses))
+    if pb.has_scale and scale is None:
+        scale = np.ones(len(poses))
+    c = cost(pb, poses, bias, scale)
     lam = 0.0
     it = 0
     eye = sp.identity(lay.n, format="csc")
     for it in range(1, max_iterations + 1):  # noqa: B007 (it is returned)
-        _, jac, r = linearize(pb, lay, poses, bias)
+        _, jac, r = linearize(pb, lay, poses, bias, scale)
         h = (jac.T @ jac).tocsc()
         g = jac.T @ r
         while True:
             dx = _solve(h if lam == 0.0 else h + lam * eye, -g)
-            new_p, new_b = retract(lay, poses, bias, dx, pb.has_bias)
-            new_c = cost(pb, new_p, new_b)
+            new_p, new_b, new_s = retract(lay, poses, bias, dx, pb.has_bias, scale)
+            new_c = cost(pb, new_p, new_b, new_s)
             if new_c <= c or lam > 1e8:
                 break
             lam = 1e-4 if lam == 0.0 else 10.0 * lam
         if new_c > c:
             break
         drop = (c - new_c) / max(c, 1e-300)
-        poses, bias, c = new_p, new_b, new_c
+        poses, bias, scale, c = new_p, new_b, new_s, new_c
         lam = 0.0 if lam <= 1e-4 else lam / 10.0
         if drop < relative_tolerance:
             break
-    return poses, bias, it, c
+    return poses, bias, scale, it, c
 
 
-def marginals(pb: Problem, poses: np.ndarray, bias: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """((K, 6, 6) pose covariances in the [omega, v] chart, (J, 3, 3) bias covariances).
+def marginals(pb: Problem, poses: np.ndarray, bias: np.ndarray,
+              scale: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """((K, 6, 6) pose covariances in the [omega, v] chart, (J, 3, 3) bias covariances,
+    (K,) VO scale variances (empty without a scale state)).
 
     Raises numpy.linalg.LinAlgError when the information matrix is singular.
     """
-    lay = Layout(len(poses), pb.fix_key, pb.has_bias)
-    _, jac, _ = linearize(pb, lay, poses, bias)
+    lay = layout(pb, len(poses))
+    _, jac, _ = linearize(pb, lay, poses, bias, scale)
     h = (jac.T @ jac).tocsr()
     h.sort_indices()
     row_max = np.maximum.reduceat(h.indices, h.indptr[:-1])
@@ -323,4 +382,6 @@ def marginals(pb: Problem, poses: np.ndarray, bias: np.ndarray
             out[i] = s[m][a:a + dim, a:a + dim]
         return out
 
-    return pick(lay.x_col, 6), pick(lay.b_col, 3) if pb.has_bias else np.empty((0, 3, 3))
+    cov_b = pick(lay.b_col, 3) if pb.has_bias else np.empty((0, 3, 3))
+    var_s = pick(lay.s_col, 1)[:, 0, 0] if pb.has_scale else np.empty(0)
+    return pick(lay.x_col, 6), cov_b, var_s
