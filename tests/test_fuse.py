@@ -173,6 +173,8 @@ def test_cli_fuse_outputs(inputs, tmp_path, monkeypatch, capsys):
     (("--offset", "1", "--from", "{w}"), "give --offset or --from, not both"),
     (("--frame-times", "{w}/missing.txt"), "--frame-times {w}/missing.txt: file not found"),
     (("--bias-tau", "0"), "Invalid value for '--bias-tau'"),
+    (("--scale-walk", "1e-3"), "--scale-walk is the VO scale state's walk: give it with "
+                               "--estimate-scale"),
 ])
 def test_cli_bad_inputs_one_line(inputs, tmp_path, monkeypatch, capsys, extra, words):
     w = inputs["dir"]
@@ -193,11 +195,40 @@ def test_evaluate_fuse_writes_fused_outputs(inputs, tmp_path, monkeypatch, capsy
     out = tmp_path / "ev"
     code, _, err = _run(monkeypatch, capsys, "evaluate", "--poses", str(w / "poses.txt"),
                         "--frame-times", str(w / "times.txt"), "--gps", str(w / "gps.gpx"),
-                        "--offset", repr(float(inputs["offset"])), "--fuse", "--out", str(out))
+                        "--offset", repr(float(inputs["offset"])), "--fuse", "--fuse-scale",
+                        "--out", str(out))
     assert code == 0, err
     m = json.loads((out / "metrics.json").read_text())
     assert "fused_nees" in m and "ape_rmse_m" in m
+    assert m["fused_vo_scale_sigma"] > 0  # --fuse-scale: the scale state is in the fusion
     assert (out / "fused_poses.txt").is_file() and (out / "figures/fused_residuals.png").is_file()
     assert "Fusion (VO + GPS factor graph)" in (out / "report.html").read_text()
     header = (out / "frames_georef.csv").read_text().splitlines()[0].split(",")
     assert header[-len(FUSED_COLUMNS):] == list(FUSED_COLUMNS)
+
+
+def test_cli_fuse_estimate_scale(inputs, tmp_path, monkeypatch, capsys):
+    """--estimate-scale: metrics.json carries the scale state (a VO of the right scale here:
+    1 within 3 sigma) and config.json the setting; the console line prints it."""
+    w = inputs["dir"]
+    out = tmp_path / "out"
+    code, stdout, err = _run(monkeypatch, capsys, "fuse", "--poses", str(w / "poses.txt"),
+                             "--frame-times", str(w / "times.txt"), "--gps", str(w / "gps.gpx"),
+                             "--offset", repr(float(inputs["offset"])), "--estimate-scale",
+                             "--scale-walk", "5e-4", "--out", str(out))
+    assert code == 0, err
+    m = json.loads((out / "metrics.json").read_text())
+    assert abs(m["fused_vo_scale"] - 1.0) < 3 * m["fused_vo_scale_sigma"], m["fused_vo_scale"]
+    assert m["fused_vo_scale_walk_per_sqrt_m"] == 5e-4
+    assert json.loads((out / "config.json").read_text())["fuse"]["estimate_scale"] is True
+    assert "VO scale (true step / VO step)" in stdout
+
+
+def test_evaluate_fuse_scale_needs_fuse(inputs, tmp_path, monkeypatch, capsys):
+    w = inputs["dir"]
+    code, _, err = _run(monkeypatch, capsys, "evaluate", "--poses", str(w / "poses.txt"),
+                        "--frame-times", str(w / "times.txt"), "--gps", str(w / "gps.gpx"),
+                        "--fuse-scale", "--out", str(tmp_path / "ev"))
+    assert code == 1
+    assert len(err.strip().splitlines()) == 1, err
+    assert "--fuse-scale adds a VO scale state to the fusion: give it with --fuse" in err

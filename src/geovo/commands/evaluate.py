@@ -265,6 +265,9 @@ def main(
     fuse: Annotated[bool, typer.Option(
         "--fuse", help="Also fuse VO and GPS (factor graph, METHOD §9; the outputs of geovo "
         "fuse in this folder, default fusion settings).")] = False,
+    fuse_scale: Annotated[bool, typer.Option(
+        "--fuse-scale", help="With --fuse: a VO scale state in the fusion (geovo fuse "
+        "--estimate-scale).")] = False,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5, §8).
 
@@ -286,10 +289,15 @@ def main(
     check_out_dir(out_dir, inputs=inputs)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
     fuse_cfg = None
+    if fuse_scale and not fuse:
+        from geovo.errors import ConfigError
+
+        raise ConfigError("evaluate: --fuse-scale adds a VO scale state to the fusion: give it "
+                          "with --fuse")
     if fuse:
         from geovo.config import FuseConfig
 
-        fuse_cfg = FuseConfig()
+        fuse_cfg = FuseConfig(estimate_scale=fuse_scale)
     # Written into a fresh sibling folder that replaces --out whole at the end: a rerun or
     # Ctrl-C never leaves files of two evaluations mixed, or a half-written folder.
     with replace_dir(out_dir, "geovo evaluate", inputs) as tmp:
@@ -301,5 +309,9 @@ def main(
     if fuse:
         console.print(f"fused: GPS residual RMS {metrics['fused_gps_residual_rms_m']:.3f} m, "
                       f"chi2/dof {metrics['fused_nees']:.2f} (fused_poses.txt, fused_kitti.txt)")
+        if "fused_vo_scale" in metrics:
+            console.print(f"fused VO scale (true step / VO step): "
+                          f"{metrics['fused_vo_scale']:.4f} +- "
+                          f"{metrics['fused_vo_scale_sigma']:.4f}")
     console.print(f"results in {out_dir}/ (report.html with map, metrics.json, intervals.csv, "
                   "frames_georef.csv, tracks.geojson/.kml, vo.gpx, figures/)")

@@ -34,11 +34,13 @@ VoNoiseOpt = Annotated[
 
 
 def fuse_config(vo_noise: str | None, bias_sigma: float | None, bias_tau: float | None,
-                gps_sigma: float | None):
+                gps_sigma: float | None, estimate_scale: bool | None = None,
+                scale_walk: float | None = None):
     from geovo.config import FuseConfig
 
     opts = {"vo_noise": vo_noise, "bias_sigma_m": bias_sigma, "bias_tau_s": bias_tau,
-            "gps_sigma_m": gps_sigma}
+            "gps_sigma_m": gps_sigma, "estimate_scale": estimate_scale or None,
+            "scale_walk_per_sqrt_m": scale_walk}
     return FuseConfig.model_validate({k: v for k, v in opts.items() if v is not None})
 
 
@@ -51,7 +53,13 @@ GpsSigmaOpt = Annotated[float | None, typer.Option(
     "--gps-sigma", min=0.001, help="White GPS sigma per horizontal axis for every fix, metres "
     "(default: each fix's accuracy, else HDOP x 0.5 m).")]
 
-
+EstimateScaleOpt = Annotated[bool, typer.Option(
+    "--estimate-scale", help="A VO scale state per key-frame (a random walk along the "
+    "distance): a VO whose scale is off does not bend the fusion; metrics.json gets "
+    "fused_vo_scale (true step / VO step) and its sigma.")]
+ScaleWalkOpt = Annotated[float | None, typer.Option(
+    "--scale-walk", min=1e-9, help="With --estimate-scale: sigma of the scale's change per "
+    "sqrt metre driven (default 1e-3: 3 % per km; smaller: closer to one global scale).")]
 
 # What `geovo fuse` writes (report.fuse_output.fuse_files).
 FUSE_FILES = ("fused_poses.txt", "fused_kitti.txt", "frames_georef.csv", "tracks.geojson",
@@ -75,6 +83,8 @@ def main(
     bias_sigma: BiasSigmaOpt = None,
     bias_tau: BiasTauOpt = None,
     gps_sigma: GpsSigmaOpt = None,
+    estimate_scale: EstimateScaleOpt = False,
+    scale_walk: ScaleWalkOpt = None,
     crs: CrsOpt = None,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Output folder (default results/fuse-<time>/).")] = None,
@@ -89,7 +99,10 @@ def main(
         raise ConfigError("fuse: give --offset or --from, not both (--from carries its offset)")
     poses, gps, frame_times, saved, metrics = resolve_inputs(
         "fuse", from_dir, poses, gps, frame_times)
-    fcfg = fuse_config(vo_noise, bias_sigma, bias_tau, gps_sigma)
+    if scale_walk is not None and not estimate_scale:
+        raise ConfigError("fuse: --scale-walk is the VO scale state's walk: give it with "
+                          "--estimate-scale")
+    fcfg = fuse_config(vo_noise, bias_sigma, bias_tau, gps_sigma, estimate_scale, scale_walk)
     overrides = {"frame_step": frame_step, "poses_format": poses_format and poses_format.value,
                  "lever_arm_m": lever_arm}
     cfg = EvaluateConfig.model_validate(
@@ -117,6 +130,9 @@ def main(
         f"{m['fused_n_fixes_used']} GPS fixes: residual RMS {m['fused_gps_residual_rms_m']:.3f} "
         f"m, chi2/dof {m['fused_nees']:.2f}, median horizontal sigma "
         f"{m['fused_sigma_h_median_m']:.3f} m")
+    if "fused_vo_scale" in m:
+        console.print(f"VO scale (true step / VO step): {m['fused_vo_scale']:.4f} +- "
+                      f"{m['fused_vo_scale_sigma']:.4f}")
     for w in m.get("warnings", []):
         console.print(f"[yellow]warning:[/yellow] {w}")
     console.print(f"results in {out_dir}/ ({', '.join(p.name for p in files)})")

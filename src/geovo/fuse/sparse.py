@@ -13,10 +13,16 @@ makes one block as wide as the outage (6 numbers per key-frame inside it).
 
 Why: GTSAM's linear solve and Marginals, and the per-call cost of the Python GPS
 factor, made a 1 h drive (30,000 key-frames) take minutes.
+
+BLAS runs on one thread here (threadpoolctl): LAPACK's banded Cholesky switches to its
+blocked form at a band of 64 (a scale state or a denser key-frame rate gets there), whose
+tiny multi-threaded BLAS calls took 2 s instead of 12 ms per solve on the loaded
+2-core machine (a 20 s drive; measured with OPENBLAS_NUM_THREADS=1 against the default).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +30,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial.transform import Rotation
+from threadpoolctl import threadpool_limits
 
 from geovo.io.gps.oxts import inv_rigid
 
@@ -279,6 +286,14 @@ def retract(lay: Layout, poses: np.ndarray, bias: np.ndarray, dx: np.ndarray, ha
     return poses @ se3_exp(xi), new_b, new_s
 
 
+def _one_blas_thread(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
+
+
 MAX_BAND = 512  # wider (a long GPS outage): the sparse LU, whose fill stays in the arrow
 
 
@@ -303,6 +318,7 @@ def _solve(h: sp.csc_matrix, g: np.ndarray) -> np.ndarray:
     return lu.solve(g)
 
 
+@_one_blas_thread
 def optimize(pb: Problem, poses: np.ndarray, bias: np.ndarray, max_iterations: int,
              relative_tolerance: float, scale: np.ndarray | None = None):
     """Levenberg-Marquardt as `geovo.fuse.solve.optimize` (Gauss-Newton, then lambda I x10
@@ -337,6 +353,7 @@ def optimize(pb: Problem, poses: np.ndarray, bias: np.ndarray, max_iterations: i
     return poses, bias, scale, it, c
 
 
+@_one_blas_thread
 def marginals(pb: Problem, poses: np.ndarray, bias: np.ndarray,
               scale: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
