@@ -1,8 +1,21 @@
 """Acceptance numbers of `geovo fuse` (issue 22) on simulated drives, plus speed and memory.
 
-    PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--speed]
+    PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--sim-dir D]
+    PYTHONPATH=src python benchmarks/bench_fuse.py --noise-vo [--seeds N] [--minutes M] [--speed]
     PYTHONPATH=src python benchmarks/bench_fuse.py --one-run MINUTES   # speed/RSS of one solve
     PYTHONPATH=src python benchmarks/bench_fuse.py --kitti [--seeds N] [--gps-bias B --gps-tau T]
+
+Default: the simulator's own VO model. `geovo simulate drive --no-render` (a
+--minutes drive per seed, GPS 0.5 m white + 0.5 m Gauss-Markov bias with tau 60 s
+per axis, vertical x1.5; written once into --sim-dir and reused: ~45 s CPU per
+10 min drive) gives vo_sim.txt (the feature-track VO through geovo's estimator),
+truth_frames.csv, truth_gps_error.csv and truth.json; each seed is fused two ways
+(without and with the VO scale state) and scored against the truth like the
+noise-model path (see `sim_case`), plus the sim VO's own error per step. The VO
+noise is estimated from the data (--vo-noise estimate), as a user would run it.
+
+--noise-vo: the earlier path, a VO built here from the true key-frame motion with the
+graph's own noise model (below).
 
 --kitti: the real drive (KITTI raw 2011_09_26 drive 0001 in $GEOVO_DATA): a VO built
 from the OXTS ground-truth camera poses with KITTI_VO's noise, the OXTS degraded with
@@ -161,6 +174,211 @@ def score(seed: int, minutes: float) -> dict:
         "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
         "outage_growth_pct": growth, "solve_s": r.solve_s,
     }
+
+
+# ------------------------------------------------------ the simulator's VO model (default)
+
+SIM_GPS = ("--gps-bias-sigma", "0.5", "--gps-bias-tau", "60", "--gps-white-sigma", "0.5")
+
+
+def sim_drive_dir(root, seed: int, minutes: float):
+    """The drive folder of a seed, written by `geovo simulate drive --no-render` if missing."""
+    from pathlib import Path
+
+    d = Path(root) / f"m{minutes:g}" / f"s{seed}"
+    if not (d / "truth.json").is_file():
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "geovo", "simulate", "drive", "--no-render",
+                        "--seed", str(seed), "--duration-s", str(60.0 * minutes), *SIM_GPS,
+                        "--workers", "1", "--out", str(d)], check=True,
+                       stdout=subprocess.DEVNULL)
+        print(f"  simulate drive seed {seed}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return d
+
+
+def _read_truth_frames(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    col = {k: np.array([float(r[k]) for r in rows]) for k in
+           ("lat_deg", "lon_deg", "h_m", "qx", "qy", "qz", "qw", "t_camera_s")}
+    return col
+
+
+def load_sim(d) -> dict:
+    """A `simulate drive` folder as the fusion's inputs and the truth at the key-frames."""
+    import json
+
+    from geovo.io.gps import read_gps
+    from geovo.io.poses import read_kitti_poses
+    from geovo.io.timestamps import read_frame_times
+
+    truth = json.loads((d / "truth.json").read_text())
+    step = int(truth["keyframe_step"])
+    t_frames = read_frame_times(d / "frame_times.txt")
+    vo = read_kitti_poses(d / "vo_sim.txt").poses
+    n_key = len(vo)
+    key = np.arange(n_key) * step
+    t_key = t_frames[key]
+    gps = read_gps(d / "gps.gpx")
+    tf = _read_truth_frames(d / "truth_frames.csv")
+    origin = (gps.lat_deg[0], gps.lon_deg[0], gps.height_m[0])  # the fusion's local ENU
+    p_true = to_local_m(tf["lat_deg"][key], tf["lon_deg"][key], tf["h_m"][key], "enu",
+                        origin=origin)
+    r_true = Rotation.from_quat(np.column_stack([tf[k][key] for k in ("qx", "qy", "qz", "qw")])
+                                ).as_matrix()  # camera -> ENU (axes parallel over 8 km: <0.1 deg)
+    truth_poses = np.tile(np.eye(4), (n_key, 1, 1))
+    truth_poses[:, :3, :3] = r_true
+    truth_poses[:, :3, 3] = p_true
+    err = np.loadtxt(d / "truth_gps_error.csv", delimiter=",", skiprows=1)
+    p_all = to_local_m(tf["lat_deg"], tf["lon_deg"], tf["h_m"], "enu", origin=origin)
+    speed_all = np.linalg.norm(np.gradient(p_all, t_frames, axis=0), axis=1)
+    return {"traj": Trajectory(vo, t_key), "gps": gps, "timing": Timing(truth["offset_s"]),
+            "truth": truth_poses, "p_true": p_true, "bias": err[:, 8:11],
+            "floor": truth["gps_error_drawn"]["bias_rms_horizontal_m"],
+            "speed": speed_all[key], "gps_local": to_local_m(gps.lat_deg, gps.lon_deg,
+                                                             gps.height_m, "enu", origin=origin),
+            "length_m": truth["drive"]["length_m"]}
+
+
+def sim_vo_error(d: dict) -> dict:
+    """The sim VO's error per key-frame step against the truth: scale, spread, tails."""
+    rv = np.linalg.inv(d["traj"].poses[:-1]) @ d["traj"].poses[1:]
+    rt = np.linalg.inv(d["truth"][:-1]) @ d["truth"][1:]
+    dv = np.linalg.norm(rv[:, :3, 3], axis=1)
+    dt = np.linalg.norm(rt[:, :3, 3], axis=1)
+    rel = dv / dt - 1.0
+    rot = Rotation.from_matrix(np.einsum("nji,njk->nik", rt[:, :3, :3], rv[:, :3, :3]))
+    return {"vo_scale": float(dv.sum() / dt.sum()),
+            "vo_step_err_median": float(np.median(rel)),
+            "vo_step_err_mad": float(1.4826 * np.median(np.abs(rel - np.median(rel)))),
+            "vo_step_below_-50pct": float(np.mean(rel < -0.5)),
+            "vo_rot_err_deg_rms": float(np.degrees(np.sqrt(np.mean(rot.magnitude() ** 2))))}
+
+
+def _fuse_sim(d: dict, cfg: FuseConfig, gps: GpsTrack | None = None):
+    r0 = d["truth"][0, :3, :3] @ Rotation.from_euler("z", 2.0, degrees=True).as_matrix()
+    return fuse(d["traj"], gps or d["gps"], d["timing"], r0, d["p_true"][0] + 2.0, cfg)
+
+
+def _outage_bound(d: dict, inside: np.ndarray) -> float:
+    """The VO's own drift inside the outage, % of its distance: the VO segment started on the
+    true pose at the outage start and scaled by the true/VO distance ratio of the 60 s before
+    it (what the GPS before the outage can tell about the scale at best); its largest error."""
+    ii = np.flatnonzero(inside)
+    k0 = ii[0]
+    before = slice(max(k0 - (ii[-1] - k0), 0), k0 + 1)
+    pv, pt = d["traj"].positions_m, d["p_true"]
+    ratio = (np.sum(np.linalg.norm(np.diff(pt[before], axis=0), axis=1))
+             / np.sum(np.linalg.norm(np.diff(pv[before], axis=0), axis=1)))
+    seg = d["traj"].poses[ii]
+    rel = np.linalg.inv(d["traj"].poses[k0]) @ seg
+    rel[:, :3, 3] *= ratio
+    p = (d["truth"][k0] @ rel)[:, :3, 3]
+    e = np.linalg.norm((p - pt[ii])[:, :2], axis=1)
+    dist = float(np.sum(np.linalg.norm(np.diff(pt[ii], axis=0), axis=1)))
+    return float(e.max()) / dist * 100.0
+
+
+def sim_case(d: dict, cfg: FuseConfig) -> dict:
+    """One seed, one fusion setting: the issue's acceptance quantities."""
+    r = _fuse_sim(d, cfg)
+    p, pt = r.key_poses[:, :3, 3], d["p_true"]
+    g_key = d["timing"].gps_time_s(r.key_t_cam_s)
+    gl = d["gps_local"]
+    t_rel = d["gps"].t_s
+    gps_at = np.column_stack([np.interp(g_key, t_rel, gl[:, i]) for i in range(3)])
+    vo_r, vo_t = _kabsch(d["traj"].positions_m, pt)
+    vo_al = d["traj"].positions_m @ vo_r.T + vo_t
+    hd, _, _ = heading_pitch_roll_deg(r.key_poses[:, :3, :3])
+    ht, _, _ = heading_pitch_roll_deg(d["truth"][:, :3, :3])
+    fast = d["speed"] > 2.0
+    e2 = p[:, :2] - pt[:, :2]
+    q = np.einsum("ni,nij,nj->n", e2, np.linalg.inv(r.key_cov_enu_m2[:, :2, :2]), e2)
+    g = d["gps"]
+    mid = 0.5 * g.t_s[-1]
+    out = _fuse_sim(d, cfg, g.subset((g.t_s < mid) | (g.t_s > mid + 60.0)))
+    inside = (g_key >= mid) & (g_key <= mid + 60.0)
+    oe = np.linalg.norm((out.key_poses[:, :3, 3] - pt)[:, :2], axis=1)
+    dist = float(np.sum(np.linalg.norm(np.diff(pt[inside], axis=0), axis=1)))
+    ii = np.flatnonzero(inside)
+    row = {
+        "fused_rmse": float(np.sqrt(np.mean(np.sum(e2**2, axis=1)))),
+        "gps_rmse": float(np.sqrt(np.mean(np.sum((gps_at - pt)[:, :2] ** 2, axis=1)))),
+        "floor": d["floor"],
+        "vo_ate": float(np.sqrt(np.mean(np.sum((vo_al - pt)[:, :2] ** 2, axis=1)))),
+        "rpe_fused": _rpe(p, pt, r.key_poses[:, :3, :3], d["truth"][:, :3, :3]),
+        "rpe_vo": _rpe(d["traj"].positions_m, pt, d["traj"].rotations, d["truth"][:, :3, :3]),
+        "rpe_gps": _rpe(gps_at, pt),
+        "heading_rmse": float(np.sqrt(np.mean(angle_diff_deg(hd, ht)[fast] ** 2))),
+        "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
+        "outage_growth_pct": float(oe[ii].max() - oe[ii[0]]) / dist * 100.0,
+        "outage_vo_bound_pct": _outage_bound(d, inside),
+        "nees": r.metrics["fused_nees"],
+        "vo_a_t": r.vo_noise.to_dict()["a_t_forward_m_per_m"],
+        "solve_s": r.solve_s,
+    }
+    if "fused_vo_scale" in r.metrics:
+        row["scale"] = r.metrics["fused_vo_scale"]
+        row["scale_sigma"] = r.metrics["fused_vo_scale_sigma"]
+    return row
+
+
+SIM_KEYS = ("fused_rmse", "gps_rmse", "floor", "vo_ate", "rpe_fused", "rpe_vo", "rpe_gps",
+            "heading_rmse", "coverage95", "outage_growth_pct", "outage_vo_bound_pct")
+
+
+def sim(seeds: int, minutes: float, root) -> None:
+    base = FuseConfig(gps_sigma_m=0.5, bias_sigma_m=0.5, bias_tau_s=60.0)
+    settings = {"no scale state": base,
+                "scale state": base.model_copy(update={"estimate_scale": True})}
+    rows = {k: [] for k in settings}
+    vo_err = []
+    for s in range(seeds):
+        d = load_sim(sim_drive_dir(root, s, minutes))
+        vo_err.append(sim_vo_error(d))
+        for name, cfg in settings.items():
+            rows[name].append({"seed": s, **sim_case(d, cfg)})
+        r = rows["scale state"][-1]
+        print(f"  seed {s}: VO scale {vo_err[-1]['vo_scale']:.3f} (fused scale "
+              f"{r['scale']:.3f} +- {r['scale_sigma']:.3f}), fused {r['fused_rmse']:.3f} m, "
+              f"GPS {r['gps_rmse']:.3f} m, floor {r['floor']:.3f} m", flush=True)
+    print(f"\nsimulate drive VO model, {seeds} seeds x {minutes:g} min "
+          f"({d['length_m']:.0f} m for the last); VO error per key-frame step against the "
+          "truth: median (min..max) over seeds")
+    for k in vo_err[0]:
+        v = np.array([e[k] for e in vo_err])
+        print(f"  {k:24s} {np.median(v):8.4f} ({v.min():.4f}..{v.max():.4f})")
+    for name, rs in rows.items():
+        print(f"\n== {name} ==")
+        hdr = "seed " + " ".join(f"{k[:11]:>11s}" for k in SIM_KEYS)
+        print(hdr)
+        for r in rs:
+            print(f"{r['seed']:4d} " + " ".join(f"{r[k]:11.3f}" for k in SIM_KEYS))
+        arr = {k: np.array([r[k] for r in rs]) for k in rs[0] if k != "seed"}
+        worst = {k: (arr[k].min() if k in ("coverage95",) else arr[k].max()) for k in arr}
+        print("med  " + " ".join(f"{np.median(arr[k]):11.3f}" for k in SIM_KEYS))
+        print("wrst " + " ".join(f"{worst[k]:11.3f}" for k in SIM_KEYS))
+        ratios = {
+            "fused/GPS (<= 0.85)": arr["fused_rmse"] / arr["gps_rmse"],
+            "fused/floor (<= 1.15)": arr["fused_rmse"] / arr["floor"],
+            "fused/VO-ATE (<= 0.5)": arr["fused_rmse"] / arr["vo_ate"],
+            "RPE10 fused/VO (<= 1.2)": arr["rpe_fused"] / arr["rpe_vo"],
+            "RPE10 GPS/fused": arr["rpe_gps"] / arr["rpe_fused"],
+            "heading deg (<= 0.5)": arr["heading_rmse"],
+            "coverage95 (0.90..0.99)": arr["coverage95"],
+            "outage growth % (<= 1)": arr["outage_growth_pct"],
+            "outage VO bound %": arr["outage_vo_bound_pct"],
+            "chi2/dof": arr["nees"],
+            "VO a_t estimated": arr["vo_a_t"],
+        }
+        if "scale" in arr:
+            ratios["fused VO scale"] = arr["scale"]
+            ratios["(scale-truth)/sigma"] = (arr["scale"] - 1.0 / np.array(
+                [e["vo_scale"] for e in vo_err])) / arr["scale_sigma"]
+        for k, v in ratios.items():
+            print(f"  {k:26s} median {np.median(v):8.3f}  min {v.min():8.3f}  max {v.max():8.3f}")
 
 
 def one_run(minutes: float) -> None:
@@ -339,6 +557,10 @@ def main() -> None:
     ap.add_argument("--speed", action="store_true", help="time 10 min and 60 min solves")
     ap.add_argument("--one-run", type=float, default=None)
     ap.add_argument("--kitti", action="store_true", help="the real drive (KITTI raw 0001)")
+    ap.add_argument("--noise-vo", action="store_true",
+                    help="a VO built from the truth with the graph's noise model (not the sim's)")
+    ap.add_argument("--sim-dir", default=os.path.join("results", "bench-fuse-sim"),
+                    help="simulate-drive folders, written once per seed and minutes")
     ap.add_argument("--gps-noise", type=float, default=0.5, help="--kitti: white sigma [m]")
     ap.add_argument("--gps-bias", type=float, default=1.0, help="--kitti: bias sigma [m]")
     ap.add_argument("--gps-tau", type=float, default=30.0, help="--kitti: bias tau [s]")
@@ -348,6 +570,9 @@ def main() -> None:
         return
     if a.one_run is not None:
         one_run(a.one_run)
+        return
+    if not a.noise_vo:
+        sim(a.seeds, a.minutes, a.sim_dir)
         return
     rows = [score(s, a.minutes) for s in range(a.seeds)]
     keys = rows[0].keys()

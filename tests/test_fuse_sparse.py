@@ -33,7 +33,7 @@ def _inputs(seed: int, bias_m: float, outage: bool = False, scale: bool = False)
         gps = gps.subset((gps.t_s < 8.0) | (gps.t_s > 14.0))
     cfg = FuseConfig(vo_noise="config", gps_sigma_m=0.5, bias_sigma_m=bias_m, bias_tau_s=60.0,
                      relative_tolerance=1e-15, max_iterations=100, estimate_scale=scale,
-                     scale_walk_per_sqrt_m=3e-3)
+                     scale_walk_per_sqrt_m=3e-3, vo_huber_k=1.345 if scale else None)
     t_fix = camera_time_s(d["timing"], gps.t_s)
     t_key = d["traj"].timestamps_s
     use = (t_fix >= t_key[0]) & (t_fix <= t_key[-1])
@@ -52,8 +52,9 @@ def _inputs(seed: int, bias_m: float, outage: bool = False, scale: bool = False)
 @pytest.mark.parametrize(("bias_m", "outage", "scale"), [
     (0.5, False, False), (0.0, False, False), (0.5, True, False), (0.5, False, True)])
 def test_sparse_solver_equals_gtsam(bias_m, outage, scale):
-    """With `scale`: a VO whose translations are 0.9x the truth and a VO scale state per
-    key-frame (GTSAM: a CustomFactor with GTSAM's own between/Logmap Jacobians)."""
+    """With `scale`: a VO whose translations are 0.9x the truth, a VO scale state per
+    key-frame (GTSAM: a CustomFactor with GTSAM's own between/Logmap Jacobians) and the VO
+    factors under a Huber kernel (GTSAM's Robust noise model)."""
     inp, noise, bias, cfg = _inputs(3, bias_m, outage, scale)
     gr = build_graph(inp, noise, bias, cfg)
     pb, _ = problem_arrays(inp, noise, bias, cfg)

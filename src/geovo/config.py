@@ -203,6 +203,13 @@ class FuseConfig(_Strict):
         "consumer value); 0: no bias states, the GPS error is white.")
     bias_tau_s: float = Field(
         30.0, gt=0, description="Correlation time of the GPS bias [s] (METHOD §8).")
+    vo_step_from_gps: bool = Field(
+        True, description="The VO noise grows with max(the VO's step, the distance the GPS "
+        "says was driven in it; its speed over 4 s): a VO whose translation collapses for a "
+        "while (a far scene) is not made precise there by its own short steps.")
+    vo_huber_k: float | None = Field(
+        None, gt=0, description="Huber threshold of the VO factors [whitened units]; None: "
+        "quadratic. A VO with bursts of bad steps (a far scene) then gives way to the GPS.")
     estimate_scale: bool = Field(
         False, description="A VO scale state per key-frame (the true step = scale x the VO's "
         "translation), a random walk along the distance driven, estimated with the poses: a "

@@ -4,7 +4,9 @@ States: X(k) a Pose3 per key-frame (camera -> local ENU at the first fix) and,
 when the bias model has a sigma, B(j) a Point3 GPS error per used fix.
 Factors:
 - VO: BetweenFactorPose3(X(k), X(k+1)) with the measured relative motion and
-  sigmas a |step| + c (rotation first: GTSAM's Pose3 tangent is [omega, v]);
+  sigmas a |step| + c (rotation first: GTSAM's Pose3 tangent is [omega, v]), |step|
+  at least the distance the GPS says was driven in the step, optionally under a Huber
+  kernel;
   across a VO gap a weak tie instead (sigma per second of the gap);
 - GPS: z_j = p(t_j) + R(t_j) l + b_j + v_j. The pose at the fix's camera time
   t_j is the nearest key-frame's times the VO's own interpolated motion to t_j
@@ -50,6 +52,7 @@ class GraphInputs:
     fix_enu_m: np.ndarray  # (J, 3) measured antenna position in local ENU
     fix_sigma_m: np.ndarray  # (J, 3) white sigma per axis
     lever_arm_m: np.ndarray  # (3,) antenna in the camera frame
+    step_floor_m: np.ndarray | None = None  # (K-1,) VO noise grows with max(VO step, this)
 
 
 @dataclass(frozen=True)
@@ -150,10 +153,13 @@ def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
     n_key = inp.t_key_s.shape[0]
     rel = relative_motions(inp.vo_poses)
     dp, dth = step_sizes(rel)
-    st, sr = vo_noise.sigmas(dp, dth)
+    # the noise grows with the distance driven: at least the GPS's (step_floor_m), so a VO
+    # whose translation collapses for a while (a far scene) is not made precise by it
+    dp_noise = dp if inp.step_floor_m is None else np.maximum(dp, inp.step_floor_m)
+    st, sr = vo_noise.sigmas(dp_noise, dth)
     gaps = vo_gap_steps(inp.t_key_s, cfg)
     dt_key = np.diff(inp.t_key_s)
-    st[gaps] = cfg.gap_sigma_m_per_s * dt_key[gaps]
+    st[gaps] = (cfg.gap_sigma_m_per_s * dt_key[gaps])[:, None]
     sr[gaps] = np.radians(cfg.gap_sigma_deg)
     # each fix on its nearest key-frame, through the VO's own motion to the fix time
     t = inp.t_key_s
@@ -167,14 +173,14 @@ def problem_arrays(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
     has_scale = bool(cfg.estimate_scale)
     walk = cfg.scale_walk_per_sqrt_m * np.sqrt(np.maximum(dp, 1e-3)) if has_scale else None
     pb = Problem(
-        rel=rel, between_sigma=np.column_stack([sr, sr, sr, st, st, st]),
+        rel=rel, between_sigma=np.column_stack([sr, sr, sr, st]),
         prior_pose=inp.init_poses[0].copy(),
         prior_sigma=np.array([np.radians(cfg.prior_rotation_deg)] * 3 + [1e3] * 3),
         fix_key=near.astype(int), fix_q_m=q, fix_z_m=np.asarray(inp.fix_enu_m, float),
         fix_sigma_m=np.asarray(inp.fix_sigma_m, float), huber_k=cfg.huber_k,
         has_bias=bias.sigma_m > 0, bias_prior_sigma_m=bias.axis_sigma_m, bias_phi=phi,
-        bias_q_m=qs, has_scale=has_scale, scale_prior_sigma=cfg.scale_prior_sigma,
-        scale_walk_sigma=walk)
+        bias_q_m=qs, vo_huber_k=cfg.vo_huber_k, has_scale=has_scale,
+        scale_prior_sigma=cfg.scale_prior_sigma, scale_walk_sigma=walk)
     return pb, gaps
 
 
@@ -187,8 +193,12 @@ def build_graph(inp: GraphInputs, vo_noise: VoNoise, bias: BiasModel,
     n_key = inp.t_key_s.shape[0]
     for k in range(n_key):
         v.insert(X(k), _pose3(inp.init_poses[k]))
+    vo_huber = (gtsam.noiseModel.mEstimator.Huber.Create(pb.vo_huber_k)
+                if pb.vo_huber_k is not None else None)
     for k in range(n_key - 1):
         noise = gtsam.noiseModel.Diagonal.Sigmas(pb.between_sigma[k])
+        if vo_huber is not None:
+            noise = gtsam.noiseModel.Robust.Create(vo_huber, noise)
         if pb.has_scale:
             g.add(_scaled_between_factor(noise, X(k), X(k + 1), S(k), pb.rel[k]))
         else:

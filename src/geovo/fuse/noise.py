@@ -1,6 +1,7 @@
 """Noise models of the fusion graph (METHOD §8, §9): VO steps, GPS fixes, the GPS bias chain.
 
-VO: per key-frame step, sigma_t = a_t |dp| + c_t per axis [m] and
+VO: per key-frame step, sigma_t = a_t |dp| + c_t per axis [m] (the forward axis,
+camera z, may have its own a_t: the Δs residuals estimate that one) and
 sigma_r = a_r |dtheta| + c_r per axis [deg]. GPS: white noise per fix from its
 own accuracy (accuracy_m), else HDOP x UERE, the vertical scaled; plus a
 first-order Gauss-Markov bias b_{j+1} = phi b_j + w, phi = exp(-dt/tau),
@@ -26,17 +27,22 @@ class VoNoise:
     c_t_m: float
     a_r: float
     c_r_deg: float
-    source: str = "config"  # "config" or "estimated" (a_t from the Δs residuals)
+    source: str = "config"  # "config" or "estimated" (a_t_forward from the Δs residuals)
+    a_t_forward: float | None = None  # the forward axis's a_t (camera z); None: a_t
 
     def sigmas(self, step_m: np.ndarray, step_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(sigma_t [m], sigma_r [rad]) per step."""
-        st = self.a_t * np.asarray(step_m, float) + self.c_t_m
+        """(sigma_t (N, 3) [m] on the camera axes x, y, z, sigma_r (N,) [rad]) per step."""
+        step = np.asarray(step_m, float)
+        a = np.array([self.a_t, self.a_t, self.a_t if self.a_t_forward is None
+                      else self.a_t_forward])
+        st = step[:, None] * a[None] + self.c_t_m
         sr = np.radians(self.a_r * np.asarray(step_deg, float) + self.c_r_deg)
         return st, sr
 
     def to_dict(self) -> dict:
-        return {"a_t_m_per_m": self.a_t, "c_t_m": self.c_t_m, "a_r_deg_per_deg": self.a_r,
-                "c_r_deg": self.c_r_deg, "source": self.source}
+        fwd = self.a_t if self.a_t_forward is None else self.a_t_forward
+        return {"a_t_m_per_m": self.a_t, "a_t_forward_m_per_m": fwd, "c_t_m": self.c_t_m,
+                "a_r_deg_per_deg": self.a_r, "c_r_deg": self.c_r_deg, "source": self.source}
 
 
 @dataclass(frozen=True)
@@ -120,5 +126,7 @@ def estimate_vo_noise(ds_vo_m: np.ndarray, ds_gps_m: np.ndarray, steps_per_inter
                       f"{var:.3g} m^2, GPS model share {var_gps:.3g} m^2 (+-{se:.2g}); the "
                       "configured VO noise is used")
     a_t = max((math.sqrt(var_vo / n) - cfg.vo_sigma_t_m) / d, 0.0)
-    return VoNoise(a_t, cfg.vo_sigma_t_m, cfg.vo_sigma_r_per_deg, cfg.vo_sigma_r_deg,
-                   "estimated"), None
+    # Δs is the distance along the track: it measures the forward axis's noise; the
+    # lateral axes keep the config's (a VO's scale errors are along the track)
+    return VoNoise(cfg.vo_sigma_t_per_m, cfg.vo_sigma_t_m, cfg.vo_sigma_r_per_deg,
+                   cfg.vo_sigma_r_deg, "estimated", a_t_forward=a_t), None

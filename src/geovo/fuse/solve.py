@@ -228,8 +228,9 @@ def fuse(
         if why:
             warnings.append(f"fuse: {why}")
 
+    floor = (gps_step_m(t_key, t_cam_fix[fix_index], z) if cfg.vo_step_from_gps else None)
     inp = GraphInputs(t_key, traj.poses, init, t_cam_fix[fix_index], gps.t_s[fix_index], z, sig,
-                      lever)
+                      lever, floor)
     pb, vo_gaps = problem_arrays(inp, vo_noise, bias, cfg)
     with np.errstate(all="ignore"):
         key_poses, bias_m, scale, iterations, cost = sparse.optimize(
@@ -310,6 +311,21 @@ def _scale_metrics(scale: np.ndarray, sigma: np.ndarray, rel: np.ndarray,
             "fused_vo_scale_walk_per_sqrt_m": cfg.scale_walk_per_sqrt_m,
             "fused_vo_scale_meaning": "true step = scale x VO step (the VO's translation); "
             "a random walk per key-frame along the distance driven"}
+
+
+def gps_step_m(t_key: np.ndarray, t_fix: np.ndarray, z: np.ndarray, half: int = 2
+               ) -> np.ndarray:
+    """(K-1,) the distance the GPS says was driven in each key-frame step: its horizontal
+    speed over +-half fixes (chord / time: a lower bound in turns), times the step's time."""
+    n = len(t_fix)
+    if n < 2:
+        return np.zeros(len(t_key) - 1)
+    j = np.arange(n)
+    lo, hi = np.clip(j - half, 0, n - 1), np.clip(j + half, 0, n - 1)
+    dt = t_fix[hi] - t_fix[lo]
+    v = np.linalg.norm(z[hi, :2] - z[lo, :2], axis=1) / np.where(dt > 0, dt, np.inf)
+    mid = 0.5 * (t_key[1:] + t_key[:-1])
+    return np.interp(mid, t_fix, v) * np.diff(t_key)
 
 
 def _origin(gps: GpsTrack) -> tuple[float, float, float]:

@@ -54,6 +54,7 @@ class Problem:
     bias_q_m: np.ndarray  # (J-1, 3)
     # the VO scale s_k per key-frame (true step k = s_k x the VO's translation): a prior on
     # s_0 around 1 and a random walk s_{k+1} - s_k ~ N(0, scale_walk_sigma_k^2)
+    vo_huber_k: float | None = None  # Huber threshold of the VO factors (None: quadratic)
     has_scale: bool = False
     scale_prior_sigma: float = 1.0
     scale_walk_sigma: np.ndarray | None = None  # (K-1,)
@@ -185,7 +186,8 @@ def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray,
         ant = ant + bias
     r_gps = (ant - pb.fix_z_m) / pb.fix_sigma_m
     loss, sw = _huber(r_gps, pb.huber_k)
-    c = 0.5 * float(np.sum(r_btw**2) + np.sum(r_pr**2)) + float(loss.sum())
+    loss_b, sw_b = _huber(r_btw, pb.vo_huber_k)
+    c = float(loss_b.sum()) + 0.5 * float(np.sum(r_pr**2)) + float(loss.sum())
     r_b0 = r_bc = np.empty((0, 3))
     if pb.has_bias:
         r_b0 = (bias[0] / pb.bias_prior_sigma_m)[None]
@@ -196,14 +198,15 @@ def _residuals(pb: Problem, poses: np.ndarray, bias: np.ndarray,
         r_s0 = np.array([(scale[0] - 1.0) / pb.scale_prior_sigma])
         r_sw = np.diff(scale) / pb.scale_walk_sigma
         c += 0.5 * float(np.sum(r_s0**2) + np.sum(r_sw**2))
-    return c, (e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw)
+    return c, (e_btw, r_btw * sw_b[:, None], e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw,
+               sw_b)
 
 
 def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray,
               scale: np.ndarray | None = None):
     """(cost, J (sparse, whitened and reweighted), r): the model r + J dx."""
     c, parts = _residuals(pb, poses, bias, scale)
-    e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw = parts
+    e_btw, r_btw, e_pr, r_pr, tp, r_gps, sw, r_b0, r_bc, r_s0, r_sw, sw_b = parts
     rows, cols, vals, res = [], [], [], []
     row0 = 0
 
@@ -218,7 +221,9 @@ def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray,
 
     k = len(poses)
     # between: e = Log(Z^-1 T1^-1 T2); d/dT2 = Jr^-1(e), d/dT1 = -Jr^-1(e) Ad(T2^-1 T1)
-    jri = _jr_inv(e_btw) / pb.between_sigma[:, :, None]
+    # Huber: whitened rows times sqrt(w) (r_btw comes reweighted), as the GPS rows below
+    w_btw = sw_b[:, None] / pb.between_sigma
+    jri = _jr_inv(e_btw) * w_btw[:, :, None]
     t21 = inv_rigid(poses[1:]) @ poses[:-1]
     ad = np.zeros((k - 1, 6, 6))
     ad[:, :3, :3] = t21[:, :3, :3]
@@ -231,7 +236,7 @@ def linearize(pb: Problem, lay: Layout, poses: np.ndarray, bias: np.ndarray,
         # Z(s + ds) = Z(s) Exp([0, R_z^T t_z ds]), so e(s + ds) = Log(Exp(-delta) E):
         # de/ds = -Jl^-1(e) [0; R_z^T t_z], Jl^-1(e) = Jr^-1(-e); t_z the VO's own translation
         u = np.einsum("nji,nj->ni", pb.rel[:, :3, :3], pb.rel[:, :3, 3])
-        js = -np.einsum("nij,nj->ni", _jr_inv(-e_btw)[:, :, 3:], u) / pb.between_sigma
+        js = -np.einsum("nij,nj->ni", _jr_inv(-e_btw)[:, :, 3:], u) * w_btw
         block(js[:, :, None], lay.s_col[:-1], r_idx)
     res.append(r_btw.ravel())
     row0 += 6 * (k - 1)
