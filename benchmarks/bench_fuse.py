@@ -10,9 +10,10 @@ Default: the simulator's own VO model. `geovo simulate drive --no-render` (a
 per axis, vertical x1.5; written once into --sim-dir and reused: ~45 s CPU per
 10 min drive) gives vo_sim.txt (the feature-track VO through geovo's estimator),
 truth_frames.csv, truth_gps_error.csv and truth.json; each seed is fused two ways
-(without and with the VO scale state) and scored against the truth like the
-noise-model path (see `sim_case`), plus the sim VO's own error per step. The VO
-noise is estimated from the data (--vo-noise estimate), as a user would run it.
+(defaults; a VO scale state and a Huber kernel on the VO factors) and scored
+against the truth like the noise-model path (see `sim_case`), plus the sim VO's own
+error per step. The VO noise is estimated from the data (--vo-noise estimate), as a
+user would run it.
 
 --noise-vo: the earlier path, a VO built here from the true key-frame motion with the
 graph's own noise model (below).
@@ -186,6 +187,10 @@ def sim_drive_dir(root, seed: int, minutes: float):
     from pathlib import Path
 
     d = Path(root) / f"m{minutes:g}" / f"s{seed}"
+    for _ in range(120):  # a folder without truth.json: another run is writing it (<= 20 min)
+        if (d / "truth.json").is_file() or not d.exists():
+            break
+        time.sleep(10.0)
     if not (d / "truth.json").is_file():
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "geovo", "simulate", "drive", "--no-render",
@@ -316,6 +321,7 @@ def sim_case(d: dict, cfg: FuseConfig) -> dict:
         "outage_growth_pct": float(oe[ii].max() - oe[ii[0]]) / dist * 100.0,
         "outage_vo_bound_pct": _outage_bound(d, inside),
         "nees": r.metrics["fused_nees"],
+        "sigma_h_median": r.metrics["fused_sigma_h_median_m"],
         "vo_a_t": r.vo_noise.to_dict()["a_t_forward_m_per_m"],
         "solve_s": r.solve_s,
     }
@@ -332,7 +338,8 @@ SIM_KEYS = ("fused_rmse", "gps_rmse", "floor", "vo_ate", "rpe_fused", "rpe_vo", 
 def sim(seeds: int, minutes: float, root) -> None:
     base = FuseConfig(gps_sigma_m=0.5, bias_sigma_m=0.5, bias_tau_s=60.0)
     settings = {"no scale state": base,
-                "scale state": base.model_copy(update={"estimate_scale": True})}
+                "scale state": base.model_copy(update={"estimate_scale": True,
+                                                       "vo_huber_k": 1.345})}
     rows = {k: [] for k in settings}
     vo_err = []
     for s in range(seeds):
@@ -371,6 +378,7 @@ def sim(seeds: int, minutes: float, root) -> None:
             "outage growth % (<= 1)": arr["outage_growth_pct"],
             "outage VO bound %": arr["outage_vo_bound_pct"],
             "chi2/dof": arr["nees"],
+            "fused sigma_h median (CRB)": arr["sigma_h_median"],
             "VO a_t estimated": arr["vo_a_t"],
         }
         if "scale" in arr:
