@@ -335,18 +335,33 @@ SIM_KEYS = ("fused_rmse", "gps_rmse", "floor", "vo_ate", "rpe_fused", "rpe_vo", 
             "heading_rmse", "coverage95", "outage_growth_pct", "outage_vo_bound_pct")
 
 
-def sim(seeds: int, minutes: float, root) -> None:
+def sim(seeds: int, minutes: float, root, only: list[int] | None = None) -> None:
+    """The table over seeds 0..seeds-1; each seed's rows are kept in its folder
+    (bench_rows.json, reused), so `--only` runs can fill them in parallel first."""
+    import json
+
     base = FuseConfig(gps_sigma_m=0.5, bias_sigma_m=0.5, bias_tau_s=60.0)
     settings = {"no scale state": base,
                 "scale state": base.model_copy(update={"estimate_scale": True,
                                                        "vo_huber_k": 1.345})}
     rows = {k: [] for k in settings}
     vo_err = []
-    for s in range(seeds):
-        d = load_sim(sim_drive_dir(root, s, minutes))
-        vo_err.append(sim_vo_error(d))
-        for name, cfg in settings.items():
-            rows[name].append({"seed": s, **sim_case(d, cfg)})
+    for s in (only if only is not None else range(seeds)):
+        folder = sim_drive_dir(root, s, minutes)
+        cache = folder / "bench_rows.json"
+        key = json.dumps({k: c.model_dump(mode="json") for k, c in settings.items()},
+                         sort_keys=True)
+        got = json.loads(cache.read_text()) if cache.is_file() else {}
+        if got.get("settings") != key:
+            d = load_sim(folder)
+            got = {"settings": key, "vo_err": sim_vo_error(d), "length_m": d["length_m"],
+                   "rows": {name: {"seed": s, **sim_case(d, cfg)}
+                            for name, cfg in settings.items()}}
+            cache.write_text(json.dumps(got))
+        d = {"length_m": got["length_m"]}
+        vo_err.append(got["vo_err"])
+        for name in settings:
+            rows[name].append(got["rows"][name])
         r = rows["scale state"][-1]
         print(f"  seed {s}: VO scale {vo_err[-1]['vo_scale']:.3f} (fused scale "
               f"{r['scale']:.3f} +- {r['scale_sigma']:.3f}), fused {r['fused_rmse']:.3f} m, "
@@ -569,6 +584,8 @@ def main() -> None:
                     help="a VO built from the truth with the graph's noise model (not the sim's)")
     ap.add_argument("--sim-dir", default=os.path.join("results", "bench-fuse-sim"),
                     help="simulate-drive folders, written once per seed and minutes")
+    ap.add_argument("--only", default=None,
+                    help="comma-separated seeds: fill their cached rows only (parallel runs)")
     ap.add_argument("--gps-noise", type=float, default=0.5, help="--kitti: white sigma [m]")
     ap.add_argument("--gps-bias", type=float, default=1.0, help="--kitti: bias sigma [m]")
     ap.add_argument("--gps-tau", type=float, default=30.0, help="--kitti: bias tau [s]")
@@ -580,7 +597,8 @@ def main() -> None:
         one_run(a.one_run)
         return
     if not a.noise_vo:
-        sim(a.seeds, a.minutes, a.sim_dir)
+        only = [int(x) for x in a.only.split(",")] if a.only else None
+        sim(a.seeds, a.minutes, a.sim_dir, only)
         return
     rows = [score(s, a.minutes) for s in range(a.seeds)]
     keys = rows[0].keys()
