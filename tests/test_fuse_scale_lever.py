@@ -87,3 +87,32 @@ def test_lever_arm_moves_the_fused_camera_as_the_turn_predicts():
         h, _, _ = heading_pitch_roll_deg(r.key_poses[:, :3, :3])
         assert abs(angle_diff_deg(h, h_true).mean() - dh) < 0.3, (dh, angle_diff_deg(h, h_true))
     assert _rmse_h(right, d) < 0.3 < ahead - 0.15 < _rmse_h(zero, d)
+
+
+def test_a_collapsing_vo_gives_way_to_the_gps():
+    """A VO whose translation collapses to 0.1x for 3 s (25 steps: 34 m of driving it does
+    not see), as the simulator's VO does in far scenes. Noise that grows with the VO's own
+    (short) steps makes those steps look precise: the fused track follows the VO and misses
+    by more than a third of the 34 m. With the noise growing with the GPS's distance
+    (vo_step_from_gps) and the VO factors under a Huber kernel, the GPS wins there: under a
+    quarter of it, and the rest of the drive stays near its GPS-white-noise level (< 1.5 m;
+    1.1 m measured on 3 seeds)."""
+    from geovo.types import Trajectory
+
+    d = drive(1, duration_s=30.0, yaw_rate_dps=3.0, a_t=0.1)
+    rel = np.linalg.inv(d["traj"].poses[:-1]) @ d["traj"].poses[1:]
+    lost = float(np.sum(0.9 * np.linalg.norm(rel[100:125, :3, 3], axis=1)))
+    rel[100:125, :3, 3] *= 0.1
+    poses = [np.eye(4)]
+    for m in rel:
+        poses.append(poses[-1] @ m)
+    d["traj"] = Trajectory(np.stack(poses), d["traj"].timestamps_s)
+    cfg = MODEL.model_copy(update={"vo_sigma_t_per_m": 0.1})
+    errs = {}
+    for name, upd in (("plain", {"vo_step_from_gps": False}),
+                      ("robust", {"vo_step_from_gps": True, "vo_huber_k": 1.345})):
+        r = _fuse(d, cfg.model_copy(update=upd))
+        errs[name] = np.linalg.norm((r.key_poses[:, :3, 3] - d["truth_p"])[:, :2], axis=1)
+    assert errs["plain"][95:130].max() > lost / 3, (errs["plain"][95:130].max(), lost)
+    assert errs["robust"][95:130].max() < lost / 4, (errs["robust"][95:130].max(), lost)
+    assert np.sqrt(np.mean(errs["robust"][:90] ** 2)) < 1.5
