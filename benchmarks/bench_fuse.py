@@ -10,7 +10,7 @@ Default: the simulator's own VO model. `geovo simulate drive --no-render` (a
 per axis, vertical x1.5; written once into --sim-dir and reused: ~45 s CPU per
 10 min drive) gives vo_sim.txt (the feature-track VO through geovo's estimator),
 truth_frames.csv, truth_gps_error.csv and truth.json; each seed is fused two ways
-(defaults; a VO scale state and a Huber kernel on the VO factors) and scored
+(the defaults; with a VO scale state) and scored
 against the truth like the noise-model path (see `sim_case`), plus the sim VO's own
 error per step. The VO noise is estimated from the data (--vo-noise estimate), as a
 user would run it.
@@ -342,21 +342,21 @@ def sim(seeds: int, minutes: float, root, only: list[int] | None = None) -> None
 
     base = FuseConfig(gps_sigma_m=0.5, bias_sigma_m=0.5, bias_tau_s=60.0)
     settings = {"no scale state": base,
-                "scale state": base.model_copy(update={"estimate_scale": True,
-                                                       "vo_huber_k": 1.345})}
+                "scale state": base.model_copy(update={"estimate_scale": True})}
     rows = {k: [] for k in settings}
     vo_err = []
     for s in (only if only is not None else range(seeds)):
         folder = sim_drive_dir(root, s, minutes)
         cache = folder / "bench_rows.json"
-        key = json.dumps({k: c.model_dump(mode="json") for k, c in settings.items()},
-                         sort_keys=True)
-        got = json.loads(cache.read_text()) if cache.is_file() else {}
-        if got.get("settings") != key:
-            d = load_sim(folder)
-            got = {"settings": key, "vo_err": sim_vo_error(d), "length_m": d["length_m"],
-                   "rows": {name: {"seed": s, **sim_case(d, cfg)}
-                            for name, cfg in settings.items()}}
+        got = json.loads(cache.read_text()) if cache.is_file() else {"rows": {}}
+        d = None
+        for name, cfg in settings.items():  # a row per setting, kept with its config
+            key = json.dumps(cfg.model_dump(mode="json"), sort_keys=True)
+            if got["rows"].get(name, {}).get("config") != key:
+                d = d or load_sim(folder)
+                got["rows"][name] = {"seed": s, **sim_case(d, cfg), "config": key}
+        if d is not None:
+            got.update(vo_err=sim_vo_error(d), length_m=d["length_m"])
             cache.write_text(json.dumps(got))
         d = {"length_m": got["length_m"]}
         vo_err.append(got["vo_err"])

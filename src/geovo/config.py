@@ -209,7 +209,8 @@ class FuseConfig(_Strict):
         "while (a far scene) is not made precise there by its own short steps.")
     vo_huber_k: float | None = Field(
         None, gt=0, description="Huber threshold of the VO factors [whitened units]; None: "
-        "quadratic. A VO with bursts of bad steps (a far scene) then gives way to the GPS.")
+        "quadratic. A VO with bursts of bad steps (a far scene) then gives way to the GPS; off by "
+        "default: on simulated 10 min drives with a scale state it let the heading run away.")
     estimate_scale: bool = Field(
         False, description="A VO scale state per key-frame (the true step = scale x the VO's "
         "translation), a random walk along the distance driven, estimated with the poses: a "
