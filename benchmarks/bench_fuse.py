@@ -378,7 +378,7 @@ def sim(seeds: int, minutes: float, root, only: list[int] | None = None) -> None
         print(hdr)
         for r in rs:
             print(f"{r['seed']:4d} " + " ".join(f"{r[k]:11.3f}" for k in SIM_KEYS))
-        arr = {k: np.array([r[k] for r in rs]) for k in rs[0] if k != "seed"}
+        arr = {k: np.array([r[k] for r in rs]) for k in rs[0] if k not in ("seed", "config")}
         worst = {k: (arr[k].min() if k in ("coverage95",) else arr[k].max()) for k in arr}
         print("med  " + " ".join(f"{np.median(arr[k]):11.3f}" for k in SIM_KEYS))
         print("wrst " + " ".join(f"{worst[k]:11.3f}" for k in SIM_KEYS))
