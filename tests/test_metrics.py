@@ -14,7 +14,10 @@ from geovo.errors import DataError
 from geovo.metrics import (
     absolute_position_errors_m,
     ape,
+    ape_fields,
+    ape_keys,
     final_drift_percent,
+    ground_truth_ape_fields,
     interval_metrics,
     kitti_segment_errors,
     rpe,
@@ -143,6 +146,35 @@ def test_ape_equals_evo(relation, align):
     est = _perturb(gt, 1, scale=1.3)
     ours = ape(Trajectory(gt), Trajectory(est), relation=relation, align=align)
     _assert_same(ours, _evo_ape(gt, est, _REL[relation], align))
+
+
+def test_ground_truth_ape_fields_are_evo_se3_and_origin_under_their_names():
+    gt = _random_poses(120, 0)
+    est = _perturb(gt, 1, scale=1.3)
+    got = ground_truth_ape_fields(Trajectory(gt), Trajectory(est))
+    assert set(got) == {f"ape_{a}_{s}_m" for a in ("se3", "origin")
+                        for s in ("rmse", "mean", "max")}
+    for align in ("se3", "origin"):
+        st = _evo_ape(gt, est, _REL["translation"], align).get_all_statistics()
+        for s in ("rmse", "mean", "max"):
+            assert got[f"ape_{align}_{s}_m"] == pytest.approx(st[s], rel=1e-9), (align, s)
+    # a perturbed trajectory: the alignments differ, which is why the names carry them
+    assert got["ape_se3_rmse_m"] < got["ape_origin_rmse_m"]
+
+
+def test_ape_fields_names_and_order():
+    errors = np.array([3.0, 4.0])
+    # first-n is spelt first_n; rmse of (3, 4) = sqrt(12.5), mean 3.5, max 4
+    assert ape_fields(errors, "first-n") == {"ape_first_n_rmse_m": pytest.approx(12.5 ** 0.5),
+                                             "ape_first_n_mean_m": 3.5,
+                                             "ape_first_n_max_m": 4.0}
+    with pytest.raises(DataError, match="no pose pairs"):
+        ape_fields(np.array([]), "se3")
+    record = {"ape_se3_rmse_m": 1.0, "offset_s": 2.0, "ape_alignment": "auto",
+              "ape_auto_max_m": 3.0, "ape_auto_rmse_m": 2.0, "ape_rmse_m": 9.0}
+    # the record's own alignment first (rmse, mean, max order), then the others; the
+    # unnamed ape_rmse_m of an older version is not one of them
+    assert ape_keys(record) == ["ape_auto_rmse_m", "ape_auto_max_m", "ape_se3_rmse_m"]
 
 
 @pytest.mark.parametrize("relation", list(_REL))
@@ -286,3 +318,57 @@ def test_run_evaluation_nulls_ratios_over_a_near_static_path():
     # final error: the wobble at frame 19; path 19 x hypot(1, 0.5) m
     assert ev["final_drift_percent"] == pytest.approx(
         100 * 0.001 * abs(np.sin(19)) / (19 * np.hypot(1.0, 0.5)))
+
+
+def _straight_poses(n: int, rng) -> np.ndarray:
+    """A camera driving along its z axis (a straight road), small pitch/roll wobble."""
+    from scipy.spatial.transform import Rotation
+
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 2, 3] = np.linspace(0.0, 50.0, n)
+    poses[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.01, (n, 3))).as_matrix()
+    return poses
+
+
+@pytest.mark.parametrize("align", ["se3", "sim3"])
+def test_straight_trajectory_aligns_with_the_orientations(align):
+    """Positions on one line leave the roll about it to the orientations (was: 'collinear').
+
+    est is gt seen from another frame (a known rotation and translation, scale 2 for
+    sim3): the alignment must give it back, so the APE is 0 up to round-off.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from geovo.align import umeyama_poses
+
+    rng = np.random.default_rng(3)
+    gt = _straight_poses(40, rng)
+    g = np.eye(4)
+    g[:3, :3] = Rotation.from_euler("xyz", [25, -40, 70], degrees=True).as_matrix()
+    g[:3, 3] = [5.0, -2.0, 7.0]
+    scale = 2.0 if align == "sim3" else 1.0
+    est = np.linalg.inv(g) @ gt
+    est[:, :3, 3] *= scale
+    a = umeyama_poses(est, gt, with_scale=align == "sim3")
+    assert a.degenerate and "one line" in a.warnings[0]
+    np.testing.assert_allclose(a.rotation, g[:3, :3], atol=1e-9)
+    assert a.scale == pytest.approx(1.0 / scale, rel=1e-12)
+    with pytest.warns(UserWarning, match="the positions lie on one line; the rotation about "
+                      "it comes from the poses' orientations"):
+        stats = ape(Trajectory(gt), Trajectory(est), "full", align)
+    assert stats.rmse < 1e-9
+
+
+def test_pose_alignment_equals_umeyama_when_positions_span_a_plane():
+    """Off a line the positions decide, exactly as before (evo's Umeyama)."""
+    from geovo.align import umeyama, umeyama_poses
+
+    rng = np.random.default_rng(4)
+    gt = _straight_poses(30, rng)
+    gt[:, 0, 3] = np.sin(np.linspace(0, 3, 30)) * 5.0  # a curve
+    est = gt.copy()
+    est[:, :3, 3] += rng.normal(0, 0.1, (30, 3))
+    a, b = umeyama_poses(est, gt, False), umeyama(est[:, :3, 3], gt[:, :3, 3], False)
+    assert not a.degenerate
+    np.testing.assert_array_equal(a.rotation, b.rotation)
+    np.testing.assert_array_equal(a.translation_m, b.translation_m)

@@ -224,6 +224,45 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> Alignment:
     return Alignment(rot, t, c, "sim3" if with_scale else "se3")
 
 
+def umeyama_poses(src_poses: np.ndarray, dst_poses: np.ndarray, with_scale: bool) -> Alignment:
+    """SE(3)/Sim(3) of whole poses: Umeyama on positions, or, where those lie on one line,
+    the line's direction from the positions and the roll about it from the orientations.
+
+    A straight drive leaves the rotation about its line unobservable from positions
+    alone (`umeyama` refuses it); poses still carry it. The roll is the circular mean of
+    the twist about the line of R_dst_i (R_line R_src_i)^T (swing-twist decomposition).
+    """
+    x, y = src_poses[:, :3, 3], dst_poses[:, :3, 3]
+    try:
+        return umeyama(x, y, with_scale)
+    except AlignmentError:
+        if x.shape[0] < 2:
+            raise
+    xc, yc = x - x.mean(axis=0), y - y.mean(axis=0)
+    if np.linalg.norm(xc) < _MIN_STEP_M or np.linalg.norm(yc) < _MIN_STEP_M:
+        # no line at all (standing still): the rotation is the mean relative orientation
+        rel = dst_poses[:, :3, :3] @ np.transpose(src_poses[:, :3, :3], (0, 2, 1))
+        rot = Rotation.from_matrix(rel).mean().as_matrix()
+    else:
+        u_src, u_dst = np.linalg.svd(xc)[2][0], np.linalg.svd(yc)[2][0]
+        if (x[-1] - x[0]) @ u_src < 0:
+            u_src = -u_src
+        if (y[-1] - y[0]) @ u_dst < 0:
+            u_dst = -u_dst
+        r_line = _kabsch(u_src[None, :], u_dst[None, :])  # a rotation taking u_src to u_dst
+        rel = dst_poses[:, :3, :3] @ np.transpose(r_line @ src_poses[:, :3, :3], (0, 2, 1))
+        q = Rotation.from_matrix(rel).as_quat()  # (x, y, z, w)
+        twist = 2.0 * np.arctan2(q[:, :3] @ u_dst, q[:, 3])
+        roll = float(np.arctan2(np.mean(np.sin(twist)), np.mean(np.cos(twist))))
+        rot = Rotation.from_rotvec(roll * u_dst).as_matrix() @ r_line
+    rx = xc @ rot.T
+    c = float(np.sum(rx * yc) / np.sum(xc * xc)) if with_scale and np.sum(xc * xc) > 0 else 1.0
+    t = y.mean(axis=0) - c * rot @ x.mean(axis=0)
+    return Alignment(rot, t, c, "sim3" if with_scale else "se3", degenerate=True, warnings=[
+        "align: the positions lie on one line; the rotation about it comes from the poses' "
+        "orientations"])
+
+
 def align_yaw(vo_p_m: np.ndarray, gps_p_m: np.ndarray) -> Alignment:
     """Level the camera frame (forward->north, right->east, down->-up), then fit yaw + T."""
     vo, gps = _pair(vo_p_m, gps_p_m)
@@ -296,6 +335,7 @@ def align(
 # rotation angles about the estimate (a radius: the truth is inside when the
 # rotation between truth and estimate is smaller).
 
+_CONSISTENT_RATIO = 1.25  # whole-overlap residual RMS within this x the GPS model: no drift seen
 _HUBER_SCALE = 2.0  # residuals in sigma units beyond this get linear (Huber) weight
 _CI_LEVEL = 0.95
 _BOOT_MAX_FIXES = 2000
@@ -446,6 +486,13 @@ def _rms(e: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
 
 
+def _expected_rms_m(cfg: AlignConfig) -> float:
+    """RMS 3-D length of a median-quality fix's error under the configured GPS model:
+    sqrt((2 + vf^2) (sigma_b^2 + sigma_w^2)) (bias and white per axis, vertical x vf)."""
+    return float(np.sqrt((2.0 + cfg.vertical_factor ** 2)
+                         * (cfg.gps_sigma_m ** 2 + cfg.gps_white_sigma_m ** 2)))
+
+
 def _robust_sigma(x: np.ndarray) -> float:
     """Normal-consistent MAD of x (0 for fewer than 2 values)."""
     if x.size < 2:
@@ -563,6 +610,20 @@ def align_auto(
         if e == k - 1:
             start = 0  # the last try is the whole overlap
         path = "grown"
+    # A stretch that had to grow stops at the first length that is conditioned, often part of
+    # a long drive; the rest of it is then extrapolated, and the GPS bias over the part is
+    # averaged less than over the whole (a 30-minute drive with a near-perfect VO: APE against
+    # the truth 1.9x se3's). When the VO agrees with the GPS over the whole overlap to within
+    # the GPS's own error (no drift to avoid), the whole overlap is the better stretch.
+    if path == "grown" and not (start == 0 and e == k - 1):
+        whole = _fit_stretch(vo, gps, t, rel, 0, k - 1, r0, cfg, rng)
+        if _rms((vo @ whole[0].T + whole[1] - gps) / rel[:, None]) <= (
+                _CONSISTENT_RATIO * _expected_rms_m(cfg)):
+            rot, trans, ci, ci_h, ci_t = whole
+            start, e = 0, k - 1
+            centre = gps.mean(axis=0)
+            lever_m = np.radians(ci) * float(np.sqrt(np.mean(np.sum((gps - centre) ** 2,
+                                                                    axis=1))))
     lev = align_yaw(vo, gps) if max(ci, ci_t) > bound else None
     # level + yaw only where the data agree with a level camera frame (its APE within 1.25x
     # of the whole-overlap fit's); a VO in another frame keeps the fit and its warning

@@ -116,10 +116,15 @@ def main(
         help="ROS bag: left image topic (default: found when one stereo pair has camera_info).")
     ] = None,
     right_topic: Annotated[str | None, typer.Option(help="ROS bag: right image topic.")] = None,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="Threads: the next frames are loaded and their features detected while "
+        "this one is matched and estimated (default: all cores this process may use; 1: one "
+        "thread, in turn). The poses do not depend on it.")] = None,
 ) -> None:
     from geovo.io.atomic import check_out_dir
     from geovo.vo.config import VOConfig
     from geovo.vo.pipeline import RUN_FILES, run_to_dir
+    from geovo.vo.readahead import available_cores
 
     out_dir = out if out is not None else Path("results") / datetime.now().strftime(
         "run-%Y%m%d-%H%M%S"
@@ -173,21 +178,26 @@ def main(
         topics = {k: v for k, v in (("left_topic", left_topic), ("right_topic", right_topic))
                   if v is not None}
         summary = run_to_dir(dataset_dir, out_dir, cfg, on_progress, evaluate, on_start,
-                             sequence_options=topics)
+                             sequence_options=topics,
+                             workers=available_cores() if workers is None else workers)
     finally:
         progress.stop()
     line = (
         f"{summary['frames']} key-frames, {summary['failures']} failed, median "
         f"{summary['median_ms_per_frame']:.1f} ms/frame"
     )
+    if summary.get("workers", 1) > 1:  # the stages overlapped: the loop's own pace too
+        line += (f" of stages, {summary['wall_ms_per_frame']:.1f} ms/frame wall on "
+                 f"{summary['workers']} threads")
     ev = summary.get("evaluation")
+    if ev:  # absolute errors say their alignment (summary.json: ape_se3_*, ape_origin_*)
+        ape = (f"APE (se3) {ev['ape_se3_rmse_m']:.3f} m, "
+               f"APE (origin) {ev['ape_origin_rmse_m']:.3f} m")
     if ev and ev.get("rpe_translation_percent") is None:  # too short a path (warned)
-        line += (f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), "
-                 f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m")
+        line += f"; RPE %, drift % and deg/m null (path {ev['distance_m']:.3g} m), {ape}"
     elif ev:
         line += (
             f"; RPE {ev['rpe_translation_percent']['mean']:.2f} % "
-            f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, "
-            f"ATE(SE3) {ev['ate_se3_m']['rmse']:.3f} m"
+            f"{ev['rpe_rotation_deg_per_m']['mean']:.4f} deg/m, {ape}"
         )
     print(f"{line} -> {out_dir}", file=sys.stderr)

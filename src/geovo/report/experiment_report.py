@@ -187,7 +187,7 @@ def metric_names(records: list[RunRecord]) -> list[str]:
 
 
 # Which metrics are scores (lower is better), by the last part of their name
-# ("gps.ape_rmse_m" -> "ape_rmse_m"). A rule, not a list of exceptions: a metric that
+# ("gt.ape_se3_rmse_m" -> "ape_se3_rmse_m"). A rule, not a list of exceptions: a metric that
 # matches none of these (vo.key_frames, gps.align_heading_deg, gps.clock_t0_s, ...) is not
 # ranked at all, so a new setting can never get a "best" cell by accident.
 SCORE_PATTERNS: tuple[str, ...] = (
@@ -199,11 +199,16 @@ SCORE_PATTERNS: tuple[str, ...] = (
     r"(^|_)failures$",  # frames the VO lost
 )
 _SCORE_RE = re.compile("|".join(f"(?:{p})" for p in SCORE_PATTERNS))
+# Diagnostics that contain a score's word but are none: the offset's runner-up (its cost
+# ratio is higher when the minimum is clearer; its position RMS says nothing of the run).
+NOT_SCORE_PATTERNS: tuple[str, ...] = (r"(^|_)runner_up(_|$)",)
+_NOT_SCORE_RE = re.compile("|".join(f"(?:{p})" for p in NOT_SCORE_PATTERNS))
 
 
 def is_score(metric: str) -> bool:
     """Whether a metric name is a score by SCORE_PATTERNS (lower is better)."""
-    return _SCORE_RE.search(metric.rsplit(".", 1)[-1]) is not None
+    leaf = metric.rsplit(".", 1)[-1]
+    return _SCORE_RE.search(leaf) is not None and _NOT_SCORE_RE.search(leaf) is None
 
 
 def direction_of(metric: str, records: list[RunRecord]) -> Any:
