@@ -203,6 +203,24 @@ class FuseConfig(_Strict):
         "consumer value); 0: no bias states, the GPS error is white.")
     bias_tau_s: float = Field(
         30.0, gt=0, description="Correlation time of the GPS bias [s] (METHOD §8).")
+    vo_step_from_gps: bool = Field(
+        True, description="The VO noise grows with max(the VO's step, the distance the GPS "
+        "says was driven in it; its speed over 4 s): a VO whose translation collapses for a "
+        "while (a far scene) is not made precise there by its own short steps.")
+    vo_huber_k: float | None = Field(
+        None, gt=0, description="Huber threshold of the VO factors [whitened units]; None: "
+        "quadratic. A VO with bursts of bad steps (a far scene) then gives way to the GPS; off by "
+        "default: on simulated 10 min drives with a scale state it let the heading run away.")
+    estimate_scale: bool = Field(
+        False, description="A VO scale state per key-frame (the true step = scale x the VO's "
+        "translation), a random walk along the distance driven, estimated with the poses: a "
+        "VO whose scale is off (a small baseline, a far scene) then does not bend the fusion.")
+    scale_prior_sigma: float = Field(
+        0.3, gt=0, description="Prior sigma of the first key-frame's VO scale around 1.")
+    scale_walk_per_sqrt_m: float = Field(
+        1e-3, gt=0, description="Random walk of the VO scale: sigma of its change per sqrt "
+        "metre driven (1e-3: 3 % per km, 1 % per 100 m); small values approach one global "
+        "scale.")
     huber_k: float | None = Field(
         1.345, gt=0, description="Huber threshold of the GPS factors [whitened units]; None: "
         "plain least squares.")
