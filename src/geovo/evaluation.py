@@ -489,7 +489,10 @@ def _fit_clock(t_vo, p_vo, g_t, gps_p, sync, cfg: EvaluateConfig, frame_interval
                 f"range +-{sc.max_drift_ppm:g} ppm; the true rate may lie outside it"
             )
     else:
-        ci, _ = sync_mod.offset_confidence(t_rel, p_vo, g_t, gps_p, sync.offset_s + t0)
+        # the interval of the cost that placed the offset (J_s: with its fitted scale)
+        ci, _ = sync_mod.offset_confidence(
+            t_rel, p_vo, g_t, gps_p, sync.offset_s + t0,
+            scale=sync.vo_scale if sync.cost_kind == "scale_free" else None)
         ci = (ci[0] - t0, ci[1] - t0)
         curve = (np.array([]), np.array([])) if affine is None else (
             affine.rate_curve_ppm, affine.rate_curve_cost_m2)
@@ -523,6 +526,11 @@ def _offset_choice_fields(sync: sync_mod.SyncResult) -> dict:
 
     return {
         "offset_decided_by": sync.decided_by,
+        # which cost placed the offset in its basin ("scale_free" J_s, "ds" J, "given") and
+        # J_s's fitted VO scale there (README "Choosing the offset")
+        "sync_cost_kind": sync.cost_kind,
+        "sync_vo_scale": num(sync.vo_scale),
+        "sync_cost_scale_free": num(sync.cost_scale_free_m2),
         "sync_cost_weighted": None if ch is None else num(ch.cost_weighted_m2),
         "offset_position_rms_m": None if ch is None else num(ch.position_rms_m),
         "offset_runner_up_s": None if ru is None else float(ru.offset_s),

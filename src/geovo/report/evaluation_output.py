@@ -45,6 +45,7 @@ REPORT_KEYS = (
     "sync_cost", "n_intervals", "n_low_speed",
     "offset_decided_by", "offset_position_rms_m", "offset_runner_up_s",
     "offset_runner_up_cost_ratio", "offset_runner_up_position_rms_m", "sync_cost_weighted",
+    "sync_cost_kind", "sync_vo_scale", "sync_cost_scale_free",
     "mse_trans_m2", "mae_trans_m", "mse_rot_deg2", "mae_rot_deg",
     "mse_trans_m2_highspeed", "mae_trans_m_highspeed",
     "mse_rot_deg2_highspeed", "mae_rot_deg_highspeed",

@@ -55,23 +55,31 @@ def offset_confidence(
     rate: float = 0.0,
     fit_rate: bool = False,
     interval_weights: np.ndarray | None = None,
+    scale: float | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float] | None]:
     """95 % intervals of tau [s] (and rho [ppm] when fit_rate): HAC sandwich (see above).
 
     interval_weights (one per GPS interval, e.g. 1 / (s_j^2 + s_{j+1}^2) from fix quality):
     the interval of the weighted least-squares offset; residuals and derivatives are scaled
     by sqrt(w), so the sandwich is (G'WG)^-1 [HAC of G_j w_j r_j] (G'WG)^-1.
+    scale (the fitted VO scale s of the scale-free cost J_s): the interval of the offset
+    that minimises J_s; residuals are s a_j - d_j and s is one more parameter of the
+    sandwich (column a_j), so the interval of tau accounts for s being estimated too.
     """
     vo_t, vo_c, g_t, g_p = _check_inputs(vo_t_s, vo_p_m, gps_t_s, gps_p_m)
     d_gps = step_lengths_m(g_p)
     idx = _fixed_intervals(vo_t, g_t, offset_s, rate, _DERIV_TAU_S + abs(_DERIV_RHO) * vo_t[-1])
-    n_par = 2 if fit_rate else 1
+    n_par = (2 if fit_rate else 1) + (scale is not None)
     if idx.size < n_par + 3:
         raise SyncError(f"offset confidence needs at least {n_par + 3} GPS intervals inside the "
                         f"VO span, found {idx.size}")
 
+    s_vo = 1.0 if scale is None else float(scale)
+    d_idx = d_gps[idx]
+
     def r_at(tau: float, rho: float) -> np.ndarray:
-        return _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx)
+        r0 = _residuals(tau, rho, vo_t, vo_c, g_t, d_gps, idx)
+        return r0 if scale is None else s_vo * (r0 + d_idx) - d_idx
 
     r = r_at(offset_s, rate)
     cols = [(r_at(offset_s + _DERIV_TAU_S, rate) - r_at(offset_s - _DERIV_TAU_S, rate))
@@ -79,6 +87,8 @@ def offset_confidence(
     if fit_rate:
         cols.append((r_at(offset_s, rate + _DERIV_RHO) - r_at(offset_s, rate - _DERIV_RHO))
                     / (2 * _DERIV_RHO))
+    if scale is not None:
+        cols.append((r + d_idx) / s_vo)  # d r / d s = a_j
     g = np.column_stack(cols)
     if interval_weights is not None:
         sw = np.sqrt(np.asarray(interval_weights, dtype=np.float64)[idx])

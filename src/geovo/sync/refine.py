@@ -77,6 +77,9 @@ _MAX_CANDIDATES = 32
 _POSITION_RATIO = 0.5
 # The weighted refinement searches +- max(this, one GPS interval) around a candidate.
 _WEIGHTED_HALF_S = 1.0
+# The scale-free refinement (module docstring, 5.): fitted VO scales outside this range
+# mean the VO barely moves over those intervals (sum a^2 tiny), not a scale error.
+SCALE_RANGE = (0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,13 @@ class SyncResult:
     decided_by: str = "ds"
     chosen: OffsetCandidate | None = None
     runner_up: OffsetCandidate | None = None
+    # which cost placed offset_s within its basin: "scale_free" (J_s, module docstring 5.)
+    # or "ds" (J, weighted where decided_by says so; also when J_s fell back: see
+    # scale_fallback); vo_scale is J_s's fitted VO scale s at offset_s (None if undefined)
+    cost_kind: str = "ds"
+    vo_scale: float | None = None
+    cost_scale_free_m2: float | None = None
+    scale_fallback: str | None = None
 
     @property
     def runner_up_cost_ratio(self) -> float | None:
@@ -172,8 +182,9 @@ def _fix_weights(sigma_rel, n_fix: int) -> tuple[np.ndarray, np.ndarray | None]:
     return 1.0 / s**2, 1.0 / (s[:-1] ** 2 + s[1:] ** 2)
 
 
-def _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int):
-    """J (weighted by w_int when given) on the intervals inside for every tau in [lo, hi].
+def _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int, scale_free: bool = False):
+    """J (weighted by w_int when given; J_s when scale_free, inf where s is out of range)
+    on the intervals inside for every tau in [lo, hi].
 
     The mean over a set that changes with tau jumps where an interval enters or leaves the
     VO span, and such a jump must not pose as the minimum (seen on real data at
@@ -190,6 +201,9 @@ def _fixed_objective(lo, hi, vo_t, vo_c, g_t, g_p, w_int):
     def objective(tau: float) -> float:
         p, _ = _interp(g_fix - tau, vo_t, vo_c, np.inf)
         a = _norm0(p[:, 1:] - p[:, :-1])
+        if scale_free:
+            j_s, _ = _scale_free_sums(a[pair_ok], d_fix[pair_ok], w)
+            return j_s if np.isfinite(j_s) else np.inf
         r2 = (a[pair_ok] - d_fix[pair_ok]) ** 2
         return float(np.mean(r2)) if w is None else float(np.sum(w * r2) / np.sum(w))
 
@@ -246,6 +260,66 @@ def _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int, min_intervals: int = 1) -
         return float("nan")
     a = _norm0(p[:, 1:] - p[:, :-1])
     return float(np.sum(w_int[ok] * (a[ok] - d_gps[ok]) ** 2) / np.sum(w_int[ok]))
+
+
+def _scale_free_sums(a, d, w) -> tuple[float, float | None]:
+    """(J_s, s) = (min_s mean_w (s a - d)^2, its argmin) from sum w d^2, sum w a d,
+    sum w a^2; (NaN, None) when s is undefined (sum a^2 = 0) or outside SCALE_RANGE."""
+    sw = float(np.sum(w)) if w is not None else float(a.size)
+    wa = a if w is None else w * a
+    s_aa, s_ad = float(np.dot(wa, a)), float(np.dot(wa, d))
+    s_dd = float(np.sum(d * d)) if w is None else float(np.dot(w * d, d))
+    if not s_aa > 0 or sw <= 0:
+        return float("nan"), None
+    scale = s_ad / s_aa
+    if not SCALE_RANGE[0] <= scale <= SCALE_RANGE[1]:
+        return float("nan"), None
+    return max(s_dd - s_ad * s_ad / s_aa, 0.0) / sw, scale
+
+
+def scale_free_cost(tau, vo_t, vo_c, g_t, d_gps, w_int=None,
+                    min_intervals: int = 1) -> tuple[float, float | None]:
+    """(J_s(tau) [m^2], fitted VO scale s) over every interval inside (the set of J):
+    J_s = (sum d^2 - (sum a d)^2 / sum a^2) / n, weighted by w_int when given; NaN and
+    None with fewer than min_intervals or s outside SCALE_RANGE."""
+    p, ins = _interp(g_t - tau, vo_t, vo_c, _TIME_TOL_S)
+    ok = ins[:-1] & ins[1:]
+    if np.count_nonzero(ok) < max(1, min_intervals):
+        return float("nan"), None
+    a = _norm0(p[:, 1:] - p[:, :-1])
+    return _scale_free_sums(a[ok], d_gps[ok], None if w_int is None else w_int[ok])
+
+
+def _refine_scale_free(c, half_s, h, rng, vo_t, vo_c, g_t, g_p, w_int, min_intervals):
+    """Minimum of J_s within +-half_s of c, found the way _refine_weighted finds its own:
+    J_s on the grid c + k h over every interval inside, then a bounded search within one
+    step on the intervals inside over that bracket. Returns (tau, None) or (None, reason)
+    when J_s must not decide: undefined at c, or its grid minimum on the window's edge
+    (J_s still falling there: no basin of its own near J's)."""
+    lo, hi = max(c - half_s, rng[0]), min(c + half_s, rng[1])
+    d_gps = step_lengths_m(g_p)
+    if not np.isfinite(scale_free_cost(c, vo_t, vo_c, g_t, d_gps, w_int, min_intervals)[0]):
+        return None, (f"the fitted VO scale at J's minimum is outside "
+                      f"{SCALE_RANGE[0]:g}..{SCALE_RANGE[1]:g} or undefined")
+    n_half = int(np.floor(half_s / h + 1e-9))
+    grid = c + h * np.arange(-n_half, n_half + 1)
+    grid = grid[(grid >= lo) & (grid <= hi)]
+    costs = np.array([scale_free_cost(t, vo_t, vo_c, g_t, d_gps, w_int, min_intervals)[0]
+                      for t in grid])
+    b = int(np.nanargmin(costs))
+    if grid.size > 2 and (b == 0 or b == grid.size - 1):
+        return None, (f"J_s has no minimum within +-{half_s:g} s of J's minimum (lowest on "
+                      "the window's edge)")
+    tau = float(grid[b])
+    blo, bhi = max(tau - h, lo), min(tau + h, hi)
+    objective, n_fixed = _fixed_objective(blo, bhi, vo_t, vo_c, g_t, g_p, w_int,
+                                          scale_free=True)
+    if bhi > blo and n_fixed >= min_intervals:
+        res = minimize_scalar(objective, bounds=(blo, bhi), method="bounded",
+                              options={"xatol": min(1e-4, h * 1e-2)})
+        if np.isfinite(res.fun) and res.fun <= objective(tau):
+            tau = float(res.x)
+    return tau, None
 
 
 def _position_rms(tau, vo_t, vo_c, g_t, g_p, w_fix) -> tuple[float, int]:
@@ -332,8 +406,10 @@ def estimate_offset(
             tau + shift, cost,
             None if w_int is None else _weighted_cost(tau, vo_t, vo_c, g_t, d_gps, w_int),
             rms, n_fix)
+        cost_s, vo_scale = scale_free_cost(tau, vo_t, vo_c, g_t, d_gps)
         return SyncResult(tau + shift, cost, n, off + shift, curve,
-                          (rng[0] + shift, rng[1] + shift), h, warnings, gaps, "given", chosen)
+                          (rng[0] + shift, rng[1] + shift), h, warnings, gaps, "given", chosen,
+                          None, "given", vo_scale, cost_s if np.isfinite(cost_s) else None)
 
     # The minimum-overlap rule holds for any range (METHOD §3): offsets with less overlap
     # are not scanned, so no minimum there can be chosen.
@@ -437,6 +513,37 @@ def estimate_offset(
             f"{pick.position_rms_m:.3g} m); Δs alone was ambiguous: check the J(tau) curve"
         )
     chosen = cands[k_chosen]
+    # 5. the scale-free refinement of the chosen basin (module docstring)
+    w_used = w_int if assessed[k_chosen][2] else None
+    tau_s, fallback = _refine_scale_free(chosen.offset_s, half_w, h, rng, vo_t, vo_c, g_t,
+                                         g_p, w_used, cfg.min_intervals)
+    cost_kind = "ds"
+    if tau_s is not None:
+        # material only beyond J_s's 95 % half width from J's offset (as the HDOP weights)
+        _, s_at = scale_free_cost(tau_s, vo_t, vo_c, g_t, d_gps, w_used)
+        try:
+            ci, _ = offset_confidence(vo_t, vo_c.T, g_t, g_p, tau_s, interval_weights=w_used,
+                                      scale=s_at)
+            hw_s = 0.5 * (ci[1] - ci[0])
+        except SyncError:
+            hw_s = np.inf
+        if not abs(tau_s - chosen.offset_s) > hw_s:
+            fallback = (f"J_s's minimum is {1e3 * abs(tau_s - chosen.offset_s):.1f} ms from "
+                        f"J's, within its 95 % half width {1e3 * hw_s:.1f} ms")
+            tau_s = None
+    if tau_s is not None:
+        cost_kind = "scale_free"
+        sq, n = _cost_one(tau_s, vo_t, vo_c, g_t, d_gps)
+        rms, n_fix = _position_rms(tau_s, vo_t, vo_c, g_t, g_p, w_fix)
+        chosen = replace(
+            chosen, offset_s=tau_s, cost_m2=sq / n if n else float("nan"),
+            cost_weighted_m2=(None if w_int is None
+                              else _weighted_cost(tau_s, vo_t, vo_c, g_t, d_gps, w_int)),
+            position_rms_m=rms, n_fixes=n_fix)
+        cands[k_chosen] = chosen
+    elif not fallback.startswith("J_s's minimum is"):
+        warnings.append(f"sync: the offset is J's minimum, not the scale-free J_s's: {fallback}")
+    cost_s, vo_scale = scale_free_cost(chosen.offset_s, vo_t, vo_c, g_t, d_gps, w_used)
     tau = chosen.offset_s
     rest = [k for k in range(len(cands)) if k != k_chosen]
     if rest:
@@ -488,4 +595,5 @@ def estimate_offset(
 
     return SyncResult(tau + shift, chosen.cost_m2, n_best, off + shift, curve,
                       (rng[0] + shift, rng[1] + shift), h, lead + warnings, gaps, decided_by,
-                      out(chosen), out(runner_up))
+                      out(chosen), out(runner_up), cost_kind, vo_scale,
+                      cost_s if np.isfinite(cost_s) else None, fallback)
