@@ -661,7 +661,8 @@ def scale_bias_lines(root: Path) -> None:
     """The Δs offset's blind spot: a VO scale error s moves tau by ~ -s v / a where the speed
     trends (J matches (1 + s) v(t - tau) to v(t)); the interval does not see it (a bias, not
     noise). KITTI's OXTS (11 s of a steadily accelerating car, RTK fixes = the truth, zero
-    drift but the scale): not an acceptance case (too short), a reproducer."""
+    drift but the scale): not an acceptance case (too short), a reproducer. Since the
+    scale-free refinement (J_s, README "Choosing the offset") the error stays inside +-2 ms."""
     from geovo.io.gps import read_gps
 
     oxts = sorted((root / "kitti-raw").glob("*/*/oxts"))
@@ -677,7 +678,8 @@ def scale_bias_lines(root: Path) -> None:
         m = evaluate(Trajectory(poses, traj.timestamps_s), gps, EvaluateConfig()).metrics
         lo, hi = m["offset_ci_s"]
         parts.append(f"scale {100 * s:+.1f} %: offset error {1e3 * (m['offset_s'] - tau):+6.1f} ms "
-                     f"(95 % +-{5e2 * (hi - lo):.1f}, {'in' if lo <= tau <= hi else 'OUT'})")
+                     f"(95 % +-{5e2 * (hi - lo):.1f}, {'in' if lo <= tau <= hi else 'OUT'}; "
+                     f"{m['sync_cost_kind']}, fitted scale {m['sync_vo_scale']:.4f})")
     print(f"   VO scale error vs the offset, {oxts[0].parts[-2]} (5 s of VO): " + "; ".join(parts))
 
 
