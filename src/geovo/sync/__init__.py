@@ -59,7 +59,9 @@ Refinement: bounded scalar search within one grid step of the coarse minimum, on
 the intervals that stay inside over that whole bracket. The mean over a set that
 changes with tau jumps wherever an interval enters or leaves the VO span (at
 whole-second offsets for whole-second GPS); such a jump must not pose as the
-minimum. The reported cost is J at the refined tau, by the definition above.
+minimum. The reported cost is J at the refined tau, by the definition above. The chosen
+basin is then refined on the scale-free J_s (``refine`` module docstring, 5.), which a VO
+scale error does not bias.
 
 Layout: ``basics`` (interpolation, step lengths, input checks), ``scan`` (J and its
 exact fast scan), ``refine`` (the offset search: range, scan, candidates and their

@@ -34,6 +34,19 @@ Choosing the offset (README "Choosing the offset", METHOD §3)
    metres; within a factor 2 the RMS difference may be VO drift or a shorter overlap,
    and Δs (ties -> Δs) decides. Measured: the repeated-pattern case of
    tests/test_sync_second_opinion.py.
+5. The scale-free refinement of the chosen basin: J matches (1 + e) v(t - tau) to v(t)
+   for a VO scale error e, which moves its minimum by about -e v / a where the speed
+   trends (KITTI OXTS, 5 s: 54 ms per 0.5 %), a bias J's interval does not see. Within
+   the weighted window (+-max(1 s, one GPS interval)) of the chosen offset,
+   J_s(tau) = min_s mean (s a_j - d_j)^2 = (sum d^2 - (sum a d)^2 / sum a^2) / n is
+   minimised the way the weighted J is (grid, then bounded search), weighted when the
+   chosen offset was. J_s's offset replaces it (``cost_kind`` "scale_free") when the two
+   lie more than J_s's 95 % half width apart (as the HDOP rule: Table I's 3.054 s on
+   fer-bumble, J_s 0.8 ms away inside +-51 ms, stands). J_s is undefined where the
+   fitted s leaves SCALE_RANGE (the VO barely moves there: sum a^2 tiny, any s fits);
+   then, or when J_s has no minimum inside the window, J stands with a warning. J still
+   scans and chooses the basin: a scale error moves the minimum by far less than a
+   basin's width, and J_s over the whole range would need a second spectrum per scan.
 The runner-up (metrics.json ``offset_runner_up_*``) is the best candidate not chosen,
 else the lowest other basin even above the ratio; its cost ratio is
 J(runner-up) / J(chosen) on the cost that ranked them (weighted when used).
