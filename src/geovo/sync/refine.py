@@ -310,6 +310,14 @@ def _refine_scale_free(c, half_s, h, rng, vo_t, vo_c, g_t, g_p, w_int, min_inter
     when J_s must not decide: undefined at c, or its grid minimum on the window's edge
     (J_s still falling there: no basin of its own near J's)."""
     lo, hi = max(c - half_s, rng[0]), min(c + half_s, rng[1])
+    # only fixes that can be inside for some tau in [lo, hi] (a contiguous run: a long log
+    # would otherwise cost every grid point an interpolation of all its fixes)
+    i0 = int(np.searchsorted(g_t, vo_t[0] + lo - 2 * _TIME_TOL_S, side="left"))
+    i1 = int(np.searchsorted(g_t, vo_t[-1] + hi + 2 * _TIME_TOL_S, side="right"))
+    g_t, g_p = g_t[i0:i1], g_p[i0:i1]
+    w_int = None if w_int is None else w_int[i0 : max(i0, i1 - 1)]
+    if g_t.size < 2:
+        return None, "no GPS interval inside the VO span near J's minimum"
     d_gps = step_lengths_m(g_p)
     if not np.isfinite(scale_free_cost(c, vo_t, vo_c, g_t, d_gps, w_int, min_intervals)[0]):
         return None, (f"the fitted VO scale at J's minimum is outside "
