@@ -93,6 +93,7 @@ _WEIGHTED_HALF_S = 1.0
 # The scale-free refinement (module docstring, 5.): fitted VO scales outside this range
 # mean the VO barely moves over those intervals (sum a^2 tiny), not a scale error.
 SCALE_RANGE = (0.5, 2.0)
+_CHI2_1_95 = 3.84  # chi-square, 1 degree of freedom, 95 %: J_s's offset must beat J's by this
 
 
 @dataclass(frozen=True)
@@ -548,9 +549,23 @@ def estimate_offset(
             hw_s = 0.5 * (ci[1] - ci[0])
         except SyncError:
             hw_s = np.inf
+        # ... and only where J_s prefers its own minimum by more than its noise: a likelihood
+        # ratio n (J_s(J's tau) - J_s(tau_s)) / J_s(tau_s) above chi2(1) 95 %. A real VO's
+        # J_s can be nearly flat along the offset (a recorded KITTI raw drive: 1 % apart at
+        # 105 ms), where the local interval alone claims +-18 ms for a wrong minimum.
+        js_s, _ = scale_free_cost(tau_s, vo_t, vo_c, g_t, d_gps, w_used)
+        js_j, _ = scale_free_cost(chosen.offset_s, vo_t, vo_c, g_t, d_gps, w_used)
+        _, n_s = _cost_one(tau_s, vo_t, vo_c, g_t, d_gps)
+        lr = (n_s * (js_j - js_s) / js_s if np.isfinite(js_j) and np.isfinite(js_s)
+              and js_s > 0 else np.inf)
         if not abs(tau_s - chosen.offset_s) > hw_s:
             fallback = (f"J_s's minimum is {1e3 * abs(tau_s - chosen.offset_s):.1f} ms from "
                         f"J's, within its 95 % half width {1e3 * hw_s:.1f} ms")
+            tau_s = None
+        elif not lr > _CHI2_1_95:
+            fallback = (f"J_s's minimum is {1e3 * abs(tau_s - chosen.offset_s):.1f} ms from "
+                        f"J's, but J_s prefers it by a likelihood ratio of only {lr:.2f} "
+                        f"(<= {_CHI2_1_95}, chi2(1) 95 %)")
             tau_s = None
     if tau_s is not None:
         cost_kind = "scale_free"

@@ -168,13 +168,15 @@ class EstimatorConfig(_Strict):
         "deg per metre (12 m of height error); signed: ATE x0.62, final drift 1.7 -> 0.3 %."
     )
     refine_disparity: bool = Field(
-        True, description="signed policy: the final refinement is a two-frame bundle "
+        False, description="signed policy: the final refinement is a two-frame bundle "
         "adjustment that estimates each inlier's previous-frame pixel and disparity with "
         "the motion (its 4 previous-frame residuals join the 4 current ones), and the "
         "windowed BA updates its points with their inverse depth w free. Held exact (or "
         "with w fixed), the noisy disparities attenuate the translation (regression "
         "dilution: the rendered drives came out 0.3 percent short). clamp and drop keep "
-        "the paper's fixed triangulated points (and w fixed in the BA)."
+        "the paper's fixed triangulated points (and w fixed in the BA). Off by default: on "
+        "the real KITTI raw drive 0001 it raised RPE 1.01 -> 1.25 percent and APE (se3) "
+        "0.107 -> 0.158 m (KITTI 06 0-50: 0.493 -> 0.485 percent, 0.025 -> 0.021 m)."
     )
     ransac_iterations: int = Field(200, ge=1, description="RANSAC iterations.")
     sample_size: int = Field(3, ge=3, description="Matches per minimal sample.")
