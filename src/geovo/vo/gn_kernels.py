@@ -120,6 +120,40 @@ def residual_sq(X, hw, obs, R, t, f, cu, cv, b, out):
         out[i] = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _pose_rows(J, x, y, z, xr, iz, f, h):
+    """J (4x6): d(left u, v, right u, v)/d(rotation, translation) of the point X' = (x, y, z).
+
+    dX'/d(w, dt) = [-[X']x | h I] (X' = R X + h t, the left perturbation turns h t with
+    it); -[X']x = [[0, z, -y], [-z, 0, x], [y, -x, 0]]. The right camera's point is
+    X' - (h b, 0, 0) with x-coordinate xr, whose rotation part uses X' itself.
+    """
+    a_u = f * iz
+    pzl = -f * x * iz * iz
+    pzv = -f * y * iz * iz
+    pzr = -f * xr * iz * iz
+    J[0, 0] = pzl * y
+    J[0, 1] = a_u * z - pzl * x
+    J[0, 2] = -a_u * y
+    J[0, 3] = a_u * h
+    J[0, 4] = 0.0
+    J[0, 5] = pzl * h
+    J[1, 0] = -a_u * z + pzv * y
+    J[1, 1] = -pzv * x
+    J[1, 2] = a_u * x
+    J[1, 3] = 0.0
+    J[1, 4] = a_u * h
+    J[1, 5] = pzv * h
+    J[2, 0] = pzr * y
+    J[2, 1] = a_u * z - pzr * x
+    J[2, 2] = -a_u * y
+    J[2, 3] = a_u * h
+    J[2, 4] = 0.0
+    J[2, 5] = pzr * h
+    for c in range(6):
+        J[3, c] = J[1, c]
+
+
 @njit(cache=True, nogil=True)
 def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
     """Minimise sum_i w_i^2 |obs_i - proj(R X_i + hw_i t)|^2 over the points idx.
@@ -154,33 +188,7 @@ def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
             r[2] = (obs[i, 2] - (f * xr * iz + cu)) * wi
             r[3] = r[1]
             # d(proj)/dX' rows (left u, v, right u, right v)
-            a_u = f * iz
-            pzl = -f * x * iz * iz
-            pzv = -f * y * iz * iz
-            pzr = -f * xr * iz * iz
-            # dX'/d(w, dt) = [-[X']x | h I] (X' = R X + h t, the left perturbation turns
-            # h t with it); -[X']x = [[0, z, -y], [-z, 0, x], [y, -x, 0]]. The right
-            # camera's point is X' - (h b, 0, 0), whose rotation part uses X' itself.
-            J[0, 0] = pzl * y
-            J[0, 1] = a_u * z - pzl * x
-            J[0, 2] = -a_u * y
-            J[0, 3] = a_u * h
-            J[0, 4] = 0.0
-            J[0, 5] = pzl * h
-            J[1, 0] = -a_u * z + pzv * y
-            J[1, 1] = -pzv * x
-            J[1, 2] = a_u * x
-            J[1, 3] = 0.0
-            J[1, 4] = a_u * h
-            J[1, 5] = pzv * h
-            J[2, 0] = pzr * y
-            J[2, 1] = a_u * z - pzr * x
-            J[2, 2] = -a_u * y
-            J[2, 3] = a_u * h
-            J[2, 4] = 0.0
-            J[2, 5] = pzr * h
-            for c in range(6):
-                J[3, c] = J[1, c]
+            _pose_rows(J, x, y, z, xr, iz, f, h)
             for rr in range(4):
                 for c in range(6):
                     J[rr, c] *= wi
@@ -354,27 +362,7 @@ def gauss_newton_points(prev, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
             pzl = -f * x * iz * iz
             pzv = -f * y * iz * iz
             pzr = -f * xr * iz * iz
-            # pose columns as gauss_newton with h = d
-            Jc[0, 0] = pzl * y
-            Jc[0, 1] = a_u * z - pzl * x
-            Jc[0, 2] = -a_u * y
-            Jc[0, 3] = a_u * d
-            Jc[0, 4] = 0.0
-            Jc[0, 5] = pzl * d
-            Jc[1, 0] = -a_u * z + pzv * y
-            Jc[1, 1] = -pzv * x
-            Jc[1, 2] = a_u * x
-            Jc[1, 3] = 0.0
-            Jc[1, 4] = a_u * d
-            Jc[1, 5] = pzv * d
-            Jc[2, 0] = pzr * y
-            Jc[2, 1] = a_u * z - pzr * x
-            Jc[2, 2] = -a_u * y
-            Jc[2, 3] = a_u * d
-            Jc[2, 4] = 0.0
-            Jc[2, 5] = pzr * d
-            for c in range(6):
-                Jc[3, c] = Jc[1, c]
+            _pose_rows(Jc, x, y, z, xr, iz, f, d)  # pose columns as gauss_newton, h = d
             # point columns: dX'/du = b R[:, 0], dX'/dv = b R[:, 1], dX'/dd = t; the right
             # camera's x is x - d b (its d column has t[0] - b)
             for c in range(3):
