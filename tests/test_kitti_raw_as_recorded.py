@@ -38,6 +38,10 @@ from geovo.io.datasets.kitti_raw import KittiRawSequence, UnpairedFramesWarning
 from geovo.io.gps.oxts import read_oxts, read_oxts_log
 from test_evaluate_cli import assert_one_line_error, run_geovo
 
+# the tests' own calib parse and rigid transform, shared with the synced-form tests
+from test_kitti_raw_run_evaluate import _calib_fields as _calib
+from test_kitti_raw_run_evaluate import _rigid
+
 ER_M = 6378137.0  # devkit latlonToMercator
 
 
@@ -156,24 +160,6 @@ F_PX, BASELINE_M = 270.0, 0.537
 CAM_LAG_S = 0.7321  # camera frame 0 is this long after the first OXTS sample
 MISSING = {"00": 23, "01": 61}  # each camera lost one file (its timestamp line kept)
 MISSING_OXTS = 40
-
-
-def _calib(path: Path) -> dict[str, np.ndarray]:
-    out = {}
-    for line in path.read_text().splitlines():
-        key, _, rest = line.partition(":")
-        try:
-            out[key] = np.array([float(x) for x in rest.split()])
-        except ValueError:
-            pass
-    return out
-
-
-def _rigid(r, t) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = np.reshape(r, (3, 3))
-    m[:3, 3] = t
-    return m
 
 
 def _oxts_camera_poses(oxts: Path, raw_date: Path):
