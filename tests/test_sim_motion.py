@@ -77,3 +77,27 @@ def test_frame_count_and_short_drive():
     assert frame_count(12.24, 25.0) == 307  # frames at 0, 0.04, ..., 12.24 s
     with pytest.raises(ConfigError, match="at least 2"):
         frame_count(0.01, 25.0)
+
+
+def test_heading_equals_the_plain_sum_over_pieces():
+    """The linear-time heading is the plain loop over every piece, bit for bit (the loop is
+    the definition: theta0 + sum_i k_i clip(s - start_i, 0, L_i)), also on piece starts and
+    outside the path, where rounding of the starts could make two terms partial."""
+    from geovo.sim.motion import _heading_function
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n = int(rng.integers(1, 200))
+        pieces = [(float(rng.choice([0.05, 1 / 30, rng.uniform(0.05, 150.0)])),
+                   float(rng.choice([0.0, rng.normal() / 20]))) for _ in range(n)]
+        theta0 = float(rng.uniform(-3, 3))
+        total = sum(p[0] for p in pieces)
+        s = np.concatenate([rng.uniform(-2.0, total + 5.0, 500),
+                            np.cumsum([0.0] + [p[0] for p in pieces]),
+                            np.arange(0.0, total, 0.05)])
+        plain = np.full(s.shape, theta0)
+        start = 0.0
+        for length, k in pieces:
+            plain += k * np.clip(s - start, 0.0, length)
+            start += length
+        assert np.array_equal(_heading_function(pieces, theta0)(s), plain)

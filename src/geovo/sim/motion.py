@@ -141,6 +141,43 @@ def _curvature_segments(cfg: MotionConfig, total_m: float) -> list[tuple[float, 
     return pieces
 
 
+def _heading_function(pieces: list[tuple[float, float]], theta0: float):
+    """Heading at arc lengths s: theta0 + sum_i k_i clip(s - start_i, 0, L_i), the exact
+    integral of the piecewise-constant curvature, in time linear in len(s) + len(pieces).
+
+    Summed in piece order like the plain loop over all pieces (so bit for bit the same):
+    pieces wholly behind s add k_i L_i (a prefix sum, accumulated in the same order), those
+    wholly ahead add zero; only the piece holding s and its two neighbours (where rounding
+    of the piece starts can make a term partial) are evaluated per s. The plain loop
+    clipped the whole s array once per piece: quadratic in the drive's length.
+    """
+    lengths = np.array([p[0] for p in pieces], dtype=np.float64)
+    curv = np.array([p[1] for p in pieces], dtype=np.float64)
+    starts = np.empty(len(pieces))
+    prefix = np.empty(len(pieces) + 1)  # prefix[m] = theta0 + sum_{i < m} k_i L_i, in order
+    start, acc = 0.0, theta0
+    for i, (length_piece, k) in enumerate(pieces):
+        starts[i] = start
+        prefix[i] = acc
+        acc += k * length_piece
+        start += length_piece
+    prefix[-1] = acc
+    n = len(pieces)
+
+    def heading(s_m: np.ndarray) -> np.ndarray:
+        j = np.clip(np.searchsorted(starts, s_m, side="right") - 1, 0, n - 1)
+        first = np.maximum(j - 1, 0)
+        th = prefix[first].copy()
+        for off in (-1, 0, 1):
+            i = j + off
+            ok = (i >= first) & (i < n)
+            ii = i[ok]
+            th[ok] += curv[ii] * np.clip(s_m[ok] - starts[ii], 0.0, lengths[ii])
+        return th
+
+    return heading
+
+
 def make_motion(
     cfg: MotionConfig,
     rig: RigConfig,
@@ -174,14 +211,7 @@ def make_motion(
     s_fwd = np.arange(n_fwd) * _DS_M
     theta0 = math.radians(90.0 - cfg.heading_deg)
 
-    def heading(s_m: np.ndarray) -> np.ndarray:
-        # exact integral of the piecewise-constant curvature
-        th = np.full(s_m.shape, theta0)
-        start = 0.0
-        for length_piece, k in pieces:
-            th += k * np.clip(s_m - start, 0.0, length_piece)
-            start += length_piece
-        return th
+    heading = _heading_function(pieces, theta0)
 
     theta = heading(s_fwd)
     # midpoint heading per step: positions second-order accurate (error ~ ds^2 kappa^2)

@@ -64,27 +64,38 @@ def build_facades(cfg: StreetConfig, motion: Motion, rng: np.random.Generator) -
     parts: dict[str, list] = {
         k: [] for k in ("o", "u", "n", "len", "h", "tex", "side", "block")
     }
+    # the block starts and the heading at both ends of every block, once (one interp over
+    # the path grid per quantity: per-block calls copied the grid each time, quadratic in
+    # the drive's length); the per-block arithmetic below is unchanged
+    b0s = s0 + np.arange(n_blocks) * cfg.block_length_m
+    th_lo = np.interp(b0s, motion.s_grid_m, motion.heading_grid_rad)
+    th_hi = np.interp(b0s + cfg.block_length_m, motion.s_grid_m, motion.heading_grid_rad)
     for side in (1.0, -1.0):
         dist = rng.uniform(*cfg.facade_distance_m, size=n_blocks)
         height = rng.uniform(*cfg.facade_height_m, size=n_blocks)
         gap = rng.random(n_blocks) < cfg.gap_probability
-        tex = 0.0
+        sub_starts, sub_ends = [], []
         for b in range(n_blocks):
-            b0 = s0 + b * cfg.block_length_m
+            b0 = float(b0s[b])
             # one quad on a straight block; split where the street turns so that the chord
             # stays within _SAGITTA_M of the offset curve: n chords of an arc of length L
             # (offset curve, up to L (1 + d kappa)) turning dtheta have sagitta L dtheta / (8 n^2)
-            th = np.interp([b0, b0 + cfg.block_length_m], motion.s_grid_m, motion.heading_grid_rad)
-            turn = abs(float(th[1] - th[0]))
+            turn = abs(float(th_hi[b] - th_lo[b]))
             arc = cfg.block_length_m + dist[b] * turn
             n_sub = max(1, int(math.ceil(math.sqrt(arc * turn / (8 * _SAGITTA_M)))))
             sub_len = cfg.block_length_m / n_sub
             starts = b0 + sub_len * np.arange(n_sub)
             ends = np.minimum(starts + sub_len, s1)
             keep = ends > starts
-            starts, ends = starts[keep], ends[keep]
-            c0, l0 = _path_at(motion, starts)
-            c1, l1 = _path_at(motion, ends)
+            sub_starts.append(starts[keep])
+            sub_ends.append(ends[keep])
+        bounds = np.cumsum([0] + [a.size for a in sub_starts])
+        c0_all, l0_all = _path_at(motion, np.concatenate(sub_starts))
+        c1_all, l1_all = _path_at(motion, np.concatenate(sub_ends))
+        tex = 0.0
+        for b in range(n_blocks):
+            sl = slice(bounds[b], bounds[b + 1])
+            c0, l0, c1, l1 = c0_all[sl], l0_all[sl], c1_all[sl], l1_all[sl]
             p0 = c0 + side * dist[b] * l0
             p1 = c1 + side * dist[b] * l1
             seg = p1 - p0
