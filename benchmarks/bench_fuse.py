@@ -180,13 +180,33 @@ def score(seed: int, minutes: float) -> dict:
 # ------------------------------------------------------ the simulator's VO model (default)
 
 SIM_GPS = ("--gps-bias-sigma", "0.5", "--gps-bias-tau", "60", "--gps-white-sigma", "0.5")
+# --rig: the simulated stereo rig. bumblebee: DriveConfig's default (f 491 px, b 0.12 m,
+# 640x480: f b = 59 px m). kitti: KITTI raw's grey pair (P_rect_00/01 of the
+# 2011_09_26 calib in $GEOVO_DATA: f 721.5 px, b 0.537 m, 1242x375: f b = 388 px m) on the
+# same drive. On the default rig the per-pair
+# sim VO model (0.5 px noise, 1.7 m key-frame steps at 50 km/h) comes out 9-16 % short with
+# ~14 % of its steps collapsed (at the true motion only ~30 % of its matches are inliers:
+# the disparity noise, propagated through 1.7 m of forward motion, exceeds the 2 px gate
+# away from the image centre), so it is not the 1-2 %-class VO the fusion is built for.
+SIM_RIGS = {
+    "bumblebee": {},
+    "kitti": {"rig": {"f_px": 721.5377, "cx_px": 609.5593, "cy_px": 172.854, "width_px": 1242,
+                      "height_px": 375, "baseline_m": 0.53715, "mount_height_m": 1.65}},
+}
 
 
-def sim_drive_dir(root, seed: int, minutes: float):
+def sim_drive_dir(root, seed: int, minutes: float, rig: str = "bumblebee"):
     """The drive folder of a seed, written by `geovo simulate drive --no-render` if missing."""
+    import json
     from pathlib import Path
 
-    d = Path(root) / f"m{minutes:g}" / f"s{seed}"
+    d = Path(root) / rig / f"m{minutes:g}" / f"s{seed}"
+    extra: list[str] = []
+    if SIM_RIGS[rig]:
+        d.parent.mkdir(parents=True, exist_ok=True)
+        cfg_file = d.parent / f"rig-{rig}.json"
+        cfg_file.write_text(json.dumps(SIM_RIGS[rig]))
+        extra = ["--config", str(cfg_file)]
     for _ in range(120):  # a folder without truth.json: another run is writing it (<= 20 min)
         if (d / "truth.json").is_file() or not d.exists():
             break
@@ -195,7 +215,7 @@ def sim_drive_dir(root, seed: int, minutes: float):
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "geovo", "simulate", "drive", "--no-render",
                         "--seed", str(seed), "--duration-s", str(60.0 * minutes), *SIM_GPS,
-                        "--workers", "1", "--out", str(d)], check=True,
+                        *extra, "--workers", "1", "--out", str(d)], check=True,
                        stdout=subprocess.DEVNULL)
         print(f"  simulate drive seed {seed}: {time.perf_counter() - t0:.0f} s", flush=True)
     return d
@@ -335,18 +355,19 @@ SIM_KEYS = ("fused_rmse", "gps_rmse", "floor", "vo_ate", "rpe_fused", "rpe_vo", 
             "heading_rmse", "coverage95", "outage_growth_pct", "outage_vo_bound_pct")
 
 
-def sim(seeds: int, minutes: float, root, only: list[int] | None = None) -> None:
+def sim(seeds: int, minutes: float, root, only: list[int] | None = None,
+        rig: str = "bumblebee") -> None:
     """The table over seeds 0..seeds-1; each seed's rows are kept in its folder
     (bench_rows.json, reused), so `--only` runs can fill them in parallel first."""
     import json
 
     base = FuseConfig(gps_sigma_m=0.5, bias_sigma_m=0.5, bias_tau_s=60.0)
-    settings = {"no scale state": base,
+    settings = {"no scale state": base.model_copy(update={"estimate_scale": False}),
                 "scale state": base.model_copy(update={"estimate_scale": True})}
     rows = {k: [] for k in settings}
     vo_err = []
     for s in (only if only is not None else range(seeds)):
-        folder = sim_drive_dir(root, s, minutes)
+        folder = sim_drive_dir(root, s, minutes, rig)
         cache = folder / "bench_rows.json"
         got = json.loads(cache.read_text()) if cache.is_file() else {"rows": {}}
         d = None
@@ -366,7 +387,7 @@ def sim(seeds: int, minutes: float, root, only: list[int] | None = None) -> None
         print(f"  seed {s}: VO scale {vo_err[-1]['vo_scale']:.3f} (fused scale "
               f"{r['scale']:.3f} +- {r['scale_sigma']:.3f}), fused {r['fused_rmse']:.3f} m, "
               f"GPS {r['gps_rmse']:.3f} m, floor {r['floor']:.3f} m", flush=True)
-    print(f"\nsimulate drive VO model, {seeds} seeds x {minutes:g} min "
+    print(f"\nsimulate drive VO model, rig {rig}, {seeds} seeds x {minutes:g} min "
           f"({d['length_m']:.0f} m for the last); VO error per key-frame step against the "
           "truth: median (min..max) over seeds")
     for k in vo_err[0]:
@@ -584,6 +605,8 @@ def main() -> None:
                     help="a VO built from the truth with the graph's noise model (not the sim's)")
     ap.add_argument("--sim-dir", default=os.path.join("results", "bench-fuse-sim"),
                     help="simulate-drive folders, written once per seed and minutes")
+    ap.add_argument("--rig", choices=sorted(SIM_RIGS), default="bumblebee",
+                    help="the simulated stereo rig (see SIM_RIGS)")
     ap.add_argument("--only", default=None,
                     help="comma-separated seeds: fill their cached rows only (parallel runs)")
     ap.add_argument("--gps-noise", type=float, default=0.5, help="--kitti: white sigma [m]")
@@ -598,7 +621,7 @@ def main() -> None:
         return
     if not a.noise_vo:
         only = [int(x) for x in a.only.split(",")] if a.only else None
-        sim(a.seeds, a.minutes, a.sim_dir, only)
+        sim(a.seeds, a.minutes, a.sim_dir, only, a.rig)
         return
     rows = [score(s, a.minutes) for s in range(a.seeds)]
     keys = rows[0].keys()

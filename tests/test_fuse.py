@@ -173,8 +173,9 @@ def test_cli_fuse_outputs(inputs, tmp_path, monkeypatch, capsys):
     (("--offset", "1", "--from", "{w}"), "give --offset or --from, not both"),
     (("--frame-times", "{w}/missing.txt"), "--frame-times {w}/missing.txt: file not found"),
     (("--bias-tau", "0"), "Invalid value for '--bias-tau'"),
-    (("--scale-walk", "1e-3"), "--scale-walk is the VO scale state's walk: give it with "
-                               "--estimate-scale"),
+    (("--no-estimate-scale", "--scale-walk", "1e-3"),
+     "--scale-walk is the VO scale state's walk, and --no-estimate-scale leaves that state "
+     "out: give one of them"),
 ])
 def test_cli_bad_inputs_one_line(inputs, tmp_path, monkeypatch, capsys, extra, words):
     w = inputs["dir"]
@@ -226,6 +227,26 @@ def test_cli_fuse_estimate_scale(inputs, tmp_path, monkeypatch, capsys):
     assert "VO scale (true step / VO step)" in stdout
 
 
+def test_cli_fuse_scale_state_is_the_default(inputs, tmp_path, monkeypatch, capsys):
+    """No flag: the scale state is in the fusion (FuseConfig's default since a 0.4 % short VO
+    fused no better than the GPS without it); --no-estimate-scale leaves it out."""
+    w = inputs["dir"]
+    base = ["fuse", "--poses", str(w / "poses.txt"), "--frame-times", str(w / "times.txt"),
+            "--gps", str(w / "gps.gpx"), "--offset", repr(float(inputs["offset"]))]
+    code, stdout, err = _run(monkeypatch, capsys, *base, "--out", str(tmp_path / "on"))
+    assert code == 0, err
+    m = json.loads((tmp_path / "on" / "metrics.json").read_text())
+    assert m["fused_vo_scale_sigma"] > 0 and "VO scale (true step / VO step)" in stdout
+    assert json.loads((tmp_path / "on" / "config.json").read_text())["fuse"]["estimate_scale"]
+    code, stdout, err = _run(monkeypatch, capsys, *base, "--no-estimate-scale", "--out",
+                             str(tmp_path / "off"))
+    assert code == 0, err
+    m = json.loads((tmp_path / "off" / "metrics.json").read_text())
+    assert "fused_vo_scale" not in m and "VO scale" not in stdout
+    cfg = json.loads((tmp_path / "off" / "config.json").read_text())["fuse"]
+    assert cfg["estimate_scale"] is False
+
+
 def test_evaluate_fuse_scale_needs_fuse(inputs, tmp_path, monkeypatch, capsys):
     w = inputs["dir"]
     code, _, err = _run(monkeypatch, capsys, "evaluate", "--poses", str(w / "poses.txt"),
@@ -233,4 +254,5 @@ def test_evaluate_fuse_scale_needs_fuse(inputs, tmp_path, monkeypatch, capsys):
                         "--fuse-scale", "--out", str(tmp_path / "ev"))
     assert code == 1
     assert len(err.strip().splitlines()) == 1, err
-    assert "--fuse-scale adds a VO scale state to the fusion: give it with --fuse" in err
+    assert "--fuse-scale/--no-fuse-scale set the fusion's VO scale state: give it with --fuse" \
+        in err

@@ -47,7 +47,7 @@ def test_scale_state_finds_a_known_scale_error():
         assert r.metrics["fused_vo_scale"] == pytest.approx(
             np.average(r.key_vo_scale[:-1], weights=steps_m), rel=1e-12)
         assert r.metrics["fused_vo_scale_sigma"] > 0
-        without = _fuse(d, MODEL)
+        without = _fuse(d, MODEL.model_copy(update={"estimate_scale": False}))
         assert "fused_vo_scale" not in without.metrics
         assert _rmse_h(r, d) < _rmse_h(without, d), seed
     lo, hi = chi2.ppf([0.001, 0.999], n)

@@ -212,9 +212,12 @@ class FuseConfig(_Strict):
         "quadratic. A VO with bursts of bad steps (a far scene) then gives way to the GPS; off by "
         "default: on simulated 10 min drives with a scale state it let the heading run away.")
     estimate_scale: bool = Field(
-        False, description="A VO scale state per key-frame (the true step = scale x the VO's "
+        True, description="A VO scale state per key-frame (the true step = scale x the VO's "
         "translation), a random walk along the distance driven, estimated with the poses: a "
-        "VO whose scale is off (a small baseline, a far scene) then does not bend the fusion.")
+        "VO whose scale is off (a small baseline, a far scene, a calibration's baseline) then "
+        "does not bend the fusion. On by default: without it a VO 0.4 % short (geovo's VO "
+        "on simulated 10 min drives with a KITTI rig) fused no better than the GPS, with "
+        "95 % ellipses covering 71-84 % of the frames.")
     scale_prior_sigma: float = Field(
         0.3, gt=0, description="Prior sigma of the first key-frame's VO scale around 1.")
     scale_walk_per_sqrt_m: float = Field(

@@ -265,9 +265,9 @@ def main(
     fuse: Annotated[bool, typer.Option(
         "--fuse", help="Also fuse VO and GPS (factor graph, METHOD §9; the outputs of geovo "
         "fuse in this folder, default fusion settings).")] = False,
-    fuse_scale: Annotated[bool, typer.Option(
-        "--fuse-scale", help="With --fuse: a VO scale state in the fusion (geovo fuse "
-        "--estimate-scale).")] = False,
+    fuse_scale: Annotated[bool | None, typer.Option(
+        "--fuse-scale/--no-fuse-scale", help="With --fuse: a VO scale state in the fusion "
+        "(geovo fuse --estimate-scale; default on).", show_default=False)] = None,
 ) -> None:
     """Synchronise, align and score a VO trajectory against a 1 Hz GPS log (METHOD §3-5, §8).
 
@@ -289,15 +289,15 @@ def main(
     check_out_dir(out_dir, inputs=inputs)
     check_inputs_exist(poses=poses, gps=gps, frame_times=frame_times)
     fuse_cfg = None
-    if fuse_scale and not fuse:
+    if fuse_scale is not None and not fuse:
         from geovo.errors import ConfigError
 
-        raise ConfigError("evaluate: --fuse-scale adds a VO scale state to the fusion: give it "
-                          "with --fuse")
+        raise ConfigError("evaluate: --fuse-scale/--no-fuse-scale set the fusion's VO scale "
+                          "state: give it with --fuse")
     if fuse:
         from geovo.config import FuseConfig
 
-        fuse_cfg = FuseConfig(estimate_scale=fuse_scale)
+        fuse_cfg = FuseConfig() if fuse_scale is None else FuseConfig(estimate_scale=fuse_scale)
     # Written into a fresh sibling folder that replaces --out whole at the end: a rerun or
     # Ctrl-C never leaves files of two evaluations mixed, or a half-written folder.
     with replace_dir(out_dir, "geovo evaluate", inputs) as tmp:

@@ -39,7 +39,7 @@ def fuse_config(vo_noise: str | None, bias_sigma: float | None, bias_tau: float 
     from geovo.config import FuseConfig
 
     opts = {"vo_noise": vo_noise, "bias_sigma_m": bias_sigma, "bias_tau_s": bias_tau,
-            "gps_sigma_m": gps_sigma, "estimate_scale": estimate_scale or None,
+            "gps_sigma_m": gps_sigma, "estimate_scale": estimate_scale,
             "scale_walk_per_sqrt_m": scale_walk}
     return FuseConfig.model_validate({k: v for k, v in opts.items() if v is not None})
 
@@ -53,13 +53,14 @@ GpsSigmaOpt = Annotated[float | None, typer.Option(
     "--gps-sigma", min=0.001, help="White GPS sigma per horizontal axis for every fix, metres "
     "(default: each fix's accuracy, else HDOP x 0.5 m).")]
 
-EstimateScaleOpt = Annotated[bool, typer.Option(
-    "--estimate-scale", help="A VO scale state per key-frame (a random walk along the "
-    "distance): a VO whose scale is off does not bend the fusion; metrics.json gets "
-    "fused_vo_scale (true step / VO step) and its sigma.")]
+EstimateScaleOpt = Annotated[bool | None, typer.Option(
+    "--estimate-scale/--no-estimate-scale", help="A VO scale state per key-frame (a random "
+    "walk along the distance; default on): a VO whose scale is off does not bend the fusion; "
+    "metrics.json gets fused_vo_scale (true step / VO step) and its sigma.",
+    show_default=False)]
 ScaleWalkOpt = Annotated[float | None, typer.Option(
-    "--scale-walk", min=1e-9, help="With --estimate-scale: sigma of the scale's change per "
-    "sqrt metre driven (default 1e-3: 3 % per km; smaller: closer to one global scale).")]
+    "--scale-walk", min=1e-9, help="Sigma of the VO scale state's change per sqrt metre "
+    "driven (default 1e-3: 3 % per km; smaller: closer to one global scale).")]
 
 # What `geovo fuse` writes (report.fuse_output.fuse_files).
 FUSE_FILES = ("fused_poses.txt", "fused_kitti.txt", "frames_georef.csv", "tracks.geojson",
@@ -83,7 +84,7 @@ def main(
     bias_sigma: BiasSigmaOpt = None,
     bias_tau: BiasTauOpt = None,
     gps_sigma: GpsSigmaOpt = None,
-    estimate_scale: EstimateScaleOpt = False,
+    estimate_scale: EstimateScaleOpt = None,
     scale_walk: ScaleWalkOpt = None,
     crs: CrsOpt = None,
     out: Annotated[Path | None, typer.Option(
@@ -99,9 +100,9 @@ def main(
         raise ConfigError("fuse: give --offset or --from, not both (--from carries its offset)")
     poses, gps, frame_times, saved, metrics = resolve_inputs(
         "fuse", from_dir, poses, gps, frame_times)
-    if scale_walk is not None and not estimate_scale:
-        raise ConfigError("fuse: --scale-walk is the VO scale state's walk: give it with "
-                          "--estimate-scale")
+    if scale_walk is not None and estimate_scale is False:
+        raise ConfigError("fuse: --scale-walk is the VO scale state's walk, and "
+                          "--no-estimate-scale leaves that state out: give one of them")
     fcfg = fuse_config(vo_noise, bias_sigma, bias_tau, gps_sigma, estimate_scale, scale_walk)
     overrides = {"frame_step": frame_step, "poses_format": poses_format and poses_format.value,
                  "lever_arm_m": lever_arm}
