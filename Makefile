@@ -30,7 +30,12 @@ demo: $(STAMP)
 	$(BIN)/python -m geovo.demo
 
 bench: $(STAMP)
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in benchmarks/bench_*.py; do \
+	  if [ "$$b" = benchmarks/bench_vs_libviso2.py ]; then \
+	    if [ -z "$(LIBVISO2)" ]; then echo "== $$b skipped (make bench LIBVISO2=path/to/viso_bench runs it)"; continue; fi; \
+	    echo "== $$b"; $(BIN)/python $$b --libviso2 "$(LIBVISO2)" || exit 1; continue; \
+	  fi; \
+	  echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
