@@ -1,6 +1,7 @@
 """Acceptance numbers of `geovo fuse` (issue 22) on simulated drives, plus speed and memory.
 
-    PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--sim-dir D]
+    PYTHONPATH=src python benchmarks/bench_fuse.py [--seeds N] [--minutes M] [--sim-dir D] \
+        [--rig kitti|bumblebee] [--only SEEDS]
     PYTHONPATH=src python benchmarks/bench_fuse.py --noise-vo [--seeds N] [--minutes M] [--speed]
     PYTHONPATH=src python benchmarks/bench_fuse.py --one-run MINUTES   # speed/RSS of one solve
     PYTHONPATH=src python benchmarks/bench_fuse.py --kitti [--seeds N] [--gps-bias B --gps-tau T]
@@ -10,10 +11,14 @@ Default: the simulator's own VO model. `geovo simulate drive --no-render` (a
 per axis, vertical x1.5; written once into --sim-dir and reused: ~45 s CPU per
 10 min drive) gives vo_sim.txt (the feature-track VO through geovo's estimator),
 truth_frames.csv, truth_gps_error.csv and truth.json; each seed is fused two ways
-(the defaults; with a VO scale state) and scored
+(without and with the VO scale state, the default) and scored
 against the truth like the noise-model path (see `sim_case`), plus the sim VO's own
 error per step. The VO noise is estimated from the data (--vo-noise estimate), as a
 user would run it.
+
+--rig: the simulated stereo rig of that path (SIM_RIGS): bumblebee (DriveConfig's
+default, f b = 59 px m) or kitti (KITTI raw's grey pair, f b = 388 px m); the issue 22
+figures are the kitti rig's, where the VO model is the 1 %-class VO the fusion is for.
 
 --noise-vo: the earlier path, a VO built here from the true key-frame motion with the
 graph's own noise model (below).
@@ -23,12 +28,10 @@ from the OXTS ground-truth camera poses with KITTI_VO's noise, the OXTS degraded
 `geovo gps degrade` to 1 Hz, `geovo fuse` through the CLI, scored against the OXTS
 (see `kitti_case`).
 
-The path is the simulator's (`sim.motion.make_motion`, kind turns, speed varying
-+-40 %, the DriveConfig defaults); key-frames every 3rd frame at 25 Hz. The VO is
-built here from the true key-frame motion with the graph's own noise model
-(sigma_t = a_t |dp| + c_t, sigma_r = a_r |dtheta| + c_r, values below), not
-`simulate drive`'s feature-track VO: that path is quadratic in drive length (issue
-23) and takes minutes for 40 s on the shared machine. GPS: 1 Hz, 0.5 m white +
+--noise-vo's path is the simulator's (`sim.motion.make_motion`, kind turns, speed
+varying +-40 %, the DriveConfig defaults); key-frames every 3rd frame at 25 Hz. The VO
+is built here from the true key-frame motion with the graph's own noise model
+(sigma_t = a_t |dp| + c_t, sigma_r = a_r |dtheta| + c_r, values below). GPS: 1 Hz, 0.5 m white +
 0.5 m Gauss-Markov bias (tau 60 s) per axis (sim.gps_noise), vertical x1.5.
 Scores per seed against the truth: horizontal RMSE of the fused key-frames, of the
 GPS interpolated at them and of the SE(3)-aligned VO; the bias floor (RMS of the
@@ -427,12 +430,14 @@ def sim(seeds: int, minutes: float, root, only: list[int] | None = None,
 
 def one_run(minutes: float) -> None:
     d = make_drive(0, minutes)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = _fuse(d)
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # CPU time beside wall: on the shared machine the wall time includes waiting for the core
     print(f"{minutes:g} min: {len(r.key_t_cam_s)} key-frames, {len(r.fix_index)} fixes, "
-          f"fuse {dt:.1f} s, {r.iterations} iterations, peak RSS {rss:.0f} MB")
+          f"fuse {dt:.1f} s wall, {cpu:.1f} s CPU, {r.iterations} iterations, scale state "
+          f"{r.config.estimate_scale}, peak RSS {rss:.0f} MB (load {os.getloadavg()[0]:.1f})")
 
 
 # ------------------------------------------------------------------ the real drive (--kitti)
