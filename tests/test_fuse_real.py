@@ -12,11 +12,13 @@ The bounds are the issue's, not loosened. But "fused <= GPS" cannot hold on ever
 for a reason of information: on an 11 s, 107 m drive (12 fixes) the bias barely moves,
 so nothing removes it; the fused error is the bias plus the white noise averaged over
 12 fixes, the GPS's the bias plus the white noise itself, and where the white noise
-happens to cancel part of the bias the GPS wins. Measured (bench_fuse.py --kitti, 10
-seeds): fused 0.70 m vs GPS 0.82 m mean, fused <= GPS on 8 of 10 seeds (6 of 10 with a
-1 m, 30 s bias: 1.26 vs 1.37 m); RPE10 fused = VO (0.069 m) on 10 of 10; heading RMSE
-0.36 deg mean, <= 1 deg on 10 of 10 (9 of 10 with the 1 m bias). The seed here is the
-first one, not chosen by outcome (seed 7 would fail the first bound by 0.04 m).
+happens to cancel part of the bias the GPS wins. Measured (bench_fuse.py --kitti --gps-bias
+0.5 --gps-tau 60, 10 seeds, the default VO scale state): fused 0.67 m vs GPS 0.82 m mean,
+fused <= GPS on 9 of 10 seeds; RPE10 0.080 m fused vs 0.069 m VO (1.16x; <= 1.2x on 6 of
+10: this VO has no scale error, and the scale state's estimate from 12 fixes carries
+about 0.5 %, which the 10 m windows pay; without the state 10 of 10); heading RMSE
+0.31 deg mean, <= 1 deg on 10 of 10. The seed here is the first one, not chosen by
+outcome (seed 7 would fail the first bound by 0.05 m; seed 0's RPE10 is 1.19x the VO's).
 """
 
 from __future__ import annotations
