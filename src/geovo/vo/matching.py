@@ -46,6 +46,39 @@ class BinnedFeatures:
     row_bin_px: int
 
 
+@njit(cache=True, nogil=True)
+def _bin_order(key, u, n_bins):
+    """Stable order by (key, u) and the first index of each key: a counting sort by key,
+    then an insertion sort by u inside each bin (features arrive row by row, so a bin is
+    nearly sorted already); the order of np.argsort(key * 65536 + u, kind="stable")."""
+    n = key.shape[0]
+    starts = np.zeros(n_bins + 1, np.int64)
+    for i in range(n):
+        starts[key[i] + 1] += 1
+    for b in range(n_bins):
+        starts[b + 1] += starts[b]
+    # scatter with starts[k] as bin k's fill pointer (no second bin-sized array); it ends
+    # at the start of bin k + 1, so a shift by one restores the starts
+    o = np.empty(n, np.int64)
+    for i in range(n):
+        k = key[i]
+        o[starts[k]] = i
+        starts[k] += 1
+    for b in range(n_bins, 0, -1):
+        starts[b] = starts[b - 1]
+    starts[0] = 0
+    for b in range(n_bins):
+        lo = starts[b]
+        for j in range(lo + 1, starts[b + 1]):
+            x = o[j]
+            m = j
+            while m > lo and u[o[m - 1]] > u[x]:
+                o[m] = o[m - 1]
+                m -= 1
+            o[m] = x
+    return o, starts
+
+
 def bin_features(
     feats: Features, height_px: int, width_px: int, row_bin_px: int = 1
 ) -> BinnedFeatures:
@@ -55,11 +88,8 @@ def bin_features(
     key = (feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px) * n_cols + (
         feats.u_px // COL_BIN_PX
     )
-    o = np.argsort(key * 65536 + feats.u_px, kind="stable")
-    f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], np.ascontiguousarray(feats.desc[o]),
-                 feats.du, feats.dv)
-    counts = np.bincount(key, minlength=4 * n_rows * n_cols)
-    starts = np.concatenate([[0], np.cumsum(counts)])
+    o, starts = _bin_order(key, feats.u_px, 4 * n_rows * n_cols)
+    f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], feats.desc[o], feats.du, feats.dv)
     return BinnedFeatures(f, starts, n_rows, n_cols, row_bin_px)
 
 

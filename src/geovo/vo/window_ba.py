@@ -521,7 +521,9 @@ class WindowBA:
         # (drop: the observations under the floor were removed above)
         Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], self.camera,
                                   self.est.disparity_floor_px, self.est.floor_policy)
-        T_wc = np.linalg.inv(T_cw[fidx[pt_start[:-1]]])
+        # one inverse per frame, picked per point (the same matrices, bit for bit, as
+        # inverting a copy per point, which cost ~1 ms a frame)
+        T_wc = np.linalg.inv(T_cw)[fidx[pt_start[:-1]]]
         X = np.empty((Xc.shape[0], 4))
         X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
         X[:, 3] = wc
