@@ -19,20 +19,22 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
-def so3_exp(w):
-    """Rotation matrix of rotation vector w (Rodrigues)."""
-    theta = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    R = np.eye(3)
+@njit(cache=True, nogil=True, inline="always")
+def _so3_exp_into(w0, w1, w2, R):
+    """Rotation matrix of rotation vector (w0, w1, w2) (Rodrigues) into R (3x3)."""
+    theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if theta < 1e-12:
-        R[0, 1] = -w[2]
-        R[0, 2] = w[1]
-        R[1, 0] = w[2]
-        R[1, 2] = -w[0]
-        R[2, 0] = -w[1]
-        R[2, 1] = w[0]
-        return R
-    k0, k1, k2 = w[0] / theta, w[1] / theta, w[2] / theta
+        R[0, 0] = 1.0
+        R[1, 1] = 1.0
+        R[2, 2] = 1.0
+        R[0, 1] = -w2
+        R[0, 2] = w1
+        R[1, 0] = w2
+        R[1, 2] = -w0
+        R[2, 0] = -w1
+        R[2, 1] = w0
+        return
+    k0, k1, k2 = w0 / theta, w1 / theta, w2 / theta
     s = np.sin(theta)
     c = 1.0 - np.cos(theta)
     R[0, 0] = 1.0 - c * (k1 * k1 + k2 * k2)
@@ -44,15 +46,25 @@ def so3_exp(w):
     R[2, 0] = -s * k1 + c * k0 * k2
     R[1, 2] = -s * k0 + c * k1 * k2
     R[2, 1] = s * k0 + c * k1 * k2
-    return R
 
 
 @njit(cache=True)
-def _solve6(A, b):
-    """Gaussian elimination with partial pivoting; returns (x, ok)."""
-    M = A.copy()
-    x = b.copy()
+def so3_exp(w):
+    """Rotation matrix of rotation vector w (Rodrigues)."""
+    R = np.empty((3, 3))
+    _so3_exp_into(w[0], w[1], w[2], R)
+    return R
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _solve6_into(A, b, M, x):
+    """Gaussian elimination with partial pivoting of A x = b, with M (6x6) and x (6,) the
+    caller's scratch (A and b untouched); returns ok."""
     n = 6
+    for r in range(n):
+        x[r] = b[r]
+        for c in range(n):
+            M[r, c] = A[r, c]
     for col in range(n):
         piv = col
         best = abs(M[col, col])
@@ -61,7 +73,7 @@ def _solve6(A, b):
                 best = abs(M[r, col])
                 piv = r
         if best < 1e-12:
-            return x, False
+            return False
         if piv != col:
             for c in range(n):
                 tmp = M[col, c]
@@ -81,19 +93,53 @@ def _solve6(A, b):
         for c in range(col + 1, n):
             s -= M[col, c] * x[c]
         x[col] = s / M[col, col]
-    return x, True
+    return True
 
 
 @njit(cache=True)
-def _left_update(dR, R, t, dx):
-    """(dR R, dR t + dx[3:]) with plain loops: numba's @ on 3x3 goes through BLAS calls."""
-    R2 = np.empty((3, 3))
-    t2 = np.empty(3)
+def _solve6(A, b):
+    """Gaussian elimination with partial pivoting; returns (x, ok)."""
+    M = np.empty((6, 6))
+    x = np.empty(6)
+    ok = _solve6_into(A, b, M, x)
+    return x, ok
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _left_update_into(dR, R, t, dx, R2, t2):
+    """(dR R, dR t + dx[3:]) into R2, t2 with plain loops: numba's @ on 3x3 calls BLAS."""
     for i in range(3):
         for j in range(3):
             R2[i, j] = dR[i, 0] * R[0, j] + dR[i, 1] * R[1, j] + dR[i, 2] * R[2, j]
         t2[i] = dR[i, 0] * t[0] + dR[i, 1] * t[1] + dR[i, 2] * t[2] + dx[3 + i]
+
+
+@njit(cache=True)
+def _left_update(dR, R, t, dx):
+    """(dR R, dR t + dx[3:])."""
+    R2 = np.empty((3, 3))
+    t2 = np.empty(3)
+    _left_update_into(dR, R, t, dx, R2, t2)
     return R2, t2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _residual_sq_one(X, hw, obs, R, t, f, cu, cv, b, i):
+    """Squared norm of point i's 4 stereo residuals (inf when behind the camera)."""
+    wi = hw[i]
+    x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + wi * t[0]
+    y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + wi * t[1]
+    z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + wi * t[2]
+    if z <= 1e-9:
+        return np.inf
+    ul = f * x / z + cu
+    vv = f * y / z + cv
+    ur = f * (x - wi * b) / z + cu
+    e0 = obs[i, 0] - ul
+    e1 = obs[i, 1] - vv
+    e2 = obs[i, 2] - ur
+    e3 = obs[i, 3] - vv
+    return e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
 
 
 @njit(cache=True, nogil=True)
@@ -101,23 +147,8 @@ def residual_sq(X, hw, obs, R, t, f, cu, cv, b, out):
     """Squared norm of the 4 stereo residuals per point (inf when behind the camera).
 
     hw: the homogeneous weight of each point (1 for a Cartesian point)."""
-    n = X.shape[0]
-    for i in range(n):
-        wi = hw[i]
-        x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + wi * t[0]
-        y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + wi * t[1]
-        z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + wi * t[2]
-        if z <= 1e-9:
-            out[i] = np.inf
-            continue
-        ul = f * x / z + cu
-        vv = f * y / z + cv
-        ur = f * (x - wi * b) / z + cu
-        e0 = obs[i, 0] - ul
-        e1 = obs[i, 1] - vv
-        e2 = obs[i, 2] - ur
-        e3 = obs[i, 3] - vv
-        out[i] = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
+    for i in range(X.shape[0]):
+        out[i] = _residual_sq_one(X, hw, obs, R, t, f, cu, cv, b, i)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -155,18 +186,14 @@ def _pose_rows(J, x, y, z, xr, iz, f, h):
 
 
 @njit(cache=True, nogil=True)
-def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
-    """Minimise sum_i w_i^2 |obs_i - proj(R X_i + hw_i t)|^2 over the points idx.
+def _gn_into(X, hw, obs, w, idx, R, t, f, cu, cv, b, max_iter, tol, R2, t2, dR, JtJ, Jtr, J,
+             r, M, dx):
+    """gauss_newton's iterations from (R, t) in place, with the caller's scratch arrays.
 
-    obs columns: u_left, v_left, u_right, v_right in the current images.
-    Returns (R, t, ok); ok is False when the system is singular or diverges.
+    RANSAC runs this for each of its hundreds of minimal samples: without the ~10 small
+    allocations per sample and iteration it is ~20 % faster, with the same arithmetic.
+    Returns ok.
     """
-    R = R0.copy()
-    t = t0.copy()
-    JtJ = np.zeros((6, 6))
-    Jtr = np.zeros(6)
-    J = np.zeros((4, 6))
-    r = np.zeros(4)
     for _ in range(max_iter):
         JtJ[:] = 0.0
         Jtr[:] = 0.0
@@ -203,41 +230,68 @@ def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
                         s2 += J[rr, a] * J[rr, c]
                     JtJ[a, c] += s2
         if used < 3:
-            return R, t, False
+            return False
         for a in range(6):
             for c in range(a):
                 JtJ[a, c] = JtJ[c, a]
-        dx, ok = _solve6(JtJ, Jtr)
-        if not ok:
-            return R, t, False
-        dR = so3_exp(dx[:3])
-        R, t = _left_update(dR, R, t, dx)
+        if not _solve6_into(JtJ, Jtr, M, dx):
+            return False
+        _so3_exp_into(dx[0], dx[1], dx[2], dR)
+        _left_update_into(dR, R, t, dx, R2, t2)
+        for i in range(3):
+            t[i] = t2[i]
+            for j in range(3):
+                R[i, j] = R2[i, j]
         step = 0.0
         for a in range(6):
             step += dx[a] * dx[a]
         if not np.isfinite(step) or step > 1e6:
-            return R, t, False
+            return False
         if step < tol * tol:
             break
-    return R, t, True
+    return True
+
+
+@njit(cache=True, nogil=True)
+def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
+    """Minimise sum_i w_i^2 |obs_i - proj(R X_i + hw_i t)|^2 over the points idx.
+
+    obs columns: u_left, v_left, u_right, v_right in the current images.
+    Returns (R, t, ok); ok is False when the system is singular or diverges.
+    """
+    R = R0.copy()
+    t = t0.copy()
+    ok = _gn_into(X, hw, obs, w, idx, R, t, f, cu, cv, b, max_iter, tol, np.empty((3, 3)),
+                  np.empty(3), np.empty((3, 3)), np.zeros((6, 6)), np.zeros(6),
+                  np.zeros((4, 6)), np.zeros(4), np.empty((6, 6)), np.empty(6))
+    return R, t, ok
 
 
 @njit(cache=True, nogil=True)  # no GIL: the simulated VO estimates key-frames on threads
 def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
     """Best [R|t] over minimal samples (rows of `samples`) by inlier count.
 
-    Samples with repeated indices are skipped. Returns (R, t, n_inliers).
+    Samples with repeated indices are skipped. Returns (R, t, n_inliers). Each sample's
+    Gauss-Newton starts from the identity with unit weights.
     """
     n = X.shape[0]
     ones = np.ones(n)
-    res = np.empty(n)
     best_R = np.eye(3)
     best_t = np.zeros(3)
     best_n = -1
     best_err = np.inf
-    R0 = np.eye(3)
-    t0 = np.zeros(3)
     m = samples.shape[1]
+    R = np.empty((3, 3))
+    t = np.empty(3)
+    R2 = np.empty((3, 3))
+    t2 = np.empty(3)
+    dR = np.empty((3, 3))
+    JtJ = np.zeros((6, 6))
+    Jtr = np.zeros(6)
+    J = np.zeros((4, 6))
+    r = np.zeros(4)
+    M = np.empty((6, 6))
+    dx = np.empty(6)
     for it in range(samples.shape[0]):
         s = samples[it]
         dup = False
@@ -247,21 +301,25 @@ def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
                     dup = True
         if dup:
             continue
-        R, t, ok = gauss_newton(X, hw, obs, ones, s, R0, t0, f, cu, cv, b, max_iter, tol)
-        if not ok:
+        for i in range(3):
+            t[i] = 0.0
+            for j in range(3):
+                R[i, j] = 1.0 if i == j else 0.0
+        if not _gn_into(X, hw, obs, ones, s, R, t, f, cu, cv, b, max_iter, tol, R2, t2, dR,
+                        JtJ, Jtr, J, r, M, dx):
             continue
-        residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
         cnt = 0
         err = 0.0
-        for i in range(n):
-            if res[i] < thr_sq:
+        for i in range(n):  # residual_sq's residuals, counted as they come
+            ri = _residual_sq_one(X, hw, obs, R, t, f, cu, cv, b, i)
+            if ri < thr_sq:
                 cnt += 1
-                err += res[i]
+                err += ri
         if cnt > best_n or (cnt == best_n and err < best_err):
             best_n = cnt
             best_err = err
-            best_R = R
-            best_t = t
+            best_R = R.copy()
+            best_t = t.copy()
     return best_R, best_t, best_n
 
 

@@ -36,23 +36,26 @@ from geovo.vo.estimate import triangulate_h
 from geovo.vo.gn_kernels import so3_exp
 
 
-@njit(cache=True)
-def _project_jac(R, t, X, f, cu, cv, b, r_obs, res, Jx):
-    """Residuals obs - proj and d proj / d X_cam (4x3); returns (ok, X_cam).
+@njit(cache=True, nogil=True, inline="always")
+def _project_jac(R, t, X, fr, p, f, cu, cv, b, obs, m, res, Jx):
+    """Residuals obs[m] - proj of point p in frame fr and d proj / d X_cam (4x3 into Jx);
+    returns (ok, X_cam).
 
-    X = (x, y, z, w) homogeneous (w fixed; see WindowBA.problem): X_cam = R X + w t."""
-    w = X[3]
-    xc = R[0, 0] * X[0] + R[0, 1] * X[1] + R[0, 2] * X[2] + w * t[0]
-    yc = R[1, 0] * X[0] + R[1, 1] * X[1] + R[1, 2] * X[2] + w * t[1]
-    zc = R[2, 0] * X[0] + R[2, 1] * X[1] + R[2, 2] * X[2] + w * t[2]
+    X[p] = (x, y, z, w) homogeneous (w fixed; see WindowBA.problem): X_cam = R X + w t.
+    Indexed rather than given row views: a view per observation costs reference counting
+    in the innermost loop."""
+    w = X[p, 3]
+    xc = R[fr, 0, 0] * X[p, 0] + R[fr, 0, 1] * X[p, 1] + R[fr, 0, 2] * X[p, 2] + w * t[fr, 0]
+    yc = R[fr, 1, 0] * X[p, 0] + R[fr, 1, 1] * X[p, 1] + R[fr, 1, 2] * X[p, 2] + w * t[fr, 1]
+    zc = R[fr, 2, 0] * X[p, 0] + R[fr, 2, 1] * X[p, 1] + R[fr, 2, 2] * X[p, 2] + w * t[fr, 2]
     if zc <= 1e-6:
         return False, xc, yc, zc
     iz = 1.0 / zc
     xr = xc - w * b
-    res[0] = r_obs[0] - (f * xc * iz + cu)
-    res[1] = r_obs[1] - (f * yc * iz + cv)
-    res[2] = r_obs[2] - (f * xr * iz + cu)
-    res[3] = r_obs[3] - (f * yc * iz + cv)
+    res[0] = obs[m, 0] - (f * xc * iz + cu)
+    res[1] = obs[m, 1] - (f * yc * iz + cv)
+    res[2] = obs[m, 2] - (f * xr * iz + cu)
+    res[3] = obs[m, 3] - (f * yc * iz + cv)
     a = f * iz
     Jx[0, 0] = a
     Jx[0, 1] = 0.0
@@ -84,8 +87,8 @@ def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
     Jx = np.zeros((3 + 1, 3))
     total = 0.0
     for m in range(obs.shape[0]):
-        ok, _, _, _ = _project_jac(R[obs_f[m]], t[obs_f[m]], X[obs_p[m]], f, cu, cv, b,
-                                   obs[m], res, Jx)
+        ok, _, _, _ = _project_jac(R, t, X, obs_f[m], obs_p[m], f, cu, cv, b, obs, m,
+                                      res, Jx)
         if not ok:
             total += delta * 1e3
             continue
@@ -94,15 +97,15 @@ def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
     return total
 
 
-@njit(cache=True)
-def _inv3(A):
+@njit(cache=True, inline="always")
+def _inv3(A, out):
+    """Inverse of a 3x3 matrix into out (no allocation per point); False when singular."""
     a, b_, c = A[0, 0], A[0, 1], A[0, 2]
     d, e, f = A[1, 0], A[1, 1], A[1, 2]
     g, h, i = A[2, 0], A[2, 1], A[2, 2]
     det = a * (e * i - f * h) - b_ * (d * i - f * g) + c * (d * h - e * g)
-    out = np.empty((3, 3))
     if abs(det) < 1e-300:
-        return out, False
+        return False
     inv = 1.0 / det
     out[0, 0] = (e * i - f * h) * inv
     out[0, 1] = (c * h - b_ * i) * inv
@@ -113,7 +116,7 @@ def _inv3(A):
     out[2, 0] = (d * h - e * g) * inv
     out[2, 1] = (b_ * g - a * h) * inv
     out[2, 2] = (a * e - b_ * d) * inv
-    return out, True
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -198,6 +201,9 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     g = np.zeros(nv)
     Hinv = np.zeros((n_p, 3, 3))
     good = np.zeros(n_p, np.bool_)
+    A3 = np.empty((3, 3))
+    rhs = np.empty(3)
+    dl = np.empty(3)
     for _ in range(max_iter):
         Hcc[:] = 0.0
         bc[:] = 0.0
@@ -213,8 +219,10 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         for m in range(n_o):
             fr = obs_f[m]
             p = obs_p[m]
-            ok, xc, yc, zc = _project_jac(R[fr], t[fr], X[p], f, cu, cv, b, obs[m], res, Jx)
-            Hcp[m] = 0.0
+            ok, xc, yc, zc = _project_jac(R, t, X, fr, p, f, cu, cv, b, obs, m, res, Jx)
+            for a in range(6):
+                for c in range(3):
+                    Hcp[m, a, c] = 0.0
             if not ok:
                 continue
             e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
@@ -255,7 +263,7 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 for r in range(4):
                     s += Jc[r, a] * res[r]
                 bc[fr, a] += w * s
-                for c in range(6):
+                for c in range(a, 6):  # upper triangle; mirrored below (same sums)
                     s = 0.0
                     for r in range(4):
                         s += Jc[r, a] * Jc[r, c]
@@ -265,6 +273,10 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     for r in range(4):
                         s += Jc[r, a] * Jp[r, c]
                     Hcp[m, a, c] = w * s
+        for fr in range(1, n_f):  # Jc_a Jc_c == Jc_c Jc_a term by term: the same values
+            for a in range(6):
+                for c in range(a):
+                    Hcc[fr, a, c] = Hcc[fr, c, a]
         # reduced camera system S dxi = g
         S[:] = 0.0
         g[:] = 0.0
@@ -277,14 +289,16 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 S[o + a, o + a] += lam * Hcc[fr, a, a] + 1e-9
         good[:] = False
         for p in range(n_p):
-            A = Hpp[p].copy()
             for a in range(3):
-                A[a, a] += lam * A[a, a] + 1e-9
-            Hi, ok = _inv3(A)
+                for c in range(3):
+                    A3[a, c] = Hpp[p, a, c]
+            for a in range(3):
+                A3[a, a] += lam * A3[a, a] + 1e-9
+            ok = _inv3(A3, Hinv[p])
             if not ok:
                 continue
             good[p] = True
-            Hinv[p] = Hi
+            Hi = Hinv[p]
             lo, hi = pt_start[p], pt_start[p + 1]
             for m1 in range(lo, hi):
                 f1 = obs_f[m1]
@@ -326,7 +340,8 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         for p in range(n_p):
             if not good[p]:
                 continue
-            rhs = bp[p].copy()
+            for c in range(3):
+                rhs[c] = bp[p, c]
             for m in range(pt_start[p], pt_start[p + 1]):
                 fr = obs_f[m]
                 if fr == 0:
@@ -337,7 +352,6 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     for a in range(6):
                         s += Hcp[m, a, c] * dxi[o + a]
                     rhs[c] -= s
-            dl = np.empty(3)
             for c in range(3):
                 dl[c] = Hinv[p, c, 0] * rhs[0] + Hinv[p, c, 1] * rhs[1] + Hinv[p, c, 2] * rhs[2]
             nrm = 0.0
