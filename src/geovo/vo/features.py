@@ -72,6 +72,57 @@ def filter_responses(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return blob, corner
 
 
+@njit(cache=True, nogil=True)
+def _extremum_flags(f1, d1, e1, f2, d2, e2, threshold, margin):
+    """uint8 image of class bits (1 blob max, 2 blob min, 4 corner max, 8 corner min) of the
+    pixels inside the margin that equal their window's max (d) / min (e) beyond +-threshold.
+
+    Unsigned indices: without a wrap-around test per read the loop vectorises (~10x)."""
+    h, w = f1.shape
+    flags = np.zeros((h, w), np.uint8)
+    for yy in range(margin, h - margin):
+        y = uint64(yy)
+        for xx in range(margin, w - margin):
+            x = uint64(xx)
+            a = f1[y, x]
+            b = f2[y, x]
+            flags[y, x] = (np.uint8((a > threshold) & (a == d1[y, x]))
+                           | np.uint8(((a < -threshold) & (a == e1[y, x])) << 1)
+                           | np.uint8(((b > threshold) & (b == d2[y, x])) << 2)
+                           | np.uint8(((b < -threshold) & (b == e2[y, x])) << 3))
+    return flags
+
+
+@njit(cache=True, nogil=True)
+def _split_classes(pts, flags):
+    """(u, v, cls) int32 of the flagged pixels pts (row-major), class by class."""
+    n = pts.shape[0]
+    cnt = np.zeros(N_CLASSES, np.int64)
+    for k in range(n):
+        m = flags[uint64(pts[k, 1]), uint64(pts[k, 0])]
+        for c in range(N_CLASSES):
+            cnt[c] += (m >> c) & 1
+    total = cnt.sum()
+    u = np.empty(total, np.int32)
+    v = np.empty(total, np.int32)
+    cls = np.empty(total, np.int32)
+    pos = np.zeros(N_CLASSES, np.int64)
+    for c in range(1, N_CLASSES):
+        pos[c] = pos[c - 1] + cnt[c - 1]
+    for k in range(n):
+        x = pts[k, 0]
+        y = pts[k, 1]
+        m = flags[uint64(y), uint64(x)]
+        for c in range(N_CLASSES):
+            if (m >> c) & 1:
+                p = pos[c]
+                u[p] = x
+                v[p] = y
+                cls[p] = c
+                pos[c] = p + 1
+    return u, v, cls
+
+
 def nms(
     f1: np.ndarray, f2: np.ndarray, n: int, threshold: int, margin: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -79,33 +130,25 @@ def nms(
 
     A pixel is a feature of class 0/1 (blob max/min) or 2/3 (corner max/min)
     when it equals the max (min) of its (2n+1)^2 window and beats +threshold
-    (-threshold). Done with OpenCV dilate/erode/compare, which is several
-    times faster here than a branchy compiled loop. Returns (u, v, cls) int32.
+    (-threshold), and lies at least `margin` px inside the image. The window max/min come
+    from OpenCV dilate/erode, the tests and the class split from one compiled pass each
+    (half the time of OpenCV compares and a findNonZero per class, same features). Returns
+    (u, v, cls) int32, class by class, row-major within a class.
     """
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * n + 1, 2 * n + 1))
-    us, vs, cs = [], [], []
-    for cls, (f, is_max) in enumerate(((f1, True), (f1, False), (f2, True), (f2, False))):
-        if is_max:
-            mask = cv2.compare(f, cv2.dilate(f, kernel), cv2.CMP_EQ)
-            mask &= cv2.compare(f, float(threshold), cv2.CMP_GT)
-        else:
-            mask = cv2.compare(f, cv2.erode(f, kernel), cv2.CMP_EQ)
-            mask &= cv2.compare(f, float(-threshold), cv2.CMP_LT)
-        mask[:margin] = 0
-        mask[-margin:] = 0
-        mask[:, :margin] = 0
-        mask[:, -margin:] = 0
-        pts = cv2.findNonZero(mask)
-        if pts is None:
-            continue
-        pts = pts.reshape(-1, 2).astype(np.int32)
-        us.append(pts[:, 0])
-        vs.append(pts[:, 1])
-        cs.append(np.full(pts.shape[0], cls, np.int32))
-    if not us:
+    h, w = f1.shape
+    if margin <= 0 or 2 * margin >= min(h, w):
+        # the reference construction zeroed mask[-margin:], i.e. everything, at margin 0
         empty = np.zeros(0, np.int32)
         return empty, empty.copy(), empty.copy()
-    return np.concatenate(us), np.concatenate(vs), np.concatenate(cs)
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * n + 1, 2 * n + 1))
+    flags = _extremum_flags(f1, cv2.dilate(f1, kernel), cv2.erode(f1, kernel),
+                            f2, cv2.dilate(f2, kernel), cv2.erode(f2, kernel), int(threshold),
+                            int(margin))
+    pts = cv2.findNonZero(flags)
+    if pts is None:
+        empty = np.zeros(0, np.int32)
+        return empty, empty.copy(), empty.copy()
+    return _split_classes(pts.reshape(-1, 2), flags)
 
 
 @njit(cache=True, nogil=True)
@@ -113,14 +156,21 @@ def describe(du, dv, u, v, pattern):
     """(N, 32) int16 descriptors: du then dv sampled at the pattern around each feature."""
     n = u.shape[0]
     m = pattern.shape[0]
+    w = du.shape[1]
+    fu = du.ravel()
+    fv = dv.ravel()
+    off = np.empty(m, np.int64)  # the pattern as offsets in the flattened image
+    for k in range(m):
+        off[k] = pattern[k, 1] * w + pattern[k, 0]
     out = np.empty((n, 2 * m), np.int16)
     for i in range(n):
+        base = v[i] * w + u[i]
+        ui = uint64(i)
         for k in range(m):
-            # unsigned indices: no negative-index wrap-around test per read
-            y = uint64(v[i] + pattern[k, 1])
-            x = uint64(u[i] + pattern[k, 0])
-            out[i, k] = du[y, x]
-            out[i, m + k] = dv[y, x]
+            # unsigned indices: no negative-index wrap-around test per read or write
+            q = uint64(base + off[k])
+            out[ui, uint64(k)] = fu[q]
+            out[ui, uint64(m + k)] = fv[q]
     return out
 
 

@@ -40,7 +40,9 @@ class BinnedFeatures:
     """
 
     feats: Features
-    starts: np.ndarray  # int64 (4 * n_rows * n_cols + 1,): first feature of each bin
+    # int32 (4 * n_rows * n_cols + 1,): first feature of each bin (int32: the matcher
+    # reads two of these per bin row it visits; half the bytes, fewer cache misses)
+    starts: np.ndarray
     n_rows: int
     n_cols: int
     row_bin_px: int
@@ -52,7 +54,7 @@ def _bin_order(key, u, n_bins):
     then an insertion sort by u inside each bin (features arrive row by row, so a bin is
     nearly sorted already); the order of np.argsort(key * 65536 + u, kind="stable")."""
     n = key.shape[0]
-    starts = np.zeros(n_bins + 1, np.int64)
+    starts = np.zeros(n_bins + 1, np.int32)
     for i in range(n):
         starts[key[i] + 1] += 1
     for b in range(n_bins):
