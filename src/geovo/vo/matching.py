@@ -52,32 +52,33 @@ class BinnedFeatures:
 def _bin_order(key, u, n_bins):
     """Stable order by (key, u) and the first index of each key: a counting sort by key,
     then an insertion sort by u inside each bin (features arrive row by row, so a bin is
-    nearly sorted already); the order of np.argsort(key * 65536 + u, kind="stable")."""
+    nearly sorted already); the order of np.argsort(key * 65536 + u, kind="stable").
+    Indices are unsigned (keys are >= 0): no wrap-around test per access."""
     n = key.shape[0]
     starts = np.zeros(n_bins + 1, np.int32)
     for i in range(n):
-        starts[key[i] + 1] += 1
+        starts[uint64(key[i] + 1)] += 1
     for b in range(n_bins):
-        starts[b + 1] += starts[b]
+        starts[uint64(b + 1)] += starts[uint64(b)]
     # scatter with starts[k] as bin k's fill pointer (no second bin-sized array); it ends
     # at the start of bin k + 1, so a shift by one restores the starts
     o = np.empty(n, np.int64)
     for i in range(n):
-        k = key[i]
-        o[starts[k]] = i
+        k = uint64(key[i])
+        o[uint64(starts[k])] = i
         starts[k] += 1
     for b in range(n_bins, 0, -1):
-        starts[b] = starts[b - 1]
+        starts[uint64(b)] = starts[uint64(b - 1)]
     starts[0] = 0
     for b in range(n_bins):
-        lo = starts[b]
-        for j in range(lo + 1, starts[b + 1]):
-            x = o[j]
+        lo = starts[uint64(b)]
+        for j in range(lo + 1, starts[uint64(b + 1)]):
+            x = o[uint64(j)]
             m = j
-            while m > lo and u[o[m - 1]] > u[x]:
-                o[m] = o[m - 1]
+            while m > lo and u[uint64(o[uint64(m - 1)])] > u[uint64(x)]:
+                o[uint64(m)] = o[uint64(m - 1)]
                 m -= 1
-            o[m] = x
+            o[uint64(m)] = x
     return o, starts
 
 
@@ -110,13 +111,14 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
         return best, best_cost
     uqi = uint64(qi)
     for rbin in range(b_lo, b_hi + 1):
-        base = (c * nr + rbin) * nc
-        for j in range(starts[base + c_lo], starts[base + c_hi + 1]):
-            if U[j] < u_lo or U[j] > u_hi or V[j] < v_lo or V[j] > v_hi:
-                continue
-            # int16 lanes and unsigned indices (no wrap-around test) let LLVM vectorise.
-            cost = np.int16(0)
+        base = uint64((c * nr + rbin) * nc)
+        for j in range(starts[base + uint64(c_lo)], starts[base + uint64(c_hi + 1)]):
+            # unsigned indices everywhere here: no wrap-around test per read, and the
+            # int16 lanes of the SAD vectorise
             uj = uint64(j)
+            if U[uj] < u_lo or U[uj] > u_hi or V[uj] < v_lo or V[uj] > v_hi:
+                continue
+            cost = np.int16(0)
             for x in range(DESCRIPTOR_BYTES):  # a compile-time constant: fully unrolled
                 ux = uint64(x)
                 cost += np.int16(abs(qd[uqi, ux] - D[uj, ux]))

@@ -28,7 +28,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 from geovo.types import StereoCamera
 from geovo.vo.config import BAConfig, EstimatorConfig
@@ -217,8 +217,9 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 Bt[p, 1, 1] = 1.0
                 Bt[p, 2, 2] = 1.0
         for m in range(n_o):
-            fr = obs_f[m]
-            p = obs_p[m]
+            # unsigned frame/point indices: no wrap-around test on each of the many reads
+            fr = uint64(obs_f[m])
+            p = uint64(obs_p[m])
             ok, xc, yc, zc = _project_jac(R, t, X, fr, p, f, cu, cv, b, obs, m, res, Jx)
             for a in range(6):
                 for c in range(3):
@@ -300,7 +301,8 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
             good[p] = True
             Hi = Hinv[p]
             lo, hi = pt_start[p], pt_start[p + 1]
-            for m1 in range(lo, hi):
+            for mm1 in range(lo, hi):
+                m1 = uint64(mm1)  # unsigned indices below: no wrap-around tests
                 f1 = obs_f[m1]
                 if f1 == 0:
                     continue
@@ -308,23 +310,24 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     for c in range(3):
                         W1[a, c] = (Hcp[m1, a, 0] * Hi[0, c] + Hcp[m1, a, 1] * Hi[1, c]
                                     + Hcp[m1, a, 2] * Hi[2, c])
-                o1 = 6 * (f1 - 1)
+                o1 = uint64(6 * (f1 - 1))
                 for a in range(6):
                     s = 0.0
                     for c in range(3):
                         s += W1[a, c] * bp[p, c]
-                    g[o1 + a] -= s
-                for m2 in range(lo, hi):
+                    g[o1 + uint64(a)] -= s
+                for mm2 in range(lo, hi):
+                    m2 = uint64(mm2)
                     f2 = obs_f[m2]
                     if f2 == 0:
                         continue
-                    o2 = 6 * (f2 - 1)
+                    o2 = uint64(6 * (f2 - 1))
                     for a in range(6):
                         for c in range(6):
                             s = 0.0
                             for k in range(3):
                                 s += W1[a, k] * Hcp[m2, c, k]
-                            S[o1 + a, o2 + c] -= s
+                            S[o1 + uint64(a), o2 + uint64(c)] -= s
         dxi = np.linalg.solve(S, g)
         if not np.all(np.isfinite(dxi)):
             lam *= 10.0
