@@ -16,7 +16,7 @@ Loops stay in numba because RANSAC solves hundreds of tiny 6x6 systems.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -199,7 +199,7 @@ def _gn_into(X, hw, obs, w, idx, R, t, f, cu, cv, b, max_iter, tol, R2, t2, dR, 
         Jtr[:] = 0.0
         used = 0
         for k in range(idx.shape[0]):
-            i = idx[k]
+            i = uint64(idx[k])  # unsigned: no wrap-around test per read
             h = hw[i]
             x = R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + h * t[0]
             y = R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + h * t[1]

@@ -87,8 +87,8 @@ def robust_cost(R, t, X, obs_p, obs_f, obs, wt, f, cu, cv, b, delta):
     Jx = np.zeros((3 + 1, 3))
     total = 0.0
     for m in range(obs.shape[0]):
-        ok, _, _, _ = _project_jac(R, t, X, obs_f[m], obs_p[m], f, cu, cv, b, obs, m,
-                                      res, Jx)
+        ok, _, _, _ = _project_jac(R, t, X, uint64(obs_f[m]), uint64(obs_p[m]), f, cu, cv, b,
+                                   obs, m, res, Jx)
         if not ok:
             total += delta * 1e3
             continue
@@ -345,15 +345,16 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 continue
             for c in range(3):
                 rhs[c] = bp[p, c]
-            for m in range(pt_start[p], pt_start[p + 1]):
+            for mm in range(pt_start[p], pt_start[p + 1]):
+                m = uint64(mm)
                 fr = obs_f[m]
                 if fr == 0:
                     continue
-                o = 6 * (fr - 1)
+                o = uint64(6 * (fr - 1))
                 for c in range(3):
                     s = 0.0
                     for a in range(6):
-                        s += Hcp[m, a, c] * dxi[o + a]
+                        s += Hcp[m, a, c] * dxi[o + uint64(a)]
                     rhs[c] -= s
             for c in range(3):
                 dl[c] = Hinv[p, c, 0] * rhs[0] + Hinv[p, c, 1] * rhs[1] + Hinv[p, c, 2] * rhs[2]
