@@ -195,8 +195,8 @@ def _quad(
     return out[:m].copy(), costs[:m].copy()
 
 
-@njit(cache=True)
-def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
+@njit(cache=True, inline="always")
+def _ssd_r(rdu, rdv, ur, vr, du, dv, u, v, r):
     """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v)."""
     cost = 0
     for dy in range(-r, r + 1):
@@ -208,7 +208,18 @@ def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
             a = np.int32(rdu[ya, xa]) - np.int32(du[yb, xb])
             b = np.int32(rdv[ya, xa]) - np.int32(dv[yb, xb])
             cost += a * a + b * b
-    return float(cost)
+    return cost
+
+
+@njit(cache=True)
+def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
+    """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v).
+
+    The default radius 3 goes through a copy with the radius a compile-time constant: its
+    7-px rows unroll and vectorise (an integer sum: the same value in any order)."""
+    if r == 3:
+        return float(_ssd_r(rdu, rdv, ur, vr, du, dv, u, v, 3))
+    return float(_ssd_r(rdu, rdv, ur, vr, du, dv, u, v, r))
 
 
 @njit(cache=True)
