@@ -40,10 +40,46 @@ class BinnedFeatures:
     """
 
     feats: Features
-    starts: np.ndarray  # int64 (4 * n_rows * n_cols + 1,): first feature of each bin
+    # int32 (4 * n_rows * n_cols + 1,): first feature of each bin (int32: the matcher
+    # reads two of these per bin row it visits; half the bytes, fewer cache misses)
+    starts: np.ndarray
     n_rows: int
     n_cols: int
     row_bin_px: int
+
+
+@njit(cache=True, nogil=True)
+def _bin_order(key, u, n_bins):
+    """Stable order by (key, u) and the first index of each key: a counting sort by key,
+    then an insertion sort by u inside each bin (features arrive row by row, so a bin is
+    nearly sorted already); the order of np.argsort(key * 65536 + u, kind="stable").
+    Indices are unsigned (keys are >= 0): no wrap-around test per access."""
+    n = key.shape[0]
+    starts = np.zeros(n_bins + 1, np.int32)
+    for i in range(n):
+        starts[uint64(key[i] + 1)] += 1
+    for b in range(n_bins):
+        starts[uint64(b + 1)] += starts[uint64(b)]
+    # scatter with starts[k] as bin k's fill pointer (no second bin-sized array); it ends
+    # at the start of bin k + 1, so a shift by one restores the starts
+    o = np.empty(n, np.int64)
+    for i in range(n):
+        k = uint64(key[i])
+        o[uint64(starts[k])] = i
+        starts[k] += 1
+    for b in range(n_bins, 0, -1):
+        starts[uint64(b)] = starts[uint64(b - 1)]
+    starts[0] = 0
+    for b in range(n_bins):
+        lo = starts[uint64(b)]
+        for j in range(lo + 1, starts[uint64(b + 1)]):
+            x = o[uint64(j)]
+            m = j
+            while m > lo and u[uint64(o[uint64(m - 1)])] > u[uint64(x)]:
+                o[uint64(m)] = o[uint64(m - 1)]
+                m -= 1
+            o[uint64(m)] = x
+    return o, starts
 
 
 def bin_features(
@@ -55,11 +91,8 @@ def bin_features(
     key = (feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px) * n_cols + (
         feats.u_px // COL_BIN_PX
     )
-    o = np.argsort(key * 65536 + feats.u_px, kind="stable")
-    f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], np.ascontiguousarray(feats.desc[o]),
-                 feats.du, feats.dv)
-    counts = np.bincount(key, minlength=4 * n_rows * n_cols)
-    starts = np.concatenate([[0], np.cumsum(counts)])
+    o, starts = _bin_order(key, feats.u_px, 4 * n_rows * n_cols)
+    f = Features(feats.u_px[o], feats.v_px[o], feats.cls[o], feats.desc[o], feats.du, feats.dv)
     return BinnedFeatures(f, starts, n_rows, n_cols, row_bin_px)
 
 
@@ -78,13 +111,14 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
         return best, best_cost
     uqi = uint64(qi)
     for rbin in range(b_lo, b_hi + 1):
-        base = (c * nr + rbin) * nc
-        for j in range(starts[base + c_lo], starts[base + c_hi + 1]):
-            if U[j] < u_lo or U[j] > u_hi or V[j] < v_lo or V[j] > v_hi:
-                continue
-            # int16 lanes and unsigned indices (no wrap-around test) let LLVM vectorise.
-            cost = np.int16(0)
+        base = uint64((c * nr + rbin) * nc)
+        for j in range(starts[base + uint64(c_lo)], starts[base + uint64(c_hi + 1)]):
+            # unsigned indices everywhere here: no wrap-around test per read, and the
+            # int16 lanes of the SAD vectorise
             uj = uint64(j)
+            if U[uj] < u_lo or U[uj] > u_hi or V[uj] < v_lo or V[uj] > v_hi:
+                continue
+            cost = np.int16(0)
             for x in range(DESCRIPTOR_BYTES):  # a compile-time constant: fully unrolled
                 ux = uint64(x)
                 cost += np.int16(abs(qd[uqi, ux] - D[uj, ux]))
@@ -161,8 +195,8 @@ def _quad(
     return out[:m].copy(), costs[:m].copy()
 
 
-@njit(cache=True)
-def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
+@njit(cache=True, inline="always")
+def _ssd_r(rdu, rdv, ur, vr, du, dv, u, v, r):
     """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v)."""
     cost = 0
     for dy in range(-r, r + 1):
@@ -174,7 +208,18 @@ def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
             a = np.int32(rdu[ya, xa]) - np.int32(du[yb, xb])
             b = np.int32(rdv[ya, xa]) - np.int32(dv[yb, xb])
             cost += a * a + b * b
-    return float(cost)
+    return cost
+
+
+@njit(cache=True)
+def _ssd_at(rdu, rdv, ur, vr, du, dv, u, v, r):
+    """Sum of squared du/dv differences of the (2r+1)^2 patches at (ur, vr) and (u, v).
+
+    The default radius 3 goes through a copy with the radius a compile-time constant: its
+    7-px rows unroll and vectorise (an integer sum: the same value in any order)."""
+    if r == 3:
+        return float(_ssd_r(rdu, rdv, ur, vr, du, dv, u, v, 3))
+    return float(_ssd_r(rdu, rdv, ur, vr, du, dv, u, v, r))
 
 
 @njit(cache=True)
