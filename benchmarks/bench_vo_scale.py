@@ -37,7 +37,7 @@ from geovo.vo.pipeline import run_vo  # noqa: E402
 VARIANTS: dict[str, dict] = {
     "default": {},
     "signed": {"estimator": {"floor_policy": "signed"}},
-    # the two-frame refinement with free disparities (off by default: see README)
+    # the two-frame refinement with free disparities (the default since issue 23)
     "signed-refined": {"estimator": {"floor_policy": "signed", "refine_disparity": True}},
     "signed-refined-noba": {"estimator": {"floor_policy": "signed", "refine_disparity": True},
                             "ba": {"enabled": False}},
@@ -45,7 +45,7 @@ VARIANTS: dict[str, dict] = {
     "drop": {"estimator": {"floor_policy": "drop"}},
     "signed-noba": {"estimator": {"floor_policy": "signed"}, "ba": {"enabled": False}},
     "clamp-noba": {"estimator": {"floor_policy": "clamp"}, "ba": {"enabled": False}},
-    # the default: the triangulated points held exact in the final refinement
+    # the triangulated points held exact in the final refinement (the default before)
     "signed-fixed": {"estimator": {"floor_policy": "signed", "refine_disparity": False}},
     "signed-fixed-noba": {"estimator": {"floor_policy": "signed", "refine_disparity": False},
                           "ba": {"enabled": False}},

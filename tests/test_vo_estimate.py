@@ -286,3 +286,55 @@ def test_two_frame_refinement_removes_the_attenuation_of_noisy_disparities():
         ratio[refine] = r.T_prev_cur[0, 3] / t[0]
     assert abs(ratio[False] - attenuation) < 0.015
     assert abs(ratio[True] - 1.0) < 0.02
+
+
+def _two_motion_points(n_a=60, n_b=40, seed=3):
+    """Points in the previous camera and their current stereo observations: the first n_a
+    moved by motion A, the other n_b by motion B (a second rigid motion, 1.5 m apart)."""
+    rng = np.random.default_rng(seed)
+    n = n_a + n_b
+    X = np.column_stack([rng.uniform(-10, 10, n), rng.uniform(-2, 2, n), rng.uniform(8, 40, n)])
+    ta, tb = np.array([0.0, 0.0, -1.0]), np.array([1.5, 0.0, -1.0])
+    Xc = X.copy()
+    Xc[:n_a] += ta
+    Xc[n_a:] += tb
+    return X, _project(Xc, CAM), n_a, n_b
+
+
+def test_ransac_adaptive_stop_follows_the_sample_count_formula():
+    """With confidence p the loop stops after k = log(1 - p) / log(1 - w^3) samples once the
+    best hypothesis holds a fraction w of the points (Hartley & Zisserman 4.7.1). Samples
+    from the minority motion B (w = 0.4: k = 104.5 at p = 0.999) come first, one sample of
+    the majority motion A sits at row `at`: found when `at` < k, never looked at when
+    after; the fixed count (confidence 0) always finds it."""
+    from geovo.vo import gn_kernels
+
+    X, obs, n_a, n_b = _two_motion_points()
+    hw = np.ones(len(X))
+    k = np.log(1 - 0.999) / np.log(1 - (n_b / (n_a + n_b)) ** 3)
+    assert 104 < k < 105  # the boundary the rows below straddle
+    rng = np.random.default_rng(0)
+    args = (CAM.f_px, CAM.cx_px, CAM.cy_px, CAM.baseline_m, 4.0, 20, 1e-10)
+    for at, want in ((100, n_a), (110, n_b)):
+        samples = n_a + np.stack([rng.choice(n_b, 3, replace=False) for _ in range(200)])
+        samples[at] = rng.choice(n_a, 3, replace=False)
+        _, _, n_fixed = gn_kernels.ransac(X, hw, obs, samples, *args, 0.0, 1)
+        _, _, n_adapt = gn_kernels.ransac(X, hw, obs, samples, *args, 0.999, 1)
+        assert n_fixed == n_a
+        assert n_adapt == want, (at, n_adapt)
+    # min_samples holds the loop open: the same late A sample is reached with 120
+    _, _, n_min = gn_kernels.ransac(X, hw, obs, samples, *args, 0.999, 120)
+    assert n_min == n_a
+
+
+def test_adaptive_ransac_matches_the_fixed_count_on_a_clean_pair():
+    """The default (confidence 0.999) and the paper's fixed 200 samples agree on a pair
+    with 10 % outliers to well inside the noise (0.3 px on 300 points: ~1 mm, ~0.001 deg)."""
+    T = _T([0.0, 0.02, 0.0], [0.05, -0.01, 1.2])
+    m, _ = _matches(T)
+    a = make_estimator(EstimatorConfig()).estimate(m, CAM, np.random.default_rng(5))
+    b = make_estimator(EstimatorConfig(ransac_confidence=None)).estimate(
+        m, CAM, np.random.default_rng(5))
+    assert a.success and b.success
+    np.testing.assert_allclose(a.T_prev_cur[:3, 3], b.T_prev_cur[:3, 3], atol=1e-3)
+    assert EstimatorConfig().ransac_confidence == 0.999

@@ -210,7 +210,8 @@ def simulated_vo(data: DriveData, workers: int | None = None) -> np.ndarray:
     """
     cfg = data.config
     # the paper's estimator (METHOD §6.6 clamp): the simulated VO models the study's VO
-    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))
+    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp",
+                                         ransac_confidence=None))
     pw = data.poses_world[data.key_indices]
     n_threads = max(1, workers or os.cpu_count() or 1)
     index = index_street(data.street)

@@ -116,9 +116,11 @@ def run_study(
                 )
             )
             for floor in cfg.floors_px:
-                # METHOD §7 studies the clamp floor: pinned, whatever the VO's default
+                # METHOD §7 studies the clamp floor with the paper's RANSAC (200 samples
+                # every time): pinned, whatever the VO's defaults
                 est = make_estimator(EstimatorConfig(disparity_floor_px=floor, seed=seed,
-                                                     floor_policy="clamp"))
+                                                     floor_policy="clamp",
+                                                     ransac_confidence=None))
                 r = rng(STREAM_RANSAC, bi)
                 rel, failed = [], 0
                 for m in matches:

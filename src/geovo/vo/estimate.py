@@ -190,19 +190,23 @@ class _StereoBase:
             if idx.size < cfg.min_matches or (last is not None and np.array_equal(idx, last)):
                 break
             last = idx
-            if prev is not None:
-                R2, t2, ok = gn_kernels.gauss_newton_points(
-                    prev, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations,
-                    cfg.gn_step_tolerance,
-                )
-            else:
-                R2, t2, ok = gn_kernels.gauss_newton(
-                    X, hw, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations,
-                    cfg.gn_step_tolerance,
-                )
+            R2, t2, ok = gn_kernels.gauss_newton(
+                X, hw, obs, w, idx, R, t, f, cu, cv, b, cfg.gn_max_iterations,
+                cfg.gn_step_tolerance,
+            )
             if not ok:
                 break
             R, t = R2, t2
+        if prev is not None and ok and last is not None:
+            # once the inlier set has settled: one two-frame bundle adjustment on it (the
+            # inlier test stays that of the triangulated points, so the rounds above decide
+            # the set as without it, and the joint solve runs once instead of per round)
+            R2, t2, ok2 = gn_kernels.gauss_newton_points(
+                prev, obs, w, last, R, t, f, cu, cv, b, cfg.gn_max_iterations,
+                cfg.gn_step_tolerance,
+            )
+            if ok2:
+                R, t = R2, t2
         gn_kernels.residual_sq(X, hw, obs, R, t, f, cu, cv, b, res)
         return R, t, res < thr_sq, ok
 
@@ -254,6 +258,7 @@ class GaussNewtonEstimator(_StereoBase):
         R, t, n_best = gn_kernels.ransac(
             X, hw, obs, samples, camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m,
             cfg.inlier_threshold_px**2, cfg.gn_max_iterations, cfg.gn_step_tolerance,
+            cfg.ransac_confidence or 0.0, cfg.ransac_min_iterations,
         )
         if n_best < cfg.min_matches:
             return MotionEstimate(

@@ -15,6 +15,8 @@ Loops stay in numba because RANSAC solves hundreds of tiny 6x6 systems.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, uint64
 
@@ -268,11 +270,19 @@ def gauss_newton(X, hw, obs, w, idx, R0, t0, f, cu, cv, b, max_iter, tol):
 
 
 @njit(cache=True, nogil=True)  # no GIL: the simulated VO estimates key-frames on threads
-def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
+def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol, confidence=0.0,
+           min_samples=0):
     """Best [R|t] over minimal samples (rows of `samples`) by inlier count.
 
     Samples with repeated indices are skipped. Returns (R, t, n_inliers). Each sample's
     Gauss-Newton starts from the identity with unit weights.
+
+    confidence > 0: stop once, with the best inlier fraction w so far, the samples tried
+    (at least min_samples) make an all-inlier sample at least that likely: after
+    k samples P(none all-inlier) = (1 - w^m)^k (Fischler & Bolles; Hartley & Zisserman
+    4.7.1), so k >= log(1 - confidence) / log(1 - w^m). w counts the best hypothesis'
+    inliers, a lower bound on the true fraction, so the stop is conservative.
+    confidence 0: every row of `samples` (libviso2's fixed count).
     """
     n = X.shape[0]
     ones = np.ones(n)
@@ -292,6 +302,7 @@ def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
     r = np.zeros(4)
     M = np.empty((6, 6))
     dx = np.empty(6)
+    stop_after = np.inf
     for it in range(samples.shape[0]):
         s = samples[it]
         dup = False
@@ -320,6 +331,17 @@ def ransac(X, hw, obs, samples, f, cu, cv, b, thr_sq, max_iter, tol):
             best_err = err
             best_R = R.copy()
             best_t = t.copy()
+            if confidence > 0.0 and n > 0:
+                p_good = (best_n / n) ** m
+                if p_good >= 1.0:
+                    need = 1.0
+                elif p_good <= 0.0:
+                    need = np.inf
+                else:
+                    need = math.log(1.0 - confidence) / math.log(1.0 - p_good)
+                stop_after = max(float(min_samples), need)
+        if confidence > 0.0 and best_n > 0 and it + 1 >= stop_after:
+            break
     return best_R, best_t, best_n
 
 
