@@ -156,8 +156,10 @@ class VisoFrontEnd:
         """Binned features of both images (no state: safe on another thread)."""
         _check_pair(left, right, self.camera)
         t0 = timing.now()
-        cur = (self._detect(left), self._detect(right))
-        return Detected(cur[0], cur[1], timing.ms_since(t0))
+        lb, rb = self._detect(left), self._detect(right)
+        # the pair's own stereo leg of the quad cycles, here (off the in-order matching)
+        lb = matching.stereo_leg(lb, rb, self.cfg.matcher)
+        return Detected(lb, rb, timing.ms_since(t0))
 
     def process(
         self, left: np.ndarray, right: np.ndarray, T_prev_cur_pred: np.ndarray | None = None,

@@ -46,6 +46,10 @@ class BinnedFeatures:
     n_rows: int
     n_cols: int
     row_bin_px: int
+    # left images only (stereo_leg): each feature's best right-image match of the same pair
+    # and its SAD cost (-1: none), the quad cycle's first leg; None: found while matching
+    right_match: np.ndarray | None = None
+    right_cost: np.ndarray | None = None
 
 
 @njit(cache=True, nogil=True)
@@ -129,15 +133,48 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
 
 
 @njit(cache=True, nogil=True)
+def _stereo_leg(Ul, Vl, Cl, Dl, Ur, Vr, Dr, Sr, nr, nc, rb, row_tol, max_disp, max_cost):
+    """Every left feature's best right match of the same pair (the quad's first leg)."""
+    n = Ul.shape[0]
+    J = np.empty(n, np.int64)
+    C = np.empty(n, np.int64)
+    for i in range(n):
+        u, v = Ul[i], Vl[i]
+        j, c1 = _best(Dl, i, Cl[i], u - max_disp, u, v - row_tol, v + row_tol,
+                      Ur, Vr, Dr, Sr, nr, nc, rb, max_cost)
+        J[i] = j
+        C[i] = c1
+    return J, C
+
+
+def stereo_leg(left: BinnedFeatures, right: BinnedFeatures, cfg: MatcherConfig) -> BinnedFeatures:
+    """`left` with its features' right-image matches attached.
+
+    Why: the leg left(t-1) -> right(t-1) of a quad cycle depends on that pair alone, so
+    it can be found when the pair is detected (on a read-ahead thread, beside the
+    matching of the frame before) instead of inside the next frame's in-order matching;
+    the same call, so the same matches.
+    """
+    a, b_ = left.feats, right.feats
+    J, C = _stereo_leg(a.u_px, a.v_px, a.cls, a.desc, b_.u_px, b_.v_px, b_.desc, right.starts,
+                       left.n_rows, left.n_cols, left.row_bin_px, cfg.stereo_row_tolerance_px,
+                       cfg.max_disparity_px, cfg.max_cost)
+    return BinnedFeatures(left.feats, left.starts, left.n_rows, left.n_cols, left.row_bin_px,
+                          J, C)
+
+
+@njit(cache=True, nogil=True)
 def _quad(
     Ulp, Vlp, Clp, Dlp, Slp,
     Urp, Vrp, Drp, Srp,
     Urc, Vrc, Drc, Src,
     Ulc, Vlc, Dlc, Slc,
     nr, nc, rb, T, has_pred, f, cu, cv, b,
-    radius, row_tol, max_disp, max_cost,
+    radius, row_tol, max_disp, max_cost, J1, C1, has_leg1,
 ):
-    """Closed cycles lp -> rp -> rc -> lc -> lp as (M, 4) indices [lp, rp, rc, lc] + costs."""
+    """Closed cycles lp -> rp -> rc -> lc -> lp as (M, 4) indices [lp, rp, rc, lc] + costs.
+
+    has_leg1: J1, C1 hold every lp feature's first leg (stereo_leg), else it is searched."""
     n = Ulp.shape[0]
     out = np.empty((n, 4), np.int64)
     costs = np.empty(n, np.int64)
@@ -145,8 +182,12 @@ def _quad(
     for i in range(n):
         c = Clp[i]
         u, v = Ulp[i], Vlp[i]
-        j, c1 = _best(Dlp, i, c, u - max_disp, u, v - row_tol, v + row_tol,
-                      Urp, Vrp, Drp, Srp, nr, nc, rb, max_cost)
+        if has_leg1:
+            j = J1[i]
+            c1 = C1[i]
+        else:
+            j, c1 = _best(Dlp, i, c, u - max_disp, u, v - row_tol, v + row_tol,
+                          Urp, Vrp, Drp, Srp, nr, nc, rb, max_cost)
         if j < 0:
             continue
         # Centre of the temporal searches: predicted positions in the current images.
@@ -436,6 +477,10 @@ def quad_match(
     T = np.eye(4) if T_cur_prev is None else np.ascontiguousarray(T_cur_prev, dtype=np.float64)
     radius = cfg.predicted_radius_px if has_pred else cfg.match_radius_px
     a, b_, c, d = lp.feats, rp.feats, rc.feats, lc.feats
+    if lp.right_match is not None:
+        leg1 = (lp.right_match, lp.right_cost, True)
+    else:
+        leg1 = (np.zeros(0, np.int64), np.zeros(0, np.int64), False)
     return _quad(
         a.u_px, a.v_px, a.cls, a.desc, lp.starts,
         b_.u_px, b_.v_px, b_.desc, rp.starts,
@@ -444,6 +489,7 @@ def quad_match(
         lp.n_rows, lp.n_cols, lp.row_bin_px, T, has_pred,
         float(f_px), float(cx_px), float(cy_px), float(baseline_m),
         int(radius), cfg.stereo_row_tolerance_px, cfg.max_disparity_px, cfg.max_cost,
+        *leg1,
     )
 
 
