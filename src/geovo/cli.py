@@ -34,42 +34,36 @@ def _root() -> None:
     """Stereo visual odometry testbed: run, synchronise with GPS, align, score, report."""
 
 
-def _register() -> None:
+_COMMANDS = ("extract", "calibrate", "rectify", "run", "evaluate", "georef", "fuse", "compare",
+             "experiment", "report")
+_GROUPS = ("simulate", "gps", "bag")
+
+
+def _register(argv: list[str] | None = None) -> None:
+    """Register the commands: all of them, or only the one `argv` names.
+
+    Why only one: each command module imports what it needs at the top (scipy, pydantic
+    models, rosbags...), and `geovo run` paid ~1 s of start-up for the others'. A first
+    argument that is not a command name (a typo, --help, none) registers all, so the
+    listing and click's "No such command" suggestions stay complete.
+    """
+    import importlib
+
     # Imported here so `geovo --help` stays the single place listing commands, in the
     # order of the data flow: datasets -> VO -> evaluation -> experiments.
-    from geovo.commands import (
-        bag,
-        calibrate,
-        compare,
-        evaluate,
-        experiment,
-        extract,
-        fuse,
-        georef,
-        gps,
-        rectify,
-        report,
-        run,
-        simulate,
-    )
-
-    for name, module in (
-        ("extract", extract),
-        ("calibrate", calibrate),
-        ("rectify", rectify),
-        ("run", run),
-        ("evaluate", evaluate),
-        ("georef", georef),
-        ("fuse", fuse),
-        ("compare", compare),
-        ("experiment", experiment),
-        ("report", report),
-    ):
-        app.command(name, help=module.__doc__)(module.main)
-    app.add_typer(simulate.app, name="simulate", help=simulate.__doc__)
-    app.add_typer(gps.app, name="gps", help=gps.__doc__)
-    app.add_typer(bag.app, name="bag", help=bag.__doc__)
-    for sub in (app, simulate.app, gps.app, bag.app):
+    first = argv[1] if argv is not None and len(argv) > 1 else None
+    wanted = {first} if first in _COMMANDS + _GROUPS else set(_COMMANDS + _GROUPS)
+    subs = [app]
+    for name in _COMMANDS:
+        if name in wanted:
+            module = importlib.import_module(f"geovo.commands.{name}")
+            app.command(name, help=module.__doc__)(module.main)
+    for name in _GROUPS:
+        if name in wanted:
+            module = importlib.import_module(f"geovo.commands.{name}")
+            app.add_typer(module.app, name=name, help=module.__doc__)
+            subs.append(module.app)
+    for sub in subs:
         for cmd in sub.registered_commands:
             cmd.callback = finite_numbers(cmd.callback)
 
@@ -116,7 +110,7 @@ def finite_numbers(fn):
     return checked
 
 
-_register()
+_register(sys.argv)
 
 
 def _one_line(err: BaseException) -> str:
