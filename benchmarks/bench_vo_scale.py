@@ -41,6 +41,8 @@ VARIANTS: dict[str, dict] = {
     "signed-refined": {"estimator": {"floor_policy": "signed", "refine_disparity": True}},
     "signed-refined-noba": {"estimator": {"floor_policy": "signed", "refine_disparity": True},
                             "ba": {"enabled": False}},
+    "ba-it2": {"ba": {"max_iterations": 2}},
+    "ba-it3": {"ba": {"max_iterations": 3}},
     "clamp": {"estimator": {"floor_policy": "clamp"}},
     "drop": {"estimator": {"floor_policy": "drop"}},
     "signed-noba": {"estimator": {"floor_policy": "signed"}, "ba": {"enabled": False}},

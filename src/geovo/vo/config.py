@@ -217,8 +217,10 @@ class BAConfig(_Strict):
         1.0, gt=0, description="Huber threshold of the robust loss on the 4-residual norm [px]."
     )
     max_iterations: int = Field(
-        4, ge=1, le=100, description="Levenberg-Marquardt iterations (the window starts from "
-        "the previous solve, so a few suffice: 6 gave no better accuracy on KITTI 06)."
+        3, ge=1, le=100, description="Levenberg-Marquardt iterations (the window starts from "
+        "the previous solve, so a few suffice: 6 gave no better accuracy on KITTI 06; 3 "
+        "instead of 4: KITTI 06 RPE 0.485 % and ATE 0.023 m the same, rendered drives' path "
+        "-0.050 instead of -0.045 %, BA -1.3 ms per frame; 2 took the path to -0.064 %)."
     )
     solver: Literal["numba", "scipy"] = Field(
         "numba", description="numba: Schur-complement Gauss-Newton; scipy: least_squares "
