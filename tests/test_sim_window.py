@@ -107,7 +107,9 @@ def test_window_matches_and_vo_equal_the_full_street_reference_for_any_thread_co
     for a, b in zip(got, ref, strict=True):
         assert a.shape == b.shape and a.shape[0] > 20
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)  # see the projection note above
-    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp"))
+    # the paper's estimator, as simulated_vo pins it (clamp, RANSAC's fixed 200 samples)
+    est = make_estimator(EstimatorConfig(seed=cfg.seed, floor_policy="clamp",
+                                         ransac_confidence=None))
     ref_vo = chain([est.estimate(m, data.camera, _rng(cfg.seed, STREAM_RANSAC, k)).T_prev_cur
                     for k, m in enumerate(ref, start=1)])
     one = simulated_vo(data, workers=1)
