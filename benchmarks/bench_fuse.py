@@ -141,11 +141,12 @@ def _fuse(d: dict, gps: GpsTrack | None = None):
     return fuse(d["traj"], gps or d["gps"], d["timing"], r0, d["p_true"][0] + 2.0, cfg)
 
 
-def score(seed: int, minutes: float) -> dict:
-    d = make_drive(seed, minutes)
-    r = _fuse(d)
+def _acceptance(d: dict, fuse_with) -> tuple[dict, object, np.ndarray]:
+    """The issue's acceptance quantities of one drive, shared by both VO paths: the fusion
+    with every fix and with a 60 s outage in the middle (`fuse_with(gps)`: None = all
+    fixes). Returns (row, the full fusion, the key-frames inside the outage)."""
+    r = fuse_with(None)
     p, pt = r.key_poses[:, :3, 3], d["p_true"]
-    h_err = np.linalg.norm((p - pt)[:, :2], axis=1)
     g_key = d["timing"].gps_time_s(r.key_t_cam_s)
     gl = d["gps_local"]
     t_rel = d["gps"].t_s
@@ -157,27 +158,33 @@ def score(seed: int, minutes: float) -> dict:
     fast = d["speed"] > 2.0
     e2 = p[:, :2] - pt[:, :2]
     q = np.einsum("ni,nij,nj->n", e2, np.linalg.inv(r.key_cov_enu_m2[:, :2, :2]), e2)
-    # a 60 s outage in the middle
     g = d["gps"]
     mid = 0.5 * g.t_s[-1]
-    out = _fuse(d, g.subset((g.t_s < mid) | (g.t_s > mid + 60.0)))
+    out = fuse_with(g.subset((g.t_s < mid) | (g.t_s > mid + 60.0)))
     inside = (g_key >= mid) & (g_key <= mid + 60.0)
     oe = np.linalg.norm((out.key_poses[:, :3, 3] - pt)[:, :2], axis=1)
     dist = float(np.sum(np.linalg.norm(np.diff(pt[inside], axis=0), axis=1)))
     ii = np.flatnonzero(inside)
-    growth = float(oe[ii].max() - oe[ii[0]]) / dist * 100.0
-    return {
-        "fused_rmse": float(np.sqrt(np.mean(h_err**2))),
+    row = {
+        "fused_rmse": float(np.sqrt(np.mean(np.sum(e2**2, axis=1)))),
         "gps_rmse": float(np.sqrt(np.mean(np.sum((gps_at - pt)[:, :2] ** 2, axis=1)))),
-        "floor": float(np.sqrt(np.mean(np.sum(d["bias"][:, :2] ** 2, axis=1)))),
         "vo_ate": float(np.sqrt(np.mean(np.sum((vo_al - pt)[:, :2] ** 2, axis=1)))),
         "rpe_fused": _rpe(p, pt, r.key_poses[:, :3, :3], d["truth"][:, :3, :3]),
         "rpe_vo": _rpe(d["traj"].positions_m, pt, d["traj"].rotations, d["truth"][:, :3, :3]),
         "rpe_gps": _rpe(gps_at, pt),
         "heading_rmse": float(np.sqrt(np.mean(angle_diff_deg(hd, ht)[fast] ** 2))),
         "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
-        "outage_growth_pct": growth, "solve_s": r.solve_s,
+        "outage_growth_pct": float(oe[ii].max() - oe[ii[0]]) / dist * 100.0,
+        "solve_s": r.solve_s,
     }
+    return row, r, inside
+
+
+def score(seed: int, minutes: float) -> dict:
+    d = make_drive(seed, minutes)
+    row, _, _ = _acceptance(d, lambda gps: _fuse(d, gps))
+    row["floor"] = float(np.sqrt(np.mean(np.sum(d["bias"][:, :2] ** 2, axis=1))))
+    return row
 
 
 # ------------------------------------------------------ the simulator's VO model (default)
@@ -311,43 +318,14 @@ def _outage_bound(d: dict, inside: np.ndarray) -> float:
 
 def sim_case(d: dict, cfg: FuseConfig) -> dict:
     """One seed, one fusion setting: the issue's acceptance quantities."""
-    r = _fuse_sim(d, cfg)
-    p, pt = r.key_poses[:, :3, 3], d["p_true"]
-    g_key = d["timing"].gps_time_s(r.key_t_cam_s)
-    gl = d["gps_local"]
-    t_rel = d["gps"].t_s
-    gps_at = np.column_stack([np.interp(g_key, t_rel, gl[:, i]) for i in range(3)])
-    vo_r, vo_t = _kabsch(d["traj"].positions_m, pt)
-    vo_al = d["traj"].positions_m @ vo_r.T + vo_t
-    hd, _, _ = heading_pitch_roll_deg(r.key_poses[:, :3, :3])
-    ht, _, _ = heading_pitch_roll_deg(d["truth"][:, :3, :3])
-    fast = d["speed"] > 2.0
-    e2 = p[:, :2] - pt[:, :2]
-    q = np.einsum("ni,nij,nj->n", e2, np.linalg.inv(r.key_cov_enu_m2[:, :2, :2]), e2)
-    g = d["gps"]
-    mid = 0.5 * g.t_s[-1]
-    out = _fuse_sim(d, cfg, g.subset((g.t_s < mid) | (g.t_s > mid + 60.0)))
-    inside = (g_key >= mid) & (g_key <= mid + 60.0)
-    oe = np.linalg.norm((out.key_poses[:, :3, 3] - pt)[:, :2], axis=1)
-    dist = float(np.sum(np.linalg.norm(np.diff(pt[inside], axis=0), axis=1)))
-    ii = np.flatnonzero(inside)
-    row = {
-        "fused_rmse": float(np.sqrt(np.mean(np.sum(e2**2, axis=1)))),
-        "gps_rmse": float(np.sqrt(np.mean(np.sum((gps_at - pt)[:, :2] ** 2, axis=1)))),
+    row, r, inside = _acceptance(d, lambda gps: _fuse_sim(d, cfg, gps))
+    row.update({
         "floor": d["floor"],
-        "vo_ate": float(np.sqrt(np.mean(np.sum((vo_al - pt)[:, :2] ** 2, axis=1)))),
-        "rpe_fused": _rpe(p, pt, r.key_poses[:, :3, :3], d["truth"][:, :3, :3]),
-        "rpe_vo": _rpe(d["traj"].positions_m, pt, d["traj"].rotations, d["truth"][:, :3, :3]),
-        "rpe_gps": _rpe(gps_at, pt),
-        "heading_rmse": float(np.sqrt(np.mean(angle_diff_deg(hd, ht)[fast] ** 2))),
-        "coverage95": float(np.mean(q < chi2.ppf(0.95, 2))),
-        "outage_growth_pct": float(oe[ii].max() - oe[ii[0]]) / dist * 100.0,
         "outage_vo_bound_pct": _outage_bound(d, inside),
         "nees": r.metrics["fused_nees"],
         "sigma_h_median": r.metrics["fused_sigma_h_median_m"],
         "vo_a_t": r.vo_noise.to_dict()["a_t_forward_m_per_m"],
-        "solve_s": r.solve_s,
-    }
+    })
     if "fused_vo_scale" in r.metrics:
         row["scale"] = r.metrics["fused_vo_scale"]
         row["scale_sigma"] = r.metrics["fused_vo_scale_sigma"]
