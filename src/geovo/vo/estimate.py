@@ -169,10 +169,11 @@ class _StereoBase:
         """Weighted GN on the inliers of (R, t) until the inlier set settles (<= 4 rounds).
 
         idx0, if given, is the first round's point set (e.g. OpenCV's PnP inliers).
-        prev, if given, (N, 4) previous-frame observations: the solve is then the two-frame
-        bundle adjustment (gn_kernels.gauss_newton_points: each point's disparity is
-        estimated with the motion, no attenuation of the translation); the inlier test
-        stays the 4 current residuals of the triangulated points.
+        prev, if given, (N, 4) previous-frame observations: once the rounds have settled
+        the inlier set, one two-frame bundle adjustment on it (gn_kernels.
+        gauss_newton_points: each point's disparity is estimated with the motion, no
+        attenuation of the translation); the inlier test stays the 4 current residuals of
+        the triangulated points.
         """
         cfg = self.cfg
         f, cu, cv, b = camera.f_px, camera.cx_px, camera.cy_px, camera.baseline_m
