@@ -112,6 +112,32 @@ def test_vo_gap_warns_and_bad_fixes_are_left_out():
     assert 5 not in r.fix_index
 
 
+def test_epoch_camera_stamps_fuse_like_stamps_from_zero():
+    """The same drive with the camera clock at epoch seconds (frame 0 at 1.7e9 s, the
+    timing's camera_t0_s saying so, as evaluate's metrics do) fuses to the same poses as
+    with the clock from 0, with and without a clock rate: the fix -> camera time inverse
+    must undo gps_time_s exactly (it once left c0 out, and epoch frame times found no fix).
+    Tolerance: 1.7e9 s carries ~2e-7 s of float resolution, ~3e-6 m at 14 m/s."""
+    from dataclasses import replace
+
+    from geovo.types import Trajectory
+
+    d = drive(3, duration_s=20.0, yaw_rate_dps=4.0)
+    epoch = 1.7e9
+    for rate in (0.0, 50e-6):
+        # 13 ms off the drive's own offset: no fix exactly midway between two key-frames,
+        # where rounding at epoch magnitudes may pick the other neighbour (mm apart)
+        zero = replace(d["timing"], offset_s=d["timing"].offset_s + 0.013, clock_rate=rate)
+        shifted = replace(zero, camera_t0_s=epoch, clock_t0_s=epoch)
+        a = fuse(d["traj"], d["gps"], zero, TILT @ d["truth_rot"][0], d["truth_p"][0] + 1.0,
+                 MODEL)
+        t_epoch = Trajectory(d["traj"].poses, d["traj"].timestamps_s + epoch)
+        b = fuse(t_epoch, d["gps"], shifted, TILT @ d["truth_rot"][0], d["truth_p"][0] + 1.0,
+                 MODEL)
+        assert len(b.fix_index) == len(a.fix_index) > 10
+        np.testing.assert_allclose(b.key_poses[:, :3, 3], a.key_poses[:, :3, 3], atol=1e-4)
+
+
 def test_too_few_fixes_is_one_line():
     d = drive(4)
     d["gps"] = d["gps"].subset(np.arange(len(d["gps"])) < 2)

@@ -85,9 +85,16 @@ class FusionResult:
 
 
 def camera_time_s(timing: Timing, t_gps_s: np.ndarray) -> np.ndarray:
-    """Inverse of Timing.gps_time_s: g = tau + t + rho (t - t0)."""
+    """Inverse of Timing.gps_time_s: g = tau + (t - c0) + rho (t - t0).
+
+    c0 (camera_t0_s) is frame 0's camera time: 0 for a clock that starts at the first
+    frame, ~1.7e9 s for epoch stamps (left out, epoch frame times found no fix in the VO
+    span although `evaluate` on the same files synchronised them)."""
     g = np.asarray(t_gps_s, float)
-    return (g - timing.offset_s + timing.clock_rate * timing.clock_t0_s) / (1.0 + timing.clock_rate)
+    if timing.camera_t0_s is None:
+        raise ValueError("Timing.camera_t0_s is unresolved: call for_camera_t0 first")
+    return ((g - timing.offset_s + timing.camera_t0_s + timing.clock_rate * timing.clock_t0_s)
+            / (1.0 + timing.clock_rate))
 
 
 def _damped(lin: gtsam.GaussianFactorGraph, keys, dims, lam: float):
@@ -172,6 +179,7 @@ def fuse(
     numbered as poses.
     """
     cfg = cfg or FuseConfig()
+    timing = timing.for_camera_t0(float(traj.timestamps_s[0]))  # an offset given by hand
     t0 = time.perf_counter()
     if traj.timestamps_s is None or len(traj) < 2:
         raise DataError(f"{poses_name}: fusion needs at least 2 timed poses, found "
