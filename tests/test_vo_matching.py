@@ -125,3 +125,39 @@ def test_lk_refinement_keeps_a_whole_pixel_match_and_falls_back_on_flat_patches(
     assert np.array_equal(out, pos)  # no texture: no movement, no NaN
     out = matching.refine(pos, f, g, g, g, MatcherConfig(subpixel_method="lk"))
     assert np.all(np.isfinite(out)) and np.abs(out - pos).max() <= 1.0
+
+
+def _features(u, v, cls):
+    from geovo.vo.features import Features
+
+    n = len(u)
+    desc = np.arange(n * 32, dtype=np.int16).reshape(n, 32)  # row i tells which feature it is
+    img = np.zeros((40, 64), np.uint8)
+    return Features(np.asarray(u, np.int32), np.asarray(v, np.int32), np.asarray(cls, np.int32),
+                    desc, img, img)
+
+
+def test_bin_features_orders_by_class_row_column_whatever_the_input_order():
+    # Independent construction: the bin of a feature is (class, v // row_bin, u // 16); a
+    # search visits a bin row as one span, so features must be sorted by (bin, u) and
+    # starts[b] is the number of features in bins before b.
+    rng = np.random.default_rng(3)
+    for row_bin in (1, 2, 3):
+        cells = rng.choice(40 * 64 * 4, 300, replace=False)
+        cls, rest = np.divmod(cells, 40 * 64)
+        v, u = np.divmod(rest, 64)
+        n_rows, n_cols = -(-40 // row_bin), -(-64 // matching.COL_BIN_PX)
+        key = (cls * n_rows + v // row_bin) * n_cols + u // matching.COL_BIN_PX
+        want_starts = np.r_[0, np.cumsum(np.bincount(key, minlength=4 * n_rows * n_cols))]
+        row_major = np.lexsort((u, v, cls))  # the order detect() returns
+        for order in (rng.permutation(300), row_major):
+            f = _features(u[order], v[order], cls[order])
+            b = matching.bin_features(f, 40, 64, row_bin)
+            # stable: features of one bin at one column (row_bin > 1) keep their input order
+            want = order[np.lexsort((u[order], key[order]))]
+            np.testing.assert_array_equal(b.feats.u_px, u[want])
+            np.testing.assert_array_equal(b.feats.v_px, v[want])
+            np.testing.assert_array_equal(b.feats.cls, cls[want])
+            # each descriptor moved with its feature
+            np.testing.assert_array_equal(order[b.feats.desc[:, 0] // 32], want)
+            np.testing.assert_array_equal(b.starts, want_starts)

@@ -94,32 +94,44 @@ def _extremum_flags(f1, d1, e1, f2, d2, e2, threshold, margin):
 
 
 @njit(cache=True, nogil=True)
-def _split_classes(pts, flags):
-    """(u, v, cls) int32 of the flagged pixels pts (row-major), class by class."""
-    n = pts.shape[0]
-    cnt = np.zeros(N_CLASSES, np.int64)
-    for k in range(n):
-        m = flags[uint64(pts[k, 1]), uint64(pts[k, 0])]
-        for c in range(N_CLASSES):
-            cnt[c] += (m >> c) & 1
-    total = cnt.sum()
+def _collect(flags, margin):
+    """(u, v, cls) int32 of the flagged pixels, class by class, row-major within a class.
+
+    A count pass (no branches: it vectorises), then one fill pass; about 40 % of
+    findNonZero plus a split of its points by class."""
+    h, w = flags.shape
+    c0 = c1 = c2 = c3 = 0
+    for y in range(margin, h - margin):
+        row = flags[y]
+        for x in range(margin, w - margin):
+            m = np.int64(row[uint64(x)])
+            c0 += m & 1
+            c1 += (m >> 1) & 1
+            c2 += (m >> 2) & 1
+            c3 += (m >> 3) & 1
+    total = c0 + c1 + c2 + c3
     u = np.empty(total, np.int32)
     v = np.empty(total, np.int32)
     cls = np.empty(total, np.int32)
-    pos = np.zeros(N_CLASSES, np.int64)
-    for c in range(1, N_CLASSES):
-        pos[c] = pos[c - 1] + cnt[c - 1]
-    for k in range(n):
-        x = pts[k, 0]
-        y = pts[k, 1]
-        m = flags[uint64(y), uint64(x)]
-        for c in range(N_CLASSES):
-            if (m >> c) & 1:
-                p = pos[c]
-                u[p] = x
-                v[p] = y
-                cls[p] = c
-                pos[c] = p + 1
+    p0, p1, p2, p3 = 0, c0, c0 + c1, c0 + c1 + c2  # fill pointers of the four classes
+    for y in range(margin, h - margin):
+        row = flags[y]
+        for x in range(margin, w - margin):
+            m = row[uint64(x)]
+            if m == 0:
+                continue
+            if m & 1:
+                u[uint64(p0)], v[uint64(p0)], cls[uint64(p0)] = x, y, 0
+                p0 += 1
+            if m & 2:
+                u[uint64(p1)], v[uint64(p1)], cls[uint64(p1)] = x, y, 1
+                p1 += 1
+            if m & 4:
+                u[uint64(p2)], v[uint64(p2)], cls[uint64(p2)] = x, y, 2
+                p2 += 1
+            if m & 8:
+                u[uint64(p3)], v[uint64(p3)], cls[uint64(p3)] = x, y, 3
+                p3 += 1
     return u, v, cls
 
 
@@ -131,8 +143,8 @@ def nms(
     A pixel is a feature of class 0/1 (blob max/min) or 2/3 (corner max/min)
     when it equals the max (min) of its (2n+1)^2 window and beats +threshold
     (-threshold), and lies at least `margin` px inside the image. The window max/min come
-    from OpenCV dilate/erode, the tests and the class split from one compiled pass each
-    (half the time of OpenCV compares and a findNonZero per class, same features). Returns
+    from OpenCV dilate/erode, the tests and the collection by class from compiled passes
+    (a third of the time of OpenCV compares and a findNonZero per class, same features). Returns
     (u, v, cls) int32, class by class, row-major within a class.
     """
     h, w = f1.shape
@@ -144,11 +156,7 @@ def nms(
     flags = _extremum_flags(f1, cv2.dilate(f1, kernel), cv2.erode(f1, kernel),
                             f2, cv2.dilate(f2, kernel), cv2.erode(f2, kernel), int(threshold),
                             int(margin))
-    pts = cv2.findNonZero(flags)
-    if pts is None:
-        empty = np.zeros(0, np.int32)
-        return empty, empty.copy(), empty.copy()
-    return _split_classes(pts.reshape(-1, 2), flags)
+    return _collect(flags, int(margin))
 
 
 @njit(cache=True, nogil=True)

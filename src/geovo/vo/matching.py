@@ -86,12 +86,40 @@ def _bin_order(key, u, n_bins):
     return o, starts
 
 
+@njit(cache=True, nogil=True)
+def _sorted_starts(cls, v, u, n_rows, n_cols, row_bin_px):
+    """The bin starts of features already in (class, bin row, bin column, column) order,
+    or an empty array if they are not in that order. One pass, no key array."""
+    n = cls.shape[0]
+    n_bins = 4 * n_rows * n_cols
+    starts = np.zeros(n_bins + 1, np.int32)
+    prev_key = -1
+    prev_u = -1
+    for i in range(n):
+        k = (cls[i] * n_rows + v[i] // row_bin_px) * n_cols + u[i] // COL_BIN_PX
+        if k < prev_key or (k == prev_key and u[i] <= prev_u) or k >= n_bins:
+            return np.zeros(0, np.int32)
+        starts[uint64(k + 1)] += 1
+        prev_key = k
+        prev_u = u[i]
+    for b in range(n_bins):
+        starts[uint64(b + 1)] += starts[uint64(b)]
+    return starts
+
+
 def bin_features(
     feats: Features, height_px: int, width_px: int, row_bin_px: int = 1
 ) -> BinnedFeatures:
-    """Reorder features by (class, bin row, bin column, column) and index the bins."""
+    """Reorder features by (class, bin row, bin column, column) and index the bins.
+
+    Features straight from `detect` come class by class, row-major: already in that order
+    whenever a bin row is one image row of features (row_bin_px 1, or 2 on the even rows of
+    half-resolution detection), so only the bin starts are computed (no copy)."""
     n_rows = -(-height_px // row_bin_px)
     n_cols = -(-width_px // COL_BIN_PX)
+    starts = _sorted_starts(feats.cls, feats.v_px, feats.u_px, n_rows, n_cols, row_bin_px)
+    if starts.shape[0]:
+        return BinnedFeatures(feats, starts, n_rows, n_cols, row_bin_px)
     key = (feats.cls.astype(np.int64) * n_rows + feats.v_px // row_bin_px) * n_cols + (
         feats.u_px // COL_BIN_PX
     )
@@ -100,9 +128,12 @@ def bin_features(
     return BinnedFeatures(f, starts, n_rows, n_cols, row_bin_px)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_cost):
-    """Index of the lowest-SAD candidate of class c inside the box, or -1."""
+    """Index of the lowest-SAD candidate of class c inside the box, or -1.
+
+    Inlined into its callers (numba IR): a call per search leg with 15 arguments cost
+    about a fifth of the quad matching."""
     best = -1
     best_cost = max_cost + 1
     if u_hi < u_lo or v_hi < v_lo:
@@ -130,6 +161,44 @@ def _best(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_co
                 best_cost = cost
                 best = j
     return best, best_cost
+
+
+@njit(cache=True, inline="always")
+def _closes(qd, qi, c, u_lo, u_hi, v_lo, v_hi, U, V, D, starts, nr, nc, rb, max_cost, target):
+    """(_best(...) == target, the target's cost), with an early exit.
+
+    The last leg of a quad cycle only asks whether it returns to its start feature. The
+    search visits candidates in increasing index order (features are sorted by bin), and
+    _best keeps the first of equal costs, so the target wins exactly when every candidate
+    before it costs more and every one after it no less: the scan stops at the first
+    that breaks this (most cycles that fail, fail early)."""
+    ut = uint64(target)
+    uqi = uint64(qi)
+    if U[ut] < u_lo or U[ut] > u_hi or V[ut] < v_lo or V[ut] > v_hi:
+        return False, 0
+    ct = np.int16(0)
+    for x in range(DESCRIPTOR_BYTES):
+        ux = uint64(x)
+        ct += np.int16(abs(qd[uqi, ux] - D[ut, ux]))
+    if ct > max_cost:
+        return False, 0
+    b_lo = max(v_lo, 0) // rb
+    b_hi = min(v_hi // rb, nr - 1)
+    c_lo = max(u_lo, 0) // COL_BIN_PX
+    c_hi = min(u_hi // COL_BIN_PX, nc - 1)
+    for rbin in range(b_lo, b_hi + 1):
+        base = uint64((c * nr + rbin) * nc)
+        for j in range(starts[base + uint64(c_lo)], starts[base + uint64(c_hi + 1)]):
+            uj = uint64(j)
+            if j == target or U[uj] < u_lo or U[uj] > u_hi or V[uj] < v_lo or V[uj] > v_hi:
+                continue
+            cost = np.int16(0)
+            for x in range(DESCRIPTOR_BYTES):
+                ux = uint64(x)
+                cost += np.int16(abs(qd[uqi, ux] - D[uj, ux]))
+            if cost < ct or (cost == ct and j < target):
+                return False, 0
+    return True, ct
 
 
 @njit(cache=True, nogil=True)
@@ -223,9 +292,9 @@ def _quad(
             continue
         bu = int(np.round(Ulc[l] - fu))
         bv = int(np.round(Vlc[l] - fv))
-        i2, c4 = _best(Dlc, l, c, bu - radius, bu + radius, bv - radius, bv + radius,
-                       Ulp, Vlp, Dlp, Slp, nr, nc, rb, max_cost)
-        if i2 != i:
+        ok, c4 = _closes(Dlc, l, c, bu - radius, bu + radius, bv - radius, bv + radius,
+                         Ulp, Vlp, Dlp, Slp, nr, nc, rb, max_cost, i)
+        if not ok:
             continue
         out[m, 0] = i
         out[m, 1] = j
