@@ -247,6 +247,8 @@ def _quad(
     n = Ulp.shape[0]
     out = np.empty((n, 4), np.int64)
     costs = np.empty(n, np.int64)
+    J3 = np.full(Urc.shape[0], -2, np.int64)  # -2: leg 3 of this rc feature not searched yet
+    C3 = np.empty(Urc.shape[0], np.int64)
     m = 0
     for i in range(n):
         c = Clp[i]
@@ -285,9 +287,13 @@ def _quad(
                       Urc, Vrc, Drc, Src, nr, nc, rb, max_cost)
         if k < 0:
             continue
-        uk, vk = Urc[k], Vrc[k]
-        l, c3 = _best(Drc, k, c, uk, uk + max_disp, vk - row_tol, vk + row_tol,
-                      Ulc, Vlc, Dlc, Slc, nr, nc, rb, max_cost)
+        # the stereo leg of the current pair depends on k alone: searched once per k
+        uk = uint64(k)
+        if J3[uk] == -2:
+            J3[uk], C3[uk] = _best(Drc, k, c, Urc[k], Urc[k] + max_disp, Vrc[k] - row_tol,
+                                   Vrc[k] + row_tol, Ulc, Vlc, Dlc, Slc, nr, nc, rb, max_cost)
+        l = J3[uk]
+        c3 = C3[uk]
         if l < 0:
             continue
         bu = int(np.round(Ulc[l] - fu))
