@@ -32,7 +32,6 @@ from numba import njit, uint64
 
 from geovo.types import StereoCamera
 from geovo.vo.config import BAConfig, EstimatorConfig
-from geovo.vo.estimate import triangulate_h
 from geovo.vo.gn_kernels import so3_exp
 
 
@@ -380,6 +379,141 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     return R, t, X, cost0, cost
 
 
+@njit(cache=True, nogil=True)
+def _new_ids(ids, known):
+    """Mask of ids not in known (np.isin's complement, without numpy's per-call overhead)."""
+    seen = set(known)
+    out = np.empty(ids.size, np.bool_)
+    for i in range(ids.size):
+        out[i] = ids[i] not in seen
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _select_tracks(ids, obs, sizes, drop, floor_px, max_points):
+    """The window's observations grouped by track: (obs, fidx, pt_start), tracks seen >= 2x.
+
+    ids, obs: the key-frames' rows one after the other (sizes[j] rows of frame j). Rows
+    with a non-finite value go, under drop those below the disparity floor too; the rows
+    of a track are in frame order and tracks in id order (a stable sort by id, as the
+    rows already come in frame order). More than max_points tracks: round-robin over the
+    frame a track starts in, longest tracks first within each: a plain "longest first"
+    cap can drop every track linking the fixed oldest frame to the next, which leaves the
+    whole window free to slide (seen as 1 m jumps on the rendered drive with window 8).
+    """
+    n = ids.size
+    fidx = np.empty(n, np.int64)
+    r = 0
+    for j in range(sizes.size):
+        for _ in range(sizes[j]):
+            fidx[r] = j
+            r += 1
+    keep = np.empty(n, np.int64)
+    n_k = 0
+    for i in range(n):
+        ok = (np.isfinite(obs[i, 0]) and np.isfinite(obs[i, 1]) and np.isfinite(obs[i, 2])
+              and np.isfinite(obs[i, 3]))
+        if drop and not obs[i, 0] - obs[i, 2] >= floor_px:
+            ok = False
+        if ok:
+            keep[n_k] = i
+            n_k += 1
+    keep = keep[:n_k]
+    order = keep[np.argsort(ids[keep], kind="mergesort")]
+    # runs of equal ids: start (into order) and count
+    start = np.empty(n_k, np.int64)
+    count = np.empty(n_k, np.int64)
+    n_u = 0
+    for i in range(n_k):
+        if i == 0 or ids[order[i]] != ids[order[i - 1]]:
+            start[n_u] = i
+            count[n_u] = 0
+            n_u += 1
+        count[n_u - 1] += 1
+    multi = np.zeros(n_u, np.bool_)
+    n_multi = 0
+    for u in range(n_u):
+        if count[u] >= 2:
+            multi[u] = True
+            n_multi += 1
+    if n_multi > max_points:
+        cand = np.flatnonzero(multi)
+        max_c = 0
+        for u in cand:
+            max_c = max(max_c, count[u])
+        # stable sort by (first frame, -count): np.lexsort((-count, first_f))
+        key = np.empty(cand.size, np.int64)
+        for i in range(cand.size):
+            key[i] = fidx[order[start[cand[i]]]] * (max_c + 1) + (max_c - count[cand[i]])
+        o = np.argsort(key, kind="mergesort")
+        within = np.empty(o.size, np.int64)  # rank within its first-frame group
+        g0 = 0
+        for i in range(o.size):
+            if i > 0 and (key[o[i]] // (max_c + 1)) != (key[o[i - 1]] // (max_c + 1)):
+                g0 = i
+            within[i] = i - g0
+        pick = o[np.argsort(within, kind="mergesort")[:max_points]]
+        multi[:] = False
+        for i in pick:
+            multi[cand[i]] = True
+    n_p = 0
+    n_o = 0
+    for u in range(n_u):
+        if multi[u]:
+            n_p += 1
+            n_o += count[u]
+    pt_start = np.empty(n_p + 1, np.int64)
+    obs_o = np.empty((n_o, 4))
+    fidx_o = np.empty(n_o, np.int64)
+    pt_start[0] = 0
+    p = 0
+    m = 0
+    for u in range(n_u):
+        if not multi[u]:
+            continue
+        for i in range(start[u], start[u] + count[u]):
+            row = order[i]
+            for c in range(4):
+                obs_o[m, c] = obs[row, c]
+            fidx_o[m] = fidx[row]
+            m += 1
+        p += 1
+        pt_start[p] = m
+    return obs_o, fidx_o, pt_start
+
+
+@njit(cache=True, nogil=True)
+def _first_points(obs, fidx, pt_start, T_wc, f, cu, cv, b, floor_px, signed):
+    """Homogeneous world points (P, 4) from each track's first observation.
+
+    As estimate.triangulate_h (signed: depth f b / max(|d|, floor), w = d / max(|d|,
+    floor); clamp/drop: d <- max(d, floor), w = 1; drop's rows under the floor are gone),
+    then moved into the window's frame 0 by T_wc of the observing frame; the same
+    operations in the same order as the numpy expressions this replaced (bit for bit).
+    """
+    n_p = pt_start.size - 1
+    X = np.empty((n_p, 4))
+    for p in range(n_p):
+        m = pt_start[p]
+        d = obs[m, 0] - obs[m, 2]
+        if signed:
+            a = max(abs(d), floor_px)
+            w = d / a
+        else:
+            a = max(d, floor_px)
+            w = 1.0
+        scale = b / a
+        xc0 = (obs[m, 0] - cu) * scale
+        xc1 = (obs[m, 1] - cv) * scale
+        xc2 = f * scale
+        T = T_wc[fidx[m]]
+        for i in range(3):
+            # numpy einsum("pij,pj->pi")'s order of the sum (checked bit for bit)
+            X[p, i] = (T[i, 0] * xc0 + T[i, 2] * xc2 + T[i, 1] * xc1) + w * T[i, 3]
+        X[p, 3] = w
+    return X
+
+
 def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter,
              free_w: bool = True):
     """The same problem with scipy.optimize.least_squares (trf, huber, jac_sparsity).
@@ -474,7 +608,7 @@ class WindowBA:
         """
         if self.frames and ids.size:
             last = self.frames[-1]
-            new = ~np.isin(ids, last.ids)
+            new = _new_ids(ids.astype(np.int64, copy=False), last.ids.astype(np.int64, copy=False))
             last.ids = np.concatenate([last.ids, ids[new]])
             last.obs = np.vstack([last.obs, obs_prev[new]])
         self.frames.append(_Frame(key, pose.copy(), ids.copy(), obs_cur.copy()))
@@ -493,61 +627,31 @@ class WindowBA:
         return out
 
     def problem(self):
-        """(R, t, X, pt_start, obs_f, obs) of the window in frame-0 coordinates, or None."""
+        """(R, t, X, pt_start, obs_f, obs, wt) of the window in frame-0 coordinates, or None."""
         frames = list(self.frames)
         ids = np.concatenate([fr.ids for fr in frames])
-        obs = np.vstack([fr.obs for fr in frames])
-        fidx = np.concatenate([np.full(fr.ids.size, j, np.int64) for j, fr in enumerate(frames)])
-        d = obs[:, 0] - obs[:, 2]
-        ok = np.all(np.isfinite(obs), axis=1)
-        if self.est.floor_policy == "drop":
-            ok &= d >= self.est.disparity_floor_px
-        ids, obs, fidx = ids[ok], obs[ok], fidx[ok]
-        order = np.lexsort((fidx, ids))
-        ids, obs, fidx = ids[order], obs[order], fidx[order]
-        uniq, start, count = np.unique(ids, return_index=True, return_counts=True)
-        multi = count >= 2
-        if not multi.any():
+        obs = np.concatenate([fr.obs for fr in frames])
+        sizes = np.array([fr.ids.size for fr in frames], np.int64)
+        est = self.est
+        obs, fidx, pt_start = _select_tracks(ids.astype(np.int64, copy=False),
+                                             obs.astype(np.float64, copy=False), sizes,
+                                             est.floor_policy == "drop",
+                                             float(est.disparity_floor_px), self.cfg.max_points)
+        if pt_start.size == 1:
             return None
-        if multi.sum() > self.cfg.max_points:
-            # Round-robin over the frame a track starts in, longest tracks first within
-            # each: a plain "longest first" cap can drop every track linking the fixed
-            # oldest frame to the next, which leaves the whole window free to slide
-            # (seen as 1 m jumps on the rendered drive with window 8).
-            cand = np.flatnonzero(multi)
-            first_f = fidx[start[cand]]
-            o = np.lexsort((-count[cand], first_f))
-            grp = first_f[o]
-            grp_start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
-            within = np.arange(o.size) - np.repeat(grp_start, np.diff(np.r_[grp_start, o.size]))
-            pick = o[np.argsort(within, kind="stable")[: self.cfg.max_points]]
-            multi = np.zeros(uniq.size, bool)
-            multi[cand[pick]] = True
-        start, count = start[multi], count[multi]
-        # rows start[p] .. start[p] + count[p] - 1 of every kept point, in order
-        rows = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count) + np.arange(
-            count.sum())
-        obs, fidx = np.ascontiguousarray(obs[rows]), fidx[rows]
-        pt_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
         # poses relative to the oldest frame: small numbers, frame 0 = identity (fixed)
         P0_inv = np.linalg.inv(frames[0].pose)
         T_cw = np.linalg.inv(np.stack([P0_inv @ fr.pose for fr in frames]))
-        first = obs[pt_start[:-1]]
-        # homogeneous (x, y, z, w) as the estimator's (the signed policy keeps w < 0 for a
-        # far point whose first disparity came out negative); w stays fixed in the solve,
-        # (x, y, z) move: the point can go as far as it likes on its side of infinity
-        # (drop: the observations under the floor were removed above)
-        Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], self.camera,
-                                  self.est.disparity_floor_px, self.est.floor_policy)
-        # one inverse per frame, picked per point (the same matrices, bit for bit, as
-        # inverting a copy per point, which cost ~1 ms a frame)
-        T_wc = np.linalg.inv(T_cw)[fidx[pt_start[:-1]]]
-        X = np.empty((Xc.shape[0], 4))
-        X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
-        X[:, 3] = wc
+        # homogeneous (x, y, z, w) as the estimator's triangulate_h (the signed policy keeps
+        # w < 0 for a far point whose first disparity came out negative), from each track's
+        # first observation, in frame-0 coordinates (one inverse per frame, the same
+        # matrices, bit for bit, as inverting a copy per point, which cost ~1 ms a frame)
+        c = self.camera
+        X = _first_points(obs, fidx, pt_start, np.linalg.inv(T_cw), c.f_px, c.cx_px, c.cy_px,
+                          c.baseline_m, float(est.disparity_floor_px),
+                          est.floor_policy == "signed")
         return (np.ascontiguousarray(T_cw[:, :3, :3]), np.ascontiguousarray(T_cw[:, :3, 3]),
-                np.ascontiguousarray(X), pt_start, np.ascontiguousarray(fidx), obs,
-                self._weights(obs))
+                X, pt_start, fidx, obs, self._weights(obs))
 
     def _weights(self, obs: np.ndarray) -> np.ndarray:
         """The estimator's centre-column weights (libviso2's), normalised to mean 1.
@@ -581,9 +685,13 @@ class WindowBA:
             self.last_cost = (float(c0), float(c1))
         if not (np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
             return
-        P0 = self.frames[0].pose
+        # camera-to-world of frames 1.. in one batch (the same BLAS calls, bit for bit, as
+        # one matrix at a time, at a fraction of the numpy overhead)
+        Rt = R2[1:].transpose(0, 2, 1)
+        T = np.zeros((Rt.shape[0], 4, 4))
+        T[:, :3, :3] = Rt
+        T[:, :3, 3] = -(Rt @ t2[1:, :, None])[..., 0]
+        T[:, 3, 3] = 1.0
+        P = self.frames[0].pose @ T
         for j in range(1, len(self.frames)):
-            T = np.eye(4)
-            T[:3, :3] = R2[j].T
-            T[:3, 3] = -R2[j].T @ t2[j]
-            self.frames[j].pose = P0 @ T
+            self.frames[j].pose = P[j - 1]
