@@ -130,17 +130,22 @@ def _tangent_basis(X, B):
         if abs(X[c]) > abs(X[k]):
             k = c
     s = 1.0 if X[k] >= 0 else -1.0
-    v = np.empty(4)
-    for c in range(4):
-        v[c] = X[c]
-    v[k] += s  # v = X + s e_k: the reflection H = I - 2 v v^T / |v|^2 maps X to -s e_k
-    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]
+    # v = X + s e_k: the reflection H = I - 2 v v^T / |v|^2 maps X to -s e_k (scalars, not
+    # a scratch array: this runs for every point in every iteration)
+    v0 = X[0] + s if k == 0 else X[0]
+    v1 = X[1] + s if k == 1 else X[1]
+    v2 = X[2] + s if k == 2 else X[2]
+    v3 = X[3] + s if k == 3 else X[3]
+    vv = v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3
     j = 0
     for c in range(4):
         if c == k:
             continue
-        for r in range(4):
-            B[r, j] = (1.0 if r == c else 0.0) - 2.0 * v[r] * v[c] / vv
+        vc = v0 if c == 0 else (v1 if c == 1 else (v2 if c == 2 else v3))
+        B[0, j] = (1.0 if c == 0 else 0.0) - 2.0 * v0 * vc / vv
+        B[1, j] = (1.0 if c == 1 else 0.0) - 2.0 * v1 * vc / vv
+        B[2, j] = (1.0 if c == 2 else 0.0) - 2.0 * v2 * vc / vv
+        B[3, j] = (1.0 if c == 3 else 0.0) - 2.0 * v3 * vc / vv
         j += 1
 
 
@@ -203,27 +208,30 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     A3 = np.empty((3, 3))
     rhs = np.empty(3)
     dl = np.empty(3)
+    moved = True
     for _ in range(max_iter):
         Hcc[:] = 0.0
         bc[:] = 0.0
         Hpp[:] = 0.0
         bp[:] = 0.0
-        for p in range(n_p):
-            if free_w:
-                _tangent_basis(X[p], Bt[p])
-            else:
-                Bt[p, 0, 0] = 1.0
-                Bt[p, 1, 1] = 1.0
-                Bt[p, 2, 2] = 1.0
+        if moved:  # the bases only change with the points (not after a rejected step)
+            for p in range(n_p):
+                if free_w:
+                    _tangent_basis(X[p], Bt[p])
+                else:
+                    Bt[p, 0, 0] = 1.0
+                    Bt[p, 1, 1] = 1.0
+                    Bt[p, 2, 2] = 1.0
+            moved = False
         for m in range(n_o):
             # unsigned frame/point indices: no wrap-around test on each of the many reads
             fr = uint64(obs_f[m])
             p = uint64(obs_p[m])
             ok, xc, yc, zc = _project_jac(R, t, X, fr, p, f, cu, cv, b, obs, m, res, Jx)
-            for a in range(6):
-                for c in range(3):
-                    Hcp[m, a, c] = 0.0
-            if not ok:
+            if not ok:  # no terms (Hcp of frame 0 is never read; the others are set below)
+                for a in range(6):
+                    for c in range(3):
+                        Hcp[m, a, c] = 0.0
                 continue
             e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
             w = _huber(e, delta)[1] * wt[m] * wt[m]
@@ -321,12 +329,26 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     if f2 == 0:
                         continue
                     o2 = uint64(6 * (f2 - 1))
+                    # the block -= W1 Hcp[m2]^T, each entry summed over k = 0..2 from 0.0 as
+                    # before; written out in scalars, all loads before the stores, so the
+                    # compiler keeps Hcp[m2] in registers and vectorises across a row
+                    h00, h01, h02 = Hcp[m2, 0, 0], Hcp[m2, 0, 1], Hcp[m2, 0, 2]
+                    h10, h11, h12 = Hcp[m2, 1, 0], Hcp[m2, 1, 1], Hcp[m2, 1, 2]
+                    h20, h21, h22 = Hcp[m2, 2, 0], Hcp[m2, 2, 1], Hcp[m2, 2, 2]
+                    h30, h31, h32 = Hcp[m2, 3, 0], Hcp[m2, 3, 1], Hcp[m2, 3, 2]
+                    h40, h41, h42 = Hcp[m2, 4, 0], Hcp[m2, 4, 1], Hcp[m2, 4, 2]
+                    h50, h51, h52 = Hcp[m2, 5, 0], Hcp[m2, 5, 1], Hcp[m2, 5, 2]
                     for a in range(6):
-                        for c in range(6):
-                            s = 0.0
-                            for k in range(3):
-                                s += W1[a, k] * Hcp[m2, c, k]
-                            S[o1 + uint64(a), o2 + uint64(c)] -= s
+                        w0, w1, w2 = W1[a, 0], W1[a, 1], W1[a, 2]
+                        ra = o1 + uint64(a)
+                        s0, s1, s2 = S[ra, o2], S[ra, o2 + 1], S[ra, o2 + 2]
+                        s3, s4, s5 = S[ra, o2 + 3], S[ra, o2 + 4], S[ra, o2 + 5]
+                        S[ra, o2] = s0 - (0.0 + w0 * h00 + w1 * h01 + w2 * h02)
+                        S[ra, o2 + 1] = s1 - (0.0 + w0 * h10 + w1 * h11 + w2 * h12)
+                        S[ra, o2 + 2] = s2 - (0.0 + w0 * h20 + w1 * h21 + w2 * h22)
+                        S[ra, o2 + 3] = s3 - (0.0 + w0 * h30 + w1 * h31 + w2 * h32)
+                        S[ra, o2 + 4] = s4 - (0.0 + w0 * h40 + w1 * h41 + w2 * h42)
+                        S[ra, o2 + 5] = s5 - (0.0 + w0 * h50 + w1 * h51 + w2 * h52)
         dxi = np.linalg.solve(S, g)
         if not np.all(np.isfinite(dxi)):
             lam *= 10.0
@@ -369,6 +391,7 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         if new_cost < cost:
             step_small = cost - new_cost < 1e-4 * cost  # converged: 0.01 % of the cost
             R, t, X, cost = R2, t2, X2, new_cost
+            moved = True
             lam = max(lam * 0.1, 1e-7)
             if step_small:
                 break
