@@ -236,16 +236,11 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
             e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
             w = _huber(e, delta)[1] * wt[m] * wt[m]
             hw = X[p, 3]
-            # pose: d X_cam / d(w, dt) = [-[X_cam]x | hw I]
-            for r in range(4):
-                Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
-                Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
-                Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
-                Jc[r, 3] = Jx[r, 0] * hw
-                Jc[r, 4] = Jx[r, 1] * hw
-                Jc[r, 5] = Jx[r, 2] * hw
-                # d proj / d X (4 homogeneous coordinates): [R | t]; the right camera's
-                # x is x - w b, so its w column has t[0] - b
+            # point: d proj / d X (4 homogeneous coordinates) = Jx [R | t] (the right
+            # camera's x is x - w b, so its w column has t[0] - b), in the tangent basis.
+            # Rows 1 and 3 (the two v's) have the same Jx, so the same Jacobian rows: row 3
+            # is a copy (the values are the same bit for bit)
+            for r in range(3):
                 for c in range(3):
                     J4[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
                                 + Jx[r, 2] * R[fr, 2, c])
@@ -254,18 +249,30 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 for c in range(3):
                     Jp[r, c] = (J4[r, 0] * Bt[p, 0, c] + J4[r, 1] * Bt[p, 1, c]
                                 + J4[r, 2] * Bt[p, 2, c] + J4[r, 3] * Bt[p, 3, c])
+            for c in range(3):
+                Jp[3, c] = Jp[1, c]
             for a in range(3):
                 s = 0.0
                 for r in range(4):
                     s += Jp[r, a] * res[r]
                 bp[p, a] += w * s
-                for c in range(3):
+                for c in range(a, 3):  # upper triangle; read mirrored below (same sums)
                     s = 0.0
                     for r in range(4):
                         s += Jp[r, a] * Jp[r, c]
                     Hpp[p, a, c] += w * s
-            if fr == 0:
+            if fr == 0:  # the fixed frame: no pose terms
                 continue
+            # pose: d X_cam / d(w, dt) = [-[X_cam]x | hw I]
+            for r in range(3):
+                Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
+                Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
+                Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
+                Jc[r, 3] = Jx[r, 0] * hw
+                Jc[r, 4] = Jx[r, 1] * hw
+                Jc[r, 5] = Jx[r, 2] * hw
+            for c in range(6):
+                Jc[3, c] = Jc[1, c]
             for a in range(6):
                 s = 0.0
                 for r in range(4):
@@ -299,7 +306,7 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         for p in range(n_p):
             for a in range(3):
                 for c in range(3):
-                    A3[a, c] = Hpp[p, a, c]
+                    A3[a, c] = Hpp[p, a, c] if c >= a else Hpp[p, c, a]
             for a in range(3):
                 A3[a, a] += lam * A3[a, a] + 1e-9
             ok = _inv3(A3, Hinv[p])
