@@ -238,3 +238,90 @@ def test_signed_points_remove_the_pitch_bias_of_clamped_far_points():
         z[policy] = pitch.mean() / (pitch.std(ddof=1) / np.sqrt(pitch.size))
     assert abs(z["signed"]) < 4.0
     assert abs(z["clamp"]) > 6.0
+
+
+def _numpy_problem(ba):
+    """The window's problem as numpy built it before the numba builder (issue 23): the
+    independent reference the builder must reproduce bit for bit."""
+    from geovo.vo.estimate import triangulate_h
+
+    frames = list(ba.frames)
+    ids = np.concatenate([fr.ids for fr in frames])
+    obs = np.vstack([fr.obs for fr in frames])
+    fidx = np.concatenate([np.full(fr.ids.size, j, np.int64) for j, fr in enumerate(frames)])
+    ok = np.all(np.isfinite(obs), axis=1)
+    if ba.est.floor_policy == "drop":
+        ok &= obs[:, 0] - obs[:, 2] >= ba.est.disparity_floor_px
+    ids, obs, fidx = ids[ok], obs[ok], fidx[ok]
+    order = np.lexsort((fidx, ids))
+    ids, obs, fidx = ids[order], obs[order], fidx[order]
+    uniq, start, count = np.unique(ids, return_index=True, return_counts=True)
+    multi = count >= 2
+    if multi.sum() > ba.cfg.max_points:
+        cand = np.flatnonzero(multi)
+        first_f = fidx[start[cand]]
+        o = np.lexsort((-count[cand], first_f))
+        grp = first_f[o]
+        grp_start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
+        within = np.arange(o.size) - np.repeat(grp_start, np.diff(np.r_[grp_start, o.size]))
+        pick = o[np.argsort(within, kind="stable")[: ba.cfg.max_points]]
+        multi = np.zeros(uniq.size, bool)
+        multi[cand[pick]] = True
+    start, count = start[multi], count[multi]
+    rows = np.concatenate([np.arange(s, s + c) for s, c in zip(start, count, strict=True)])
+    obs, fidx = obs[rows], fidx[rows]
+    pt_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+    P0_inv = np.linalg.inv(frames[0].pose)
+    T_cw = np.linalg.inv(np.stack([P0_inv @ fr.pose for fr in frames]))
+    first = obs[pt_start[:-1]]
+    Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], ba.camera,
+                              ba.est.disparity_floor_px, ba.est.floor_policy)
+    T_wc = np.linalg.inv(T_cw)[fidx[pt_start[:-1]]]
+    X = np.empty((Xc.shape[0], 4))
+    X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
+    X[:, 3] = wc
+    w = 1.0 / (np.abs(obs[:, 0] - ba.camera.cx_px) / abs(ba.camera.cx_px) + 0.05)
+    if not ba.est.center_weighting:
+        w = np.ones(obs.shape[0])
+    return T_cw[:, :3, :3], T_cw[:, :3, 3], X, pt_start, fidx, obs, w / w.mean()
+
+
+@pytest.mark.parametrize("policy, max_points, weighting", [
+    ("signed", 600, True), ("signed", 70, True), ("clamp", 90, False), ("drop", 600, True)])
+def test_problem_builder_matches_the_numpy_construction_bit_for_bit(policy, max_points,
+                                                                    weighting):
+    # far points (negative disparities under signed, dropped under drop), NaN rows, ids in
+    # no particular order and tracks of every length; a cap below the track count takes
+    # the round-robin path
+    rng = np.random.default_rng(11)
+    poses, X, obs = _window(rng, n_points=250)
+    for P in poses:  # rotations about all three axes: no exact zeros to hide a sum's order
+        P[:3, :3] = P[:3, :3] @ Rotation.from_rotvec(rng.normal(0, 0.01, 3)).as_matrix()
+    X[:40, 2] = rng.uniform(500, 5000, 40)
+    est = EstimatorConfig(floor_policy=policy, center_weighting=weighting)
+    ba = WindowBA(BAConfig(enabled=True, window=5, max_points=max_points), CAM, est)
+    perm = rng.permutation(1000)
+    for j, P in enumerate(poses):
+        o, _ = _project(np.linalg.inv(P), X)
+        o[:, 2] += rng.normal(0, 0.3, o.shape[0])
+        keep = rng.random(o.shape[0]) < 0.8
+        ids = perm[np.flatnonzero(keep)]
+        o = o[keep]
+        o[rng.random(o.shape[0]) < 0.03, 1] = np.nan
+        ba.frames.append(_Frame(j, P, ids.astype(np.int64), o))
+    got, want = ba.problem(), _numpy_problem(ba)
+    if max_points < 600:  # the cap's round-robin path was taken
+        assert got[2].shape[0] == max_points
+    for name, g, w in zip("R t X pt_start obs_f obs wt".split(), got, want, strict=True):
+        assert g.dtype == w.dtype and np.array_equal(g, w), name
+
+
+def test_centre_weights_mean_is_numpys_bit_for_bit():
+    # np.mean sums pairwise (blocks of 128, 8 partial sums): sizes around every boundary
+    from geovo.vo.window_ba import _center_weights
+
+    rng = np.random.default_rng(5)
+    for n in [*range(1, 140), 255, 256, 257, 1000, 1031, 4099, 12000]:
+        obs = rng.uniform(0, CAM.width_px, (n, 4))
+        w = 1.0 / (np.abs(obs[:, 0] - CAM.cx_px) / abs(CAM.cx_px) + 0.05)
+        assert np.array_equal(_center_weights(obs, CAM.cx_px), w / w.mean()), n
