@@ -32,7 +32,6 @@ from numba import njit, uint64
 
 from geovo.types import StereoCamera
 from geovo.vo.config import BAConfig, EstimatorConfig
-from geovo.vo.estimate import triangulate_h
 from geovo.vo.gn_kernels import so3_exp
 
 
@@ -131,17 +130,22 @@ def _tangent_basis(X, B):
         if abs(X[c]) > abs(X[k]):
             k = c
     s = 1.0 if X[k] >= 0 else -1.0
-    v = np.empty(4)
-    for c in range(4):
-        v[c] = X[c]
-    v[k] += s  # v = X + s e_k: the reflection H = I - 2 v v^T / |v|^2 maps X to -s e_k
-    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]
+    # v = X + s e_k: the reflection H = I - 2 v v^T / |v|^2 maps X to -s e_k (scalars, not
+    # a scratch array: this runs for every point in every iteration)
+    v0 = X[0] + s if k == 0 else X[0]
+    v1 = X[1] + s if k == 1 else X[1]
+    v2 = X[2] + s if k == 2 else X[2]
+    v3 = X[3] + s if k == 3 else X[3]
+    vv = v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3
     j = 0
     for c in range(4):
         if c == k:
             continue
-        for r in range(4):
-            B[r, j] = (1.0 if r == c else 0.0) - 2.0 * v[r] * v[c] / vv
+        vc = v0 if c == 0 else (v1 if c == 1 else (v2 if c == 2 else v3))
+        B[0, j] = (1.0 if c == 0 else 0.0) - 2.0 * v0 * vc / vv
+        B[1, j] = (1.0 if c == 1 else 0.0) - 2.0 * v1 * vc / vv
+        B[2, j] = (1.0 if c == 2 else 0.0) - 2.0 * v2 * vc / vv
+        B[3, j] = (1.0 if c == 3 else 0.0) - 2.0 * v3 * vc / vv
         j += 1
 
 
@@ -204,41 +208,39 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
     A3 = np.empty((3, 3))
     rhs = np.empty(3)
     dl = np.empty(3)
+    moved = True
     for _ in range(max_iter):
         Hcc[:] = 0.0
         bc[:] = 0.0
         Hpp[:] = 0.0
         bp[:] = 0.0
-        for p in range(n_p):
-            if free_w:
-                _tangent_basis(X[p], Bt[p])
-            else:
-                Bt[p, 0, 0] = 1.0
-                Bt[p, 1, 1] = 1.0
-                Bt[p, 2, 2] = 1.0
+        if moved:  # the bases only change with the points (not after a rejected step)
+            for p in range(n_p):
+                if free_w:
+                    _tangent_basis(X[p], Bt[p])
+                else:
+                    Bt[p, 0, 0] = 1.0
+                    Bt[p, 1, 1] = 1.0
+                    Bt[p, 2, 2] = 1.0
+            moved = False
         for m in range(n_o):
             # unsigned frame/point indices: no wrap-around test on each of the many reads
             fr = uint64(obs_f[m])
             p = uint64(obs_p[m])
             ok, xc, yc, zc = _project_jac(R, t, X, fr, p, f, cu, cv, b, obs, m, res, Jx)
-            for a in range(6):
-                for c in range(3):
-                    Hcp[m, a, c] = 0.0
-            if not ok:
+            if not ok:  # no terms (Hcp of frame 0 is never read; the others are set below)
+                for a in range(6):
+                    for c in range(3):
+                        Hcp[m, a, c] = 0.0
                 continue
             e = wt[m] * np.sqrt(res[0] ** 2 + res[1] ** 2 + res[2] ** 2 + res[3] ** 2)
             w = _huber(e, delta)[1] * wt[m] * wt[m]
             hw = X[p, 3]
-            # pose: d X_cam / d(w, dt) = [-[X_cam]x | hw I]
-            for r in range(4):
-                Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
-                Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
-                Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
-                Jc[r, 3] = Jx[r, 0] * hw
-                Jc[r, 4] = Jx[r, 1] * hw
-                Jc[r, 5] = Jx[r, 2] * hw
-                # d proj / d X (4 homogeneous coordinates): [R | t]; the right camera's
-                # x is x - w b, so its w column has t[0] - b
+            # point: d proj / d X (4 homogeneous coordinates) = Jx [R | t] (the right
+            # camera's x is x - w b, so its w column has t[0] - b), in the tangent basis.
+            # Rows 1 and 3 (the two v's) have the same Jx, so the same Jacobian rows: row 3
+            # is a copy (the values are the same bit for bit)
+            for r in range(3):
                 for c in range(3):
                     J4[r, c] = (Jx[r, 0] * R[fr, 0, c] + Jx[r, 1] * R[fr, 1, c]
                                 + Jx[r, 2] * R[fr, 2, c])
@@ -247,18 +249,30 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                 for c in range(3):
                     Jp[r, c] = (J4[r, 0] * Bt[p, 0, c] + J4[r, 1] * Bt[p, 1, c]
                                 + J4[r, 2] * Bt[p, 2, c] + J4[r, 3] * Bt[p, 3, c])
+            for c in range(3):
+                Jp[3, c] = Jp[1, c]
             for a in range(3):
                 s = 0.0
                 for r in range(4):
                     s += Jp[r, a] * res[r]
                 bp[p, a] += w * s
-                for c in range(3):
+                for c in range(a, 3):  # upper triangle; read mirrored below (same sums)
                     s = 0.0
                     for r in range(4):
                         s += Jp[r, a] * Jp[r, c]
                     Hpp[p, a, c] += w * s
-            if fr == 0:
+            if fr == 0:  # the fixed frame: no pose terms
                 continue
+            # pose: d X_cam / d(w, dt) = [-[X_cam]x | hw I]
+            for r in range(3):
+                Jc[r, 0] = Jx[r, 1] * (-zc) + Jx[r, 2] * yc
+                Jc[r, 1] = Jx[r, 0] * zc - Jx[r, 2] * xc
+                Jc[r, 2] = -Jx[r, 0] * yc + Jx[r, 1] * xc
+                Jc[r, 3] = Jx[r, 0] * hw
+                Jc[r, 4] = Jx[r, 1] * hw
+                Jc[r, 5] = Jx[r, 2] * hw
+            for c in range(6):
+                Jc[3, c] = Jc[1, c]
             for a in range(6):
                 s = 0.0
                 for r in range(4):
@@ -292,7 +306,7 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         for p in range(n_p):
             for a in range(3):
                 for c in range(3):
-                    A3[a, c] = Hpp[p, a, c]
+                    A3[a, c] = Hpp[p, a, c] if c >= a else Hpp[p, c, a]
             for a in range(3):
                 A3[a, a] += lam * A3[a, a] + 1e-9
             ok = _inv3(A3, Hinv[p])
@@ -322,12 +336,26 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
                     if f2 == 0:
                         continue
                     o2 = uint64(6 * (f2 - 1))
+                    # the block -= W1 Hcp[m2]^T, each entry summed over k = 0..2 from 0.0 as
+                    # before; written out in scalars, all loads before the stores, so the
+                    # compiler keeps Hcp[m2] in registers and vectorises across a row
+                    h00, h01, h02 = Hcp[m2, 0, 0], Hcp[m2, 0, 1], Hcp[m2, 0, 2]
+                    h10, h11, h12 = Hcp[m2, 1, 0], Hcp[m2, 1, 1], Hcp[m2, 1, 2]
+                    h20, h21, h22 = Hcp[m2, 2, 0], Hcp[m2, 2, 1], Hcp[m2, 2, 2]
+                    h30, h31, h32 = Hcp[m2, 3, 0], Hcp[m2, 3, 1], Hcp[m2, 3, 2]
+                    h40, h41, h42 = Hcp[m2, 4, 0], Hcp[m2, 4, 1], Hcp[m2, 4, 2]
+                    h50, h51, h52 = Hcp[m2, 5, 0], Hcp[m2, 5, 1], Hcp[m2, 5, 2]
                     for a in range(6):
-                        for c in range(6):
-                            s = 0.0
-                            for k in range(3):
-                                s += W1[a, k] * Hcp[m2, c, k]
-                            S[o1 + uint64(a), o2 + uint64(c)] -= s
+                        w0, w1, w2 = W1[a, 0], W1[a, 1], W1[a, 2]
+                        ra = o1 + uint64(a)
+                        s0, s1, s2 = S[ra, o2], S[ra, o2 + 1], S[ra, o2 + 2]
+                        s3, s4, s5 = S[ra, o2 + 3], S[ra, o2 + 4], S[ra, o2 + 5]
+                        S[ra, o2] = s0 - (0.0 + w0 * h00 + w1 * h01 + w2 * h02)
+                        S[ra, o2 + 1] = s1 - (0.0 + w0 * h10 + w1 * h11 + w2 * h12)
+                        S[ra, o2 + 2] = s2 - (0.0 + w0 * h20 + w1 * h21 + w2 * h22)
+                        S[ra, o2 + 3] = s3 - (0.0 + w0 * h30 + w1 * h31 + w2 * h32)
+                        S[ra, o2 + 4] = s4 - (0.0 + w0 * h40 + w1 * h41 + w2 * h42)
+                        S[ra, o2 + 5] = s5 - (0.0 + w0 * h50 + w1 * h51 + w2 * h52)
         dxi = np.linalg.solve(S, g)
         if not np.all(np.isfinite(dxi)):
             lam *= 10.0
@@ -370,6 +398,7 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
         if new_cost < cost:
             step_small = cost - new_cost < 1e-4 * cost  # converged: 0.01 % of the cost
             R, t, X, cost = R2, t2, X2, new_cost
+            moved = True
             lam = max(lam * 0.1, 1e-7)
             if step_small:
                 break
@@ -378,6 +407,213 @@ def schur_lm(R0, t0, X0, pt_start, obs_f, obs, wt, f, cu, cv, b, delta, max_iter
             if lam > 1e6:
                 break
     return R, t, X, cost0, cost
+
+
+@njit(cache=True, nogil=True)
+def _new_ids(ids, known):
+    """Mask of ids not in known (np.isin's complement, without numpy's per-call overhead)."""
+    seen = set(known)
+    out = np.empty(ids.size, np.bool_)
+    for i in range(ids.size):
+        out[i] = ids[i] not in seen
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _select_tracks(ids, obs, sizes, drop, floor_px, max_points):
+    """The window's observations grouped by track: (obs, fidx, pt_start), tracks seen >= 2x.
+
+    ids, obs: the key-frames' rows one after the other (sizes[j] rows of frame j). Rows
+    with a non-finite value go, under drop those below the disparity floor too; the rows
+    of a track are in frame order and tracks in id order (a stable sort by id, as the
+    rows already come in frame order). More than max_points tracks: round-robin over the
+    frame a track starts in, longest tracks first within each: a plain "longest first"
+    cap can drop every track linking the fixed oldest frame to the next, which leaves the
+    whole window free to slide (seen as 1 m jumps on the rendered drive with window 8).
+    """
+    n = ids.size
+    fidx = np.empty(n, np.int64)
+    r = 0
+    for j in range(sizes.size):
+        for _ in range(sizes[j]):
+            fidx[r] = j
+            r += 1
+    keep = np.empty(n, np.int64)
+    n_k = 0
+    for i in range(n):
+        ok = (np.isfinite(obs[i, 0]) and np.isfinite(obs[i, 1]) and np.isfinite(obs[i, 2])
+              and np.isfinite(obs[i, 3]))
+        if drop and not obs[i, 0] - obs[i, 2] >= floor_px:
+            ok = False
+        if ok:
+            keep[n_k] = i
+            n_k += 1
+    keep = keep[:n_k]
+    order = keep[np.argsort(ids[keep], kind="mergesort")]
+    # runs of equal ids: start (into order) and count
+    start = np.empty(n_k, np.int64)
+    count = np.empty(n_k, np.int64)
+    n_u = 0
+    for i in range(n_k):
+        if i == 0 or ids[order[i]] != ids[order[i - 1]]:
+            start[n_u] = i
+            count[n_u] = 0
+            n_u += 1
+        count[n_u - 1] += 1
+    multi = np.zeros(n_u, np.bool_)
+    n_multi = 0
+    for u in range(n_u):
+        if count[u] >= 2:
+            multi[u] = True
+            n_multi += 1
+    if n_multi > max_points:
+        cand = np.flatnonzero(multi)
+        max_c = 0
+        for u in cand:
+            max_c = max(max_c, count[u])
+        # stable sort by (first frame, -count): np.lexsort((-count, first_f))
+        key = np.empty(cand.size, np.int64)
+        for i in range(cand.size):
+            key[i] = fidx[order[start[cand[i]]]] * (max_c + 1) + (max_c - count[cand[i]])
+        o = np.argsort(key, kind="mergesort")
+        within = np.empty(o.size, np.int64)  # rank within its first-frame group
+        g0 = 0
+        for i in range(o.size):
+            if i > 0 and (key[o[i]] // (max_c + 1)) != (key[o[i - 1]] // (max_c + 1)):
+                g0 = i
+            within[i] = i - g0
+        pick = o[np.argsort(within, kind="mergesort")[:max_points]]
+        multi[:] = False
+        for i in pick:
+            multi[cand[i]] = True
+    n_p = 0
+    n_o = 0
+    for u in range(n_u):
+        if multi[u]:
+            n_p += 1
+            n_o += count[u]
+    pt_start = np.empty(n_p + 1, np.int64)
+    obs_o = np.empty((n_o, 4))
+    fidx_o = np.empty(n_o, np.int64)
+    pt_start[0] = 0
+    p = 0
+    m = 0
+    for u in range(n_u):
+        if not multi[u]:
+            continue
+        for i in range(start[u], start[u] + count[u]):
+            row = order[i]
+            for c in range(4):
+                obs_o[m, c] = obs[row, c]
+            fidx_o[m] = fidx[row]
+            m += 1
+        p += 1
+        pt_start[p] = m
+    return obs_o, fidx_o, pt_start
+
+
+@njit(cache=True, nogil=True)
+def _first_points(obs, fidx, pt_start, T_wc, f, cu, cv, b, floor_px, signed):
+    """Homogeneous world points (P, 4) from each track's first observation.
+
+    As estimate.triangulate_h (signed: depth f b / max(|d|, floor), w = d / max(|d|,
+    floor); clamp/drop: d <- max(d, floor), w = 1; drop's rows under the floor are gone),
+    then moved into the window's frame 0 by T_wc of the observing frame; the same
+    operations in the same order as the numpy expressions this replaced (bit for bit).
+    """
+    n_p = pt_start.size - 1
+    X = np.empty((n_p, 4))
+    for p in range(n_p):
+        m = pt_start[p]
+        d = obs[m, 0] - obs[m, 2]
+        if signed:
+            a = max(abs(d), floor_px)
+            w = d / a
+        else:
+            a = max(d, floor_px)
+            w = 1.0
+        scale = b / a
+        xc0 = (obs[m, 0] - cu) * scale
+        xc1 = (obs[m, 1] - cv) * scale
+        xc2 = f * scale
+        T = T_wc[fidx[m]]
+        for i in range(3):
+            # numpy einsum("pij,pj->pi")'s order of the sum (checked bit for bit)
+            X[p, i] = (T[i, 0] * xc0 + T[i, 2] * xc2 + T[i, 1] * xc1) + w * T[i, 3]
+        X[p, 3] = w
+    return X
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block_sum(a, lo, n):
+    """numpy's pairwise_sum on a block of n <= 128: 8 interleaved partial sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = lo + 8
+    end = lo + n - n % 8
+    while i < end:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a):
+    """Sum of a in numpy's pairwise order (np.sum / np.mean of float64), so a mean taken
+    here is numpy's bit for bit: halves (cut at a multiple of 8) until <= 128 are left.
+    An explicit stack instead of recursion (numba's cache does not keep recursive code)."""
+    st_lo = np.empty(192, np.int64)  # depth log2(n / 128), 3 entries per level
+    st_n = np.empty(192, np.int64)
+    st_join = np.zeros(192, np.bool_)
+    vals = np.empty(64)
+    top, nv = 1, 0
+    st_lo[0], st_n[0], st_join[0] = 0, a.size, False
+    while top > 0:
+        top -= 1
+        lo, n, join = st_lo[top], st_n[top], st_join[top]
+        if join:  # both halves done: left + right
+            nv -= 1
+            vals[nv - 1] = vals[nv - 1] + vals[nv]
+        elif n <= 128:
+            vals[nv] = _block_sum(a, lo, n)
+            nv += 1
+        else:
+            n2 = n // 2
+            n2 -= n2 % 8
+            st_lo[top], st_n[top], st_join[top] = lo, n, True
+            st_lo[top + 1], st_n[top + 1], st_join[top + 1] = lo + n2, n - n2, False
+            st_lo[top + 2], st_n[top + 2], st_join[top + 2] = lo, n2, False
+            top += 3
+    return vals[0]
+
+
+@njit(cache=True, nogil=True)
+def _center_weights(obs, cu):
+    """1 / (|u_l - cu| / |cu| + 0.05), normalised to mean 1 (see WindowBA._weights)."""
+    n = obs.shape[0]
+    w = np.empty(n)
+    for i in range(n):
+        w[i] = 1.0 / (abs(obs[i, 0] - cu) / abs(cu) + 0.05)
+    mean = (0.0 + _pairwise_sum(w)) / n  # np.add.reduce starts from its identity, 0.0
+    for i in range(n):
+        w[i] /= mean
+    return w
 
 
 def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter,
@@ -474,7 +710,7 @@ class WindowBA:
         """
         if self.frames and ids.size:
             last = self.frames[-1]
-            new = ~np.isin(ids, last.ids)
+            new = _new_ids(ids.astype(np.int64, copy=False), last.ids.astype(np.int64, copy=False))
             last.ids = np.concatenate([last.ids, ids[new]])
             last.obs = np.vstack([last.obs, obs_prev[new]])
         self.frames.append(_Frame(key, pose.copy(), ids.copy(), obs_cur.copy()))
@@ -493,61 +729,31 @@ class WindowBA:
         return out
 
     def problem(self):
-        """(R, t, X, pt_start, obs_f, obs) of the window in frame-0 coordinates, or None."""
+        """(R, t, X, pt_start, obs_f, obs, wt) of the window in frame-0 coordinates, or None."""
         frames = list(self.frames)
         ids = np.concatenate([fr.ids for fr in frames])
-        obs = np.vstack([fr.obs for fr in frames])
-        fidx = np.concatenate([np.full(fr.ids.size, j, np.int64) for j, fr in enumerate(frames)])
-        d = obs[:, 0] - obs[:, 2]
-        ok = np.all(np.isfinite(obs), axis=1)
-        if self.est.floor_policy == "drop":
-            ok &= d >= self.est.disparity_floor_px
-        ids, obs, fidx = ids[ok], obs[ok], fidx[ok]
-        order = np.lexsort((fidx, ids))
-        ids, obs, fidx = ids[order], obs[order], fidx[order]
-        uniq, start, count = np.unique(ids, return_index=True, return_counts=True)
-        multi = count >= 2
-        if not multi.any():
+        obs = np.concatenate([fr.obs for fr in frames])
+        sizes = np.array([fr.ids.size for fr in frames], np.int64)
+        est = self.est
+        obs, fidx, pt_start = _select_tracks(ids.astype(np.int64, copy=False),
+                                             obs.astype(np.float64, copy=False), sizes,
+                                             est.floor_policy == "drop",
+                                             float(est.disparity_floor_px), self.cfg.max_points)
+        if pt_start.size == 1:
             return None
-        if multi.sum() > self.cfg.max_points:
-            # Round-robin over the frame a track starts in, longest tracks first within
-            # each: a plain "longest first" cap can drop every track linking the fixed
-            # oldest frame to the next, which leaves the whole window free to slide
-            # (seen as 1 m jumps on the rendered drive with window 8).
-            cand = np.flatnonzero(multi)
-            first_f = fidx[start[cand]]
-            o = np.lexsort((-count[cand], first_f))
-            grp = first_f[o]
-            grp_start = np.r_[0, np.flatnonzero(grp[1:] != grp[:-1]) + 1]
-            within = np.arange(o.size) - np.repeat(grp_start, np.diff(np.r_[grp_start, o.size]))
-            pick = o[np.argsort(within, kind="stable")[: self.cfg.max_points]]
-            multi = np.zeros(uniq.size, bool)
-            multi[cand[pick]] = True
-        start, count = start[multi], count[multi]
-        # rows start[p] .. start[p] + count[p] - 1 of every kept point, in order
-        rows = np.repeat(start - np.concatenate([[0], np.cumsum(count)[:-1]]), count) + np.arange(
-            count.sum())
-        obs, fidx = np.ascontiguousarray(obs[rows]), fidx[rows]
-        pt_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
         # poses relative to the oldest frame: small numbers, frame 0 = identity (fixed)
         P0_inv = np.linalg.inv(frames[0].pose)
-        T_cw = np.linalg.inv(np.stack([P0_inv @ fr.pose for fr in frames]))
-        first = obs[pt_start[:-1]]
-        # homogeneous (x, y, z, w) as the estimator's (the signed policy keeps w < 0 for a
-        # far point whose first disparity came out negative); w stays fixed in the solve,
-        # (x, y, z) move: the point can go as far as it likes on its side of infinity
-        # (drop: the observations under the floor were removed above)
-        Xc, wc, _ = triangulate_h(first[:, 0], first[:, 1], first[:, 2], self.camera,
-                                  self.est.disparity_floor_px, self.est.floor_policy)
-        # one inverse per frame, picked per point (the same matrices, bit for bit, as
-        # inverting a copy per point, which cost ~1 ms a frame)
-        T_wc = np.linalg.inv(T_cw)[fidx[pt_start[:-1]]]
-        X = np.empty((Xc.shape[0], 4))
-        X[:, :3] = np.einsum("pij,pj->pi", T_wc[:, :3, :3], Xc) + wc[:, None] * T_wc[:, :3, 3]
-        X[:, 3] = wc
+        T_cw = np.linalg.inv(P0_inv @ np.stack([fr.pose for fr in frames]))  # batch: same bits
+        # homogeneous (x, y, z, w) as the estimator's triangulate_h (the signed policy keeps
+        # w < 0 for a far point whose first disparity came out negative), from each track's
+        # first observation, in frame-0 coordinates (one inverse per frame, the same
+        # matrices, bit for bit, as inverting a copy per point, which cost ~1 ms a frame)
+        c = self.camera
+        X = _first_points(obs, fidx, pt_start, np.linalg.inv(T_cw), c.f_px, c.cx_px, c.cy_px,
+                          c.baseline_m, float(est.disparity_floor_px),
+                          est.floor_policy == "signed")
         return (np.ascontiguousarray(T_cw[:, :3, :3]), np.ascontiguousarray(T_cw[:, :3, 3]),
-                np.ascontiguousarray(X), pt_start, np.ascontiguousarray(fidx), obs,
-                self._weights(obs))
+                X, pt_start, fidx, obs, self._weights(obs))
 
     def _weights(self, obs: np.ndarray) -> np.ndarray:
         """The estimator's centre-column weights (libviso2's), normalised to mean 1.
@@ -558,9 +764,7 @@ class WindowBA:
         """
         if not self.est.center_weighting:
             return np.ones(obs.shape[0])
-        cu = self.camera.cx_px
-        w = 1.0 / (np.abs(obs[:, 0] - cu) / abs(cu) + 0.05)
-        return w / w.mean()
+        return _center_weights(obs, float(self.camera.cx_px))
 
     def _solve(self) -> None:
         prob = self.problem()
@@ -581,9 +785,13 @@ class WindowBA:
             self.last_cost = (float(c0), float(c1))
         if not (np.all(np.isfinite(R2)) and np.all(np.isfinite(t2))):
             return
-        P0 = self.frames[0].pose
+        # camera-to-world of frames 1.. in one batch (the same BLAS calls, bit for bit, as
+        # one matrix at a time, at a fraction of the numpy overhead)
+        Rt = R2[1:].transpose(0, 2, 1)
+        T = np.zeros((Rt.shape[0], 4, 4))
+        T[:, :3, :3] = Rt
+        T[:, :3, 3] = -(Rt @ t2[1:, :, None])[..., 0]
+        T[:, 3, 3] = 1.0
+        P = self.frames[0].pose @ T
         for j in range(1, len(self.frames)):
-            T = np.eye(4)
-            T[:3, :3] = R2[j].T
-            T[:3, 3] = -R2[j].T @ t2[j]
-            self.frames[j].pose = P0 @ T
+            self.frames[j].pose = P[j - 1]
