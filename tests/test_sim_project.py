@@ -137,3 +137,28 @@ def test_rectified_calibration_is_what_opencv_stereo_rectify_gives():
     np.testing.assert_allclose(cal["P1"], p1, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(cal["P2"], p2, rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(cal["Q"], q, rtol=1e-6, atol=1e-9)
+
+
+def _bucket_by_stable_sort(uv, cell_px, per_cell, rng):
+    """The construction bucket() replaced: a stable sort by cell of one random permutation,
+    the first per_cell of each cell."""
+    cell = (uv[:, 1] // cell_px).astype(np.int64) * 100_000 + (uv[:, 0] // cell_px).astype(
+        np.int64)
+    order = rng.permutation(uv.shape[0])
+    cell_o = cell[order]
+    srt = np.argsort(cell_o, kind="stable")
+    cs = cell_o[srt]
+    first = np.concatenate([[True], cs[1:] != cs[:-1]])
+    rank = np.arange(cs.size) - np.maximum.accumulate(np.where(first, np.arange(cs.size), 0))
+    return np.sort(order[srt[rank < per_cell]])
+
+
+def test_bucketing_equals_a_stable_sort_by_cell_of_the_same_permutation():
+    # the same random stream gives the same rows, also off the image (negative u/v, noise
+    # pushes points out) and on a dense clump; simulated drives stay byte for byte the same
+    for seed, per_cell, cell in ((0, 2, 50), (1, 1, 16), (2, 5, 7)):
+        uv = np.random.default_rng(seed).uniform(-60, 700, (3000, 2))
+        uv[:500] = 123.0 + np.random.default_rng(seed + 9).normal(0, 3, (500, 2))
+        got = bucket(uv, cell, per_cell, np.random.default_rng(seed + 100))
+        want = _bucket_by_stable_sort(uv, cell, per_cell, np.random.default_rng(seed + 100))
+        np.testing.assert_array_equal(got, want)

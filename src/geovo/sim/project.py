@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from geovo.errors import DataError
 from geovo.sim.config import ObservationConfig
@@ -149,22 +150,34 @@ def unoccluded_masks(street: Street, poses_wc: np.ndarray, cam: StereoCamera,
 
 
 def bucket(uv_px: np.ndarray, cell_px: int, per_cell: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of at most `per_cell` randomly chosen rows per cell_px x cell_px image cell."""
+    """Indices of at most `per_cell` randomly chosen rows per cell_px x cell_px image cell.
+
+    The rows are visited in the order of one rng.permutation; a row is kept while its cell
+    has fewer than per_cell kept rows (the first per_cell of each cell in that order)."""
     if uv_px.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    cell = (uv_px[:, 1] // cell_px).astype(np.int64) * 100_000 + (uv_px[:, 0] // cell_px).astype(
-        np.int64
-    )
+    cu = (uv_px[:, 0] // cell_px).astype(np.int64)
+    cv = (uv_px[:, 1] // cell_px).astype(np.int64)
     order = rng.permutation(uv_px.shape[0])
-    cell_o = cell[order]
-    # stable sort by cell keeps the random order inside each cell
-    srt = np.argsort(cell_o, kind="stable")
-    cs = cell_o[srt]
-    first = np.concatenate([[True], cs[1:] != cs[:-1]])
-    start_idx = np.maximum.accumulate(np.where(first, np.arange(cs.size), 0))
-    rank = np.arange(cs.size) - start_idx
-    keep = srt[rank < per_cell]
-    return np.sort(order[keep])
+    return np.flatnonzero(_first_per_cell(cu, cv, order, per_cell))
+
+
+@njit(cache=True, nogil=True)
+def _first_per_cell(cu, cv, order, per_cell):
+    """Mask of the rows among the first per_cell of their cell (cu, cv) in `order`: one
+    pass with a dense count grid (a stable sort by cell gave the same rows, ~3x slower)."""
+    n = cu.shape[0]
+    u0, u1, v0, v1 = cu.min(), cu.max(), cv.min(), cv.max()
+    nu = u1 - u0 + 1
+    count = np.zeros((v1 - v0 + 1) * nu, np.int64)
+    keep = np.zeros(n, np.bool_)
+    for i in range(n):
+        r = order[i]
+        c = (cv[r] - v0) * nu + (cu[r] - u0)
+        if count[c] < per_cell:
+            count[c] += 1
+            keep[r] = True
+    return keep
 
 
 class TrackerModel:

@@ -109,6 +109,9 @@ def observe_window(
     return idx[srt], ul[srt], v[srt], ur[srt]
 
 
+_NOISE_COLUMNS = np.array([0, 1, 2, 1])  # both images share the row noise
+
+
 def iter_window_matches(
     index: StreetIndex,
     poses_wc: np.ndarray,
@@ -147,10 +150,10 @@ def iter_window_matches(
                 f"points, expected at least {min_matches} (check rig, street and motion)"
             )
         noise = np.random.default_rng([seed, stream_noise, k]).standard_normal((idx.size, 3))
-        obs = np.column_stack([
-            noisy(np.column_stack([ul, v]), noise[:, 0:2], cfg),
-            noisy(np.column_stack([ur, v]), np.column_stack([noise[:, 2], noise[:, 1]]), cfg),
-        ])
+        # (u_l, v, u_r, v) + noise (n0, n1, n2, n1), quantised: `noisy` on the (N, 4) block
+        obs = np.empty((idx.size, 4))
+        obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = ul, v, ur, v
+        obs = noisy(obs, noise[:, _NOISE_COLUMNS], cfg)
         if prev is None:
             alive = np.ones(idx.size, dtype=bool)  # every visible point starts a track
         else:
