@@ -12,6 +12,7 @@ take final figures on a quiet machine.
 
 from __future__ import annotations
 
+import argparse
 import os
 import resource
 import subprocess
@@ -37,7 +38,10 @@ def run(duration_s: float, out: Path) -> tuple[float, float]:
 
 
 def main(argv: list[str]) -> None:
-    durations = [float(x) for x in argv] or [600.0, 1200.0, 2400.0]
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("durations_s", nargs="*", type=float, default=[600.0, 1200.0, 2400.0],
+                    help="drive durations [s] (default 600 1200 2400)")
+    durations = ap.parse_args(argv).durations_s
     with tempfile.TemporaryDirectory() as tmp:
         run(10.0, Path(tmp) / "warm")  # numba's compile / cache load, once
         rows = []
