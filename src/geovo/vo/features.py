@@ -113,25 +113,18 @@ def _collect(flags, margin):
     u = np.empty(total, np.int32)
     v = np.empty(total, np.int32)
     cls = np.empty(total, np.int32)
-    p0, p1, p2, p3 = 0, c0, c0 + c1, c0 + c1 + c2  # fill pointers of the four classes
+    fill = np.array([0, c0, c0 + c1, c0 + c1 + c2])  # next slot of each class
     for y in range(margin, h - margin):
         row = flags[y]
         for x in range(margin, w - margin):
             m = row[uint64(x)]
             if m == 0:
                 continue
-            if m & 1:
-                u[uint64(p0)], v[uint64(p0)], cls[uint64(p0)] = x, y, 0
-                p0 += 1
-            if m & 2:
-                u[uint64(p1)], v[uint64(p1)], cls[uint64(p1)] = x, y, 1
-                p1 += 1
-            if m & 4:
-                u[uint64(p2)], v[uint64(p2)], cls[uint64(p2)] = x, y, 2
-                p2 += 1
-            if m & 8:
-                u[uint64(p3)], v[uint64(p3)], cls[uint64(p3)] = x, y, 3
-                p3 += 1
+            for c in range(N_CLASSES):
+                if (m >> c) & 1:
+                    p = uint64(fill[c])
+                    u[p], v[p], cls[p] = x, y, c
+                    fill[c] += 1
     return u, v, cls
 
 
