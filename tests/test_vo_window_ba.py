@@ -314,14 +314,3 @@ def test_problem_builder_matches_the_numpy_construction_bit_for_bit(policy, max_
         assert got[2].shape[0] == max_points
     for name, g, w in zip("R t X pt_start obs_f obs wt".split(), got, want, strict=True):
         assert g.dtype == w.dtype and np.array_equal(g, w), name
-
-
-def test_centre_weights_mean_is_numpys_bit_for_bit():
-    # np.mean sums pairwise (blocks of 128, 8 partial sums): sizes around every boundary
-    from geovo.vo.window_ba import _center_weights
-
-    rng = np.random.default_rng(5)
-    for n in [*range(1, 140), 255, 256, 257, 1000, 1031, 4099, 12000]:
-        obs = rng.uniform(0, CAM.width_px, (n, 4))
-        w = 1.0 / (np.abs(obs[:, 0] - CAM.cx_px) / abs(CAM.cx_px) + 0.05)
-        assert np.array_equal(_center_weights(obs, CAM.cx_px), w / w.mean()), n

@@ -544,78 +544,6 @@ def _first_points(obs, fidx, pt_start, T_wc, f, cu, cv, b, floor_px, signed):
     return X
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _block_sum(a, lo, n):
-    """numpy's pairwise_sum on a block of n <= 128: 8 interleaved partial sums."""
-    if n < 8:
-        res = 0.0
-        for i in range(lo, lo + n):
-            res += a[i]
-        return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = lo + 8
-    end = lo + n - n % 8
-    while i < end:
-        r0 += a[i]
-        r1 += a[i + 1]
-        r2 += a[i + 2]
-        r3 += a[i + 3]
-        r4 += a[i + 4]
-        r5 += a[i + 5]
-        r6 += a[i + 6]
-        r7 += a[i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < lo + n:
-        res += a[i]
-        i += 1
-    return res
-
-
-@njit(cache=True, nogil=True)
-def _pairwise_sum(a):
-    """Sum of a in numpy's pairwise order (np.sum / np.mean of float64), so a mean taken
-    here is numpy's bit for bit: halves (cut at a multiple of 8) until <= 128 are left.
-    An explicit stack instead of recursion (numba's cache does not keep recursive code)."""
-    st_lo = np.empty(192, np.int64)  # depth log2(n / 128), 3 entries per level
-    st_n = np.empty(192, np.int64)
-    st_join = np.zeros(192, np.bool_)
-    vals = np.empty(64)
-    top, nv = 1, 0
-    st_lo[0], st_n[0], st_join[0] = 0, a.size, False
-    while top > 0:
-        top -= 1
-        lo, n, join = st_lo[top], st_n[top], st_join[top]
-        if join:  # both halves done: left + right
-            nv -= 1
-            vals[nv - 1] = vals[nv - 1] + vals[nv]
-        elif n <= 128:
-            vals[nv] = _block_sum(a, lo, n)
-            nv += 1
-        else:
-            n2 = n // 2
-            n2 -= n2 % 8
-            st_lo[top], st_n[top], st_join[top] = lo, n, True
-            st_lo[top + 1], st_n[top + 1], st_join[top + 1] = lo + n2, n - n2, False
-            st_lo[top + 2], st_n[top + 2], st_join[top + 2] = lo, n2, False
-            top += 3
-    return vals[0]
-
-
-@njit(cache=True, nogil=True)
-def _center_weights(obs, cu):
-    """1 / (|u_l - cu| / |cu| + 0.05), normalised to mean 1 (see WindowBA._weights)."""
-    n = obs.shape[0]
-    w = np.empty(n)
-    for i in range(n):
-        w[i] = 1.0 / (abs(obs[i, 0] - cu) / abs(cu) + 0.05)
-    mean = (0.0 + _pairwise_sum(w)) / n  # np.add.reduce starts from its identity, 0.0
-    for i in range(n):
-        w[i] /= mean
-    return w
-
-
 def scipy_lm(R0, t0, X0, pt_start, obs_f, obs, wt, camera: StereoCamera, delta, max_iter,
              free_w: bool = True):
     """The same problem with scipy.optimize.least_squares (trf, huber, jac_sparsity).
@@ -764,7 +692,9 @@ class WindowBA:
         """
         if not self.est.center_weighting:
             return np.ones(obs.shape[0])
-        return _center_weights(obs, float(self.camera.cx_px))
+        cu = self.camera.cx_px
+        w = 1.0 / (np.abs(obs[:, 0] - cu) / abs(cu) + 0.05)
+        return w / w.mean()
 
     def _solve(self) -> None:
         prob = self.problem()
