@@ -4,8 +4,14 @@ Loading geovo's command modules (typer, pydantic, numpy, OpenCV) takes about a
 second; a Ctrl-C in that second used to print a traceback from the middle of an
 import. Here the import runs inside the same handler the commands have: it
 prints `geovo: interrupted` and exits 130.
+
+At exit the interpreter's last garbage collection walks every object still alive,
+numba's compiled-kernel bookkeeping included: 0.4-0.5 s after a `geovo run`, once
+the results are written. Freezing them first (gc.freeze) leaves that walk nothing
+to do; the memory goes back to the system with the process as before.
 """
 
+import gc
 import os
 
 
@@ -30,4 +36,7 @@ def main() -> None:
             os.write(2, b"geovo: interrupted\n")
         finally:
             os._exit(130)  # no interpreter teardown: half-imported modules may not unwind
-    cli_main()
+    try:
+        cli_main()
+    finally:  # outputs written, streams flushed by then: only the teardown is left
+        gc.freeze()
