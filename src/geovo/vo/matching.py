@@ -378,20 +378,43 @@ def _refine_one(rdu, rdv, ur, vr, du, dv, u0, v0, r, h, w, steps):
     return bu + _parabola(cl, bc, cr), bv + _parabola(ct, bc, cb)
 
 
-_LANCZOS_A = 4  # taps per axis: 2 * a
+_LANCZOS_A = 4  # taps per axis: 2 * a (_lk_one's sums are written out for these 8)
+
+
+# sin and cos of the taps' phase offsets (k - a + 1) pi / a, k = 0 .. 2a-1 (a = 4)
+_TAP_SIN = np.sin(np.arange(-(_LANCZOS_A - 1), _LANCZOS_A + 1) * np.pi / _LANCZOS_A)
+_TAP_COS = np.cos(np.arange(-(_LANCZOS_A - 1), _LANCZOS_A + 1) * np.pi / _LANCZOS_A)
 
 
 @njit(cache=True, inline="always")
-def _lanczos(x):
-    """Lanczos kernel sinc(x) sinc(x / a), a = 4, at |x| < a."""
-    if abs(x) < 1e-12:
-        return 1.0
-    px = np.pi * x
-    return _LANCZOS_A * np.sin(px) * np.sin(px / _LANCZOS_A) / (px * px)
+def _lanczos_taps(frac, wts):
+    """The 2a Lanczos-4 weights at frac - (k - a + 1), normalised to unit DC gain.
+
+    Three sines and cosines per axis instead of two sines per tap: the taps sit whole
+    pixels apart, so sin(pi x) only alternates in sign and sin(pi x / a) is a rotation
+    of sin(pi frac / a) by the fixed offsets (the weights agree to ~1e-16)."""
+    ta = _LANCZOS_A
+    s1 = np.sin(np.pi * frac)
+    th = np.pi * frac / ta
+    st = np.sin(th)
+    ct = np.cos(th)
+    total = 0.0
+    for k in range(2 * ta):
+        x = frac - (k - ta + 1)
+        if abs(x) < 1e-12:
+            wk = 1.0
+        else:
+            sk = s1 if (k - ta + 1) % 2 == 0 else -s1
+            px = np.pi * x
+            wk = ta * sk * (st * _TAP_COS[k] - ct * _TAP_SIN[k]) / (px * px)
+        wts[k] = wk
+        total += wk
+    for k in range(2 * ta):  # unit DC gain
+        wts[k] /= total
 
 
 @njit(cache=True)
-def _lk_one(tg, gx, gy, hinv, du, dv, u0, v0, r, iters, tmp):
+def _lk_one(tg, gx, gy, hinv, du, dv, u0, v0, r, iters, tmp, win):
     """Inverse-compositional Lucas-Kanade from (u0, v0) against a prepared template.
 
     tg/gx/gy are the template's du/dv values and central-difference gradients on its
@@ -402,7 +425,9 @@ def _lk_one(tg, gx, gy, hinv, du, dv, u0, v0, r, iters, tmp):
     shift reads ~0.113 px, a push away from whole pixels that mirrors the parabola's
     pull towards them); Lanczos-4 is within 0.004 px up to 2 rad/px.
     Returns (u, v); (u0, v0) when a step leaves the image or the estimate moves more
-    than 1 px from the start (then the start was the better guess).
+    than 1 px from the start (then the start was the better guess). tmp and win are
+    scratch: the horizontal pass, and the pixels under the taps, read once per whole-pixel
+    start (the steps after the first rarely cross a pixel).
     """
     h, w = du.shape
     n = 2 * r + 1
@@ -412,40 +437,43 @@ def _lk_one(tg, gx, gy, hinv, du, dv, u0, v0, r, iters, tmp):
     v = v0
     wx = np.empty(nt)
     wy = np.empty(nt)
+    wx0 = -1  # start of the pixels in win (none yet)
+    wy0 = -1
     for _ in range(iters):
         x0 = int(np.floor(u))
         y0 = int(np.floor(v))
         if x0 - r - ta + 1 < 0 or y0 - r - ta + 1 < 0 or x0 + r + ta >= w or y0 + r + ta >= h:
             return u0, v0
-        fx = u - x0
-        fy = v - y0
-        sx_w = 0.0
-        sy_w = 0.0
-        for i in range(nt):
-            wx[i] = _lanczos(fx - (i - ta + 1))
-            wy[i] = _lanczos(fy - (i - ta + 1))
-            sx_w += wx[i]
-            sy_w += wy[i]
-        for i in range(nt):  # unit DC gain
-            wx[i] /= sx_w
-            wy[i] /= sy_w
+        _lanczos_taps(u - x0, wx)
+        _lanczos_taps(v - y0, wy)
+        if x0 != wx0 or y0 != wy0:  # the pixels under the taps, once per whole-pixel start
+            wx0, wy0 = x0, y0
+            for a in range(n + nt - 1):
+                y = uint64(y0 - r - ta + 1 + a)
+                for b in range(n + nt - 1):
+                    x = uint64(x0 - r - ta + 1 + b)
+                    win[0, a, b] = du[y, x]
+                    win[1, a, b] = dv[y, x]
+        # horizontal pass over the rows the patch needs, both images at once; the weights
+        # in registers and each sum in the order 0..7 as a loop over them would add
+        w0, w1, w2, w3, w4, w5, w6, w7 = wx[0], wx[1], wx[2], wx[3], wx[4], wx[5], wx[6], wx[7]
+        for c in range(2):
+            for a in range(n + nt - 1):
+                for b in range(n):
+                    tmp[c, a, b] = (0.0 + w0 * win[c, a, b] + w1 * win[c, a, b + 1]
+                                    + w2 * win[c, a, b + 2] + w3 * win[c, a, b + 3]
+                                    + w4 * win[c, a, b + 4] + w5 * win[c, a, b + 5]
+                                    + w6 * win[c, a, b + 6] + w7 * win[c, a, b + 7])
+        w0, w1, w2, w3, w4, w5, w6, w7 = wy[0], wy[1], wy[2], wy[3], wy[4], wy[5], wy[6], wy[7]
         b1 = 0.0
         b2 = 0.0
         for c in range(2):
-            img = du if c == 0 else dv
-            for a in range(n + nt - 1):  # horizontal pass over the rows the patch needs
-                y = uint64(y0 - r - ta + 1 + a)
-                for b in range(n):
-                    x = uint64(x0 - r - ta + 1 + b)
-                    acc = 0.0
-                    for i in range(nt):
-                        acc += wx[i] * img[y, x + i]
-                    tmp[a, b] = acc
             for a in range(n):
                 for b in range(n):
-                    val = 0.0
-                    for i in range(nt):
-                        val += wy[i] * tmp[a + i, b]
+                    val = (0.0 + w0 * tmp[c, a, b] + w1 * tmp[c, a + 1, b]
+                           + w2 * tmp[c, a + 2, b] + w3 * tmp[c, a + 3, b]
+                           + w4 * tmp[c, a + 4, b] + w5 * tmp[c, a + 5, b]
+                           + w6 * tmp[c, a + 6, b] + w7 * tmp[c, a + 7, b])
                     e = val - tg[c, a, b]
                     b1 += gx[c, a, b] * e
                     b2 += gy[c, a, b] * e
@@ -507,7 +535,8 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
     gx = np.empty((2, m, m))
     gy = np.empty((2, m, m))
     hinv = np.empty((2, 2))
-    tmp = np.empty((m + 2 * _LANCZOS_A - 1, m))
+    tmp = np.empty((2, m + 2 * _LANCZOS_A - 1, m))
+    win = np.empty((2, m + 2 * _LANCZOS_A - 1, m + 2 * _LANCZOS_A - 1))
     if lk_iters > 0 and n > 0 and lk_max_flow_px < np.inf:
         flows = np.empty(n)
         for i in range(n):
@@ -527,11 +556,11 @@ def _refine(pos, du_lp, dv_lp, du_rp, dv_rp, du_lc, dv_lc, du_rc, dv_rc, r, step
                                            int(pos[i, 6]), int(pos[i, 7]), r, h, w, steps)
         if lk_iters > 0 and _template(du_lp, dv_lp, ur, vr, r, tg, gx, gy, hinv):
             out[i, 2], out[i, 3] = _lk_one(tg, gx, gy, hinv, du_rp, dv_rp,
-                                           out[i, 2], out[i, 3], r, lk_iters, tmp)
+                                           out[i, 2], out[i, 3], r, lk_iters, tmp, win)
             out[i, 4], out[i, 5] = _lk_one(tg, gx, gy, hinv, du_lc, dv_lc,
-                                           out[i, 4], out[i, 5], r, lk_iters, tmp)
+                                           out[i, 4], out[i, 5], r, lk_iters, tmp, win)
             out[i, 6], out[i, 7] = _lk_one(tg, gx, gy, hinv, du_rc, dv_rc,
-                                           out[i, 6], out[i, 7], r, lk_iters, tmp)
+                                           out[i, 6], out[i, 7], r, lk_iters, tmp, win)
     return out
 
 
