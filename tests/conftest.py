@@ -53,30 +53,3 @@ def calib_data() -> Path:
 def kitti_raw() -> Path:
     """The KITTI raw date folder 2011_09_26 (drive 0001 sync, OXTS, three calibration files)."""
     return require_data("kitti-raw", "2011_09_26")
-
-
-def pytest_configure(config) -> None:
-    """Before the xdist workers start: compile the VO kernels once (tests/numba_warmup.py).
-
-    Only in the controller of a run with several workers, and only when KITTI 06 is
-    there; a failure here only costs the time (the tests then compile as before).
-    """
-    import subprocess
-    import sys
-
-    workers = getattr(config.option, "numprocesses", None)
-    kitti06 = data_root() / "kitti-odometry" / "06"
-    if hasattr(config, "workerinput") or not workers or not kitti06.is_dir():
-        return
-    script = str(REPO / "tests" / "numba_warmup.py")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        p for p in (str(REPO / "src"), os.environ.get("PYTHONPATH")) if p)}
-    procs = [subprocess.Popen([sys.executable, script, *args], env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-             for args in (("front", str(kitti06)), ("back",))]
-    for p in procs:
-        _, err = p.communicate()
-        if p.returncode != 0:
-            lines = err.decode(errors="replace").strip().splitlines()
-            print(f"numba warm-up failed (tests compile as they go): "
-                  f"{lines[-1] if lines else p.returncode}", file=sys.stderr)
