@@ -167,13 +167,11 @@ def test_lanczos_taps_are_the_kernel_at_whole_pixel_offsets():
     # reference: sinc(x) sinc(x / 4) from numpy's sinc at each tap, normalised to unit sum;
     # the helper gets its sines by symmetry (sign flips and a rotation), so the weights
     # agree to rounding: a few ulps of 1.0
-    from geovo.vo.matching import _lanczos_taps
-
     wts = np.empty(8)
     for frac in np.r_[0.0, 1e-13, 0.25, 0.5, 0.999999, np.random.default_rng(3).random(200)]:
         x = frac - (np.arange(8) - 3)
         ref = np.sinc(x) * np.sinc(x / 4)
-        _lanczos_taps(frac, wts)
+        matching._lanczos_taps(frac, wts)
         np.testing.assert_allclose(wts, ref / ref.sum(), rtol=0, atol=4e-15)
-    _lanczos_taps(0.0, wts)
+    matching._lanczos_taps(0.0, wts)
     assert wts[3] == 1.0 and np.count_nonzero(wts) == 1  # a whole pixel samples itself
